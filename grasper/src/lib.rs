@@ -1,0 +1,1 @@
+//! GaussianGrasper and its baselines: reconstruction, EFD, open-vocabulary query.

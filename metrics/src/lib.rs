@@ -1,0 +1,1 @@
+//! Metrics: definitions, bootstrap confidence intervals, tables and regression comparison.
