@@ -1,0 +1,243 @@
+//! SVG plots for `report.html` (plotters, SVG backend, no font files needed): bar charts
+//! with CI whiskers and stacked failure-reason bars.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use plotters::prelude::*;
+
+use crate::MetricsError;
+use crate::stats::Interval;
+
+/// One bar: a label, a value and an optional CI drawn as a whisker.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bar {
+    /// Label under the bar (method id).
+    pub label: String,
+    /// Bar height (in the chart's unit).
+    pub value: f64,
+    /// Whisker from `lo` to `hi`, if any.
+    pub ci: Option<Interval>,
+}
+
+/// Size of every plot (px).
+pub const PLOT_SIZE_PX: (u32, u32) = (640, 360);
+
+fn plot_err(title: &str, e: impl std::fmt::Display) -> MetricsError {
+    MetricsError::Plot {
+        title: title.to_owned(),
+        problem: e.to_string(),
+    }
+}
+
+/// A bar chart with CI whiskers, y from 0 to `y_max`, as an SVG document.
+pub fn bar_chart_svg(
+    title: &str,
+    y_label: &str,
+    bars: &[Bar],
+    y_max: f64,
+) -> Result<String, MetricsError> {
+    if bars.is_empty() {
+        return Err(MetricsError::Empty("bar chart bars"));
+    }
+    if !(y_max.is_finite() && y_max > 0.0) {
+        return Err(MetricsError::InvalidParameter {
+            name: "bar chart y_max",
+            problem: format!("{y_max} is not a positive number"),
+        });
+    }
+    if bars.iter().any(|b| !b.value.is_finite()) {
+        return Err(MetricsError::NotFinite("bar chart value"));
+    }
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PLOT_SIZE_PX).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(title, e))?;
+        let n = bars.len() as u32;
+        let labels: Vec<String> = bars.iter().map(|b| b.label.clone()).collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d((0..n).into_segmented(), 0.0..y_max)
+            .map_err(|e| plot_err(title, e))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .y_desc(y_label)
+            .x_labels(bars.len())
+            .x_label_formatter(&|v| match v {
+                SegmentValue::CenterOf(i) => labels.get(*i as usize).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .draw()
+            .map_err(|e| plot_err(title, e))?;
+        chart
+            .draw_series(
+                Histogram::vertical(&chart)
+                    .style(BLUE.mix(0.6).filled())
+                    .margin(16)
+                    .data(
+                        bars.iter()
+                            .enumerate()
+                            .map(|(i, b)| (i as u32, b.value.min(y_max))),
+                    ),
+            )
+            .map_err(|e| plot_err(title, e))?;
+        let whisker = BLACK.stroke_width(2);
+        for (i, b) in bars.iter().enumerate() {
+            let Some(ci) = b.ci else { continue };
+            let x = || SegmentValue::CenterOf(i as u32);
+            let (lo, hi) = (ci.lo.clamp(0.0, y_max), ci.hi.clamp(0.0, y_max));
+            chart
+                .draw_series([PathElement::new(vec![(x(), lo), (x(), hi)], whisker)])
+                .map_err(|e| plot_err(title, e))?;
+            for y in [lo, hi] {
+                chart
+                    .draw_series([EmptyElement::at((x(), y))
+                        + PathElement::new(vec![(-8, 0), (8, 0)], whisker)])
+                    .map_err(|e| plot_err(title, e))?;
+            }
+        }
+        root.present().map_err(|e| plot_err(title, e))?;
+    }
+    Ok(svg)
+}
+
+/// Stacked bars of failure counts: one bar per method, one colour per reason (legend).
+pub fn stacked_failures_svg(
+    title: &str,
+    methods: &[(String, BTreeMap<String, u32>)],
+) -> Result<String, MetricsError> {
+    if methods.is_empty() {
+        return Err(MetricsError::Empty("failure chart methods"));
+    }
+    let reasons: BTreeSet<&str> = methods
+        .iter()
+        .flat_map(|(_, f)| f.keys().map(String::as_str))
+        .collect();
+    let totals: Vec<u32> = methods.iter().map(|(_, f)| f.values().sum()).collect();
+    let y_max = f64::from(totals.iter().copied().max().unwrap_or(0).max(1)) * 1.15;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PLOT_SIZE_PX).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(title, e))?;
+        let n = methods.len() as u32;
+        let labels: Vec<String> = methods.iter().map(|m| m.0.clone()).collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d((0..n).into_segmented(), 0.0..y_max)
+            .map_err(|e| plot_err(title, e))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .y_desc("failed trials")
+            .x_labels(methods.len())
+            .x_label_formatter(&|v| match v {
+                SegmentValue::CenterOf(i) => labels.get(*i as usize).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .draw()
+            .map_err(|e| plot_err(title, e))?;
+        let mut base = vec![0.0f64; methods.len()];
+        for (k, reason) in reasons.iter().enumerate() {
+            let colour = Palette99::pick(k).mix(0.8);
+            let heights: Vec<f64> = methods
+                .iter()
+                .map(|(_, f)| f64::from(f.get(*reason).copied().unwrap_or(0)))
+                .collect();
+            let below = base.clone();
+            chart
+                .draw_series(
+                    Histogram::vertical(&chart)
+                        .style(colour.filled())
+                        .margin(16)
+                        .baseline_func(move |v| match v {
+                            SegmentValue::Exact(i) | SegmentValue::CenterOf(i) => {
+                                below.get(*i as usize).copied().unwrap_or(0.0)
+                            }
+                            SegmentValue::Last => 0.0,
+                        })
+                        .data(
+                            heights
+                                .iter()
+                                .enumerate()
+                                .map(|(i, h)| (i as u32, base[i] + h)),
+                        ),
+                )
+                .map_err(|e| plot_err(title, e))?
+                .label(*reason)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled())
+                });
+            for (b, h) in base.iter_mut().zip(&heights) {
+                *b += h;
+            }
+        }
+        if !reasons.is_empty() {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| plot_err(title, e))?;
+        }
+        root.present().map_err(|e| plot_err(title, e))?;
+    }
+    Ok(svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bar_chart_is_an_svg_with_labels_and_whiskers() {
+        let bars = [
+            Bar {
+                label: "ours".into(),
+                value: 60.0,
+                ci: Some(Interval { lo: 50.0, hi: 70.0 }),
+            },
+            Bar {
+                label: "lerf".into(),
+                value: 40.0,
+                ci: None,
+            },
+        ];
+        let svg = bar_chart_svg("Table I mIoU", "%", &bars, 100.0).unwrap();
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert!(svg.contains("ours") && svg.contains("lerf") && svg.contains("Table I mIoU"));
+        // Two bars + background rectangles; whisker polylines exist.
+        assert!(svg.matches("<rect").count() >= 3, "{svg}");
+        assert!(svg.contains("<polyline"), "{svg}");
+        assert!(bar_chart_svg("t", "%", &[], 1.0).is_err());
+        assert!(bar_chart_svg("t", "%", &bars, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn failure_chart_has_a_legend_entry_per_reason() {
+        let m = vec![
+            (
+                "ours".to_owned(),
+                BTreeMap::from([("slipped".to_owned(), 2), ("missed".to_owned(), 1)]),
+            ),
+            (
+                "lerf+grasp".to_owned(),
+                BTreeMap::from([("missed".to_owned(), 4)]),
+            ),
+        ];
+        let svg = stacked_failures_svg("failures", &m).unwrap();
+        assert!(svg.contains("slipped") && svg.contains("missed") && svg.contains("lerf+grasp"));
+        // Nothing failed: still a valid chart.
+        let none = vec![("ours".to_owned(), BTreeMap::new())];
+        assert!(
+            stacked_failures_svg("failures", &none)
+                .unwrap()
+                .contains("</svg>")
+        );
+    }
+}

@@ -1,0 +1,106 @@
+//! Per-scene record types: what the stages of a run produce, one record per measurement.
+//!
+//! Every record names its scene and method so that records from several scenes, shards or
+//! runs can be pooled. Fractions are in \[0, 1\], times in seconds, memory in bytes.
+
+use serde::{Deserialize, Serialize};
+
+/// One language query of one method, scored on one held-out eval view (Table I).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct QueryRecord {
+    /// Scene name.
+    pub scene: String,
+    /// Method id (Table I ids: `ours`, `lerf`, `lseg`, `sam-clip`, ablation rows).
+    pub method: String,
+    /// Query text (the target's canonical name, or a synonym).
+    pub query: String,
+    /// Catalogue type of the target object.
+    pub target_type: String,
+    /// Instance id of the target object in the scene (as in the instance maps).
+    pub target_instance: u16,
+    /// Index of the eval view the query was scored on.
+    pub view: u32,
+    /// IoU of the predicted mask (relevance >= threshold) with the ground-truth mask, in \[0, 1\].
+    pub iou: f64,
+    /// Whether the highest-relevance pixel lies inside the ground-truth object (LERF's
+    /// localisation accuracy).
+    pub hit: bool,
+    /// Wall time of the query (text to relevance map plus 3D box) (s).
+    pub query_seconds: f64,
+}
+
+/// Training cost of one method on one scene (Table I cost columns).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MethodCost {
+    /// Scene name.
+    pub scene: String,
+    /// Method id.
+    pub method: String,
+    /// Wall time of building the method's representation for the scene (s).
+    pub train_seconds: f64,
+    /// Peak memory of the method's state while training (bytes).
+    pub peak_memory_bytes: u64,
+    /// Gaussians in the final field (0 for methods without a field).
+    pub gaussians: u64,
+}
+
+/// One grasp trial (Table II): the named object grasped by one method on a fresh capture.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialRecord {
+    /// Scene name.
+    pub scene: String,
+    /// Method id (Table II ids: `lseg+depth`, `lerf+grasp`, `ours-no-normal-filter`, `ours`).
+    pub method: String,
+    /// Catalogue type of the target object.
+    pub target_type: String,
+    /// Instance id of the target object.
+    pub target_instance: u16,
+    /// Trial index for this object (0-based).
+    pub trial: u32,
+    /// Whether the object was lifted at least 10 cm and held for the whole hold time.
+    pub success: bool,
+    /// `"success"` or the failure reason (`no_target_found`, `no_proposal`,
+    /// `ik_unreachable`, `arm_collision`, `missed`, `slipped`, `wrong_object`, ...).
+    pub reason: String,
+    /// Height the target reached above its resting height (m).
+    pub lift_m: f64,
+    /// Wall time of the trial (plan and simulate) (s).
+    pub seconds: f64,
+}
+
+/// One scene update measurement (Table III): a full rebuild or an update after a move.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UpdateRecord {
+    /// Scene name.
+    pub scene: String,
+    /// Method id: `ours-full`, `ours-update` or `lerf-full`.
+    pub method: String,
+    /// Views used to build or update the field.
+    pub viewpoints: u32,
+    /// Wall time of the build or update (s).
+    pub time_s: f64,
+    /// Peak memory during the build or update (bytes).
+    pub peak_memory_bytes: u64,
+    /// PSNR of the eval-view renders against a full reconstruction of the new scene (dB), if
+    /// measured.
+    pub psnr_db: Option<f64>,
+    /// Mean absolute depth error on the eval views against the same reference (m), if measured.
+    pub depth_error_m: Option<f64>,
+    /// IoU of the moved object's mask after the update, in \[0, 1\], if measured.
+    pub moved_object_iou: Option<f64>,
+    /// Whether grasping the moved object again succeeded, if tried.
+    pub second_grasp_success: Option<bool>,
+}
+
+/// A stage that failed on a scene; the run records it and goes on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneFailure {
+    /// Scene name.
+    pub scene: String,
+    /// Stage that failed (e.g. `table1`).
+    pub stage: String,
+    /// Method the failure belongs to, if it is one method's.
+    pub method: Option<String>,
+    /// The error, in one line.
+    pub reason: String,
+}
