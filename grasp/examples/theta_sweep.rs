@@ -1,0 +1,140 @@
+//! Sweep of the normal filter's `theta_thre` on training seeds (1000+), never the evaluation
+//! seeds.
+//!
+//! For every graspable object of the quick preset's scenes at run seeds 1000..1000+N: sample a
+//! noisy object cloud (1 mm position noise, normals perturbed by ~8.5 degrees, visible
+//! surfaces only) and a scene cloud (all objects plus the table around them) from the
+//! ground-truth meshes, run the proposal generator, then the filter at each threshold, and
+//! score the chosen grasp by the analytic two-contact force-closure check on the TRUE mesh
+//! (contacts where the closing line meets the mesh, face normals, mu = the type's friction).
+//! That check is a proxy for execution (no arm, no dynamics): it says whether the chosen
+//! grasp line is frictionally sound on the real surface.
+//!
+//! Run: `cargo run --release -p grasp --example theta_sweep -- [N_SEEDS]` (default 6).
+
+#[path = "support/mod.rs"]
+mod support;
+
+use grasp::analytic::grasp_force_closure_on_mesh;
+use grasp::filter::Fallback;
+use grasp::{FilterConfig, ProposalConfig, Selection, normal_filter, propose};
+use scenes::Catalogue;
+use scenes::catalogue::Graspability;
+use scenes::generate::SceneGenConfig;
+use scenes::presets::Preset;
+
+const THETAS_DEG: [f32; 9] = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 75.0, 90.0, 180.0];
+
+#[derive(Default, Clone, Copy)]
+struct Row {
+    objects: usize,
+    feasible_found: usize,
+    chosen_closes: usize,
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let n_seeds: u64 = std::env::args()
+        .nth(1)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(6);
+    let catalogue = Catalogue::standard();
+    let gen_config = SceneGenConfig::default();
+    let proposal_config = ProposalConfig::default();
+    let noise = support::CloudNoise::default();
+    let mut rows = [Row::default(); THETAS_DEG.len()];
+    let mut no_filter = Row::default();
+    let mut any_closes = 0usize;
+    let mut no_proposal = 0usize;
+    let mut objects_seen = 0usize;
+    let start = std::time::Instant::now();
+    for run_seed in 1000..1000 + n_seeds {
+        let scenes = Preset::Quick.generate(run_seed, &gen_config, &catalogue)?;
+        for (si, scene) in scenes.iter().enumerate() {
+            let (objects, scene_points) =
+                support::scene_clouds(scene, &catalogue, &noise, run_seed * 100 + si as u64);
+            for obj in &objects {
+                let graspable = catalogue
+                    .get(&obj.type_name)
+                    .is_some_and(|t| t.graspability == Graspability::Graspable);
+                if !graspable {
+                    continue;
+                }
+                objects_seen += 1;
+                let seed = run_seed * 10_000 + si as u64 * 100 + obj.instance_id as u64;
+                let Ok(props) = propose(
+                    &obj.object,
+                    &scene_points,
+                    &obj.object_box,
+                    obj.instance_id as i32,
+                    &proposal_config,
+                    seed,
+                ) else {
+                    no_proposal += 1;
+                    continue;
+                };
+                let closes: Vec<bool> = props
+                    .grasps
+                    .iter()
+                    .map(|g| grasp_force_closure_on_mesh(&obj.mesh, g, obj.friction))
+                    .collect();
+                any_closes += closes.iter().any(|c| *c) as usize;
+                no_filter.objects += 1;
+                no_filter.chosen_closes += closes[0] as usize;
+                for (row, theta) in rows.iter_mut().zip(THETAS_DEG) {
+                    let cfg = FilterConfig {
+                        theta_thre_rad: theta.to_radians(),
+                        fallback: Fallback::SmallestAngleSum,
+                        ..FilterConfig::default()
+                    };
+                    let out = normal_filter(&props.grasps, &obj.object.points, &obj.object, &cfg)?;
+                    row.objects += 1;
+                    row.feasible_found +=
+                        matches!(out.selection, Selection::Feasible { .. }) as usize;
+                    if let Some(i) = out.selection.index() {
+                        row.chosen_closes += closes[i] as usize;
+                    }
+                }
+            }
+        }
+    }
+    let pct = |a: usize, b: usize| {
+        if b == 0 {
+            0.0
+        } else {
+            100.0 * a as f64 / b as f64
+        }
+    };
+    println!(
+        "training seeds 1000..{} (quick preset): {objects_seen} graspable objects, {no_proposal} without proposals, \
+         {any_closes} with at least one force-closure proposal; {:.1} s",
+        1000 + n_seeds - 1,
+        start.elapsed().as_secs_f64()
+    );
+    println!(
+        "| theta_thre (deg) | objects | feasible proposal found | chosen grasp in force closure (true mesh) |"
+    );
+    println!("| --- | --- | --- | --- |");
+    println!(
+        "| no filter (top score) | {} | - | {:.1}% |",
+        no_filter.objects,
+        pct(no_filter.chosen_closes, no_filter.objects)
+    );
+    let mut best = (0usize, f64::MIN);
+    for (i, (row, theta)) in rows.iter().zip(THETAS_DEG).enumerate() {
+        let rate = pct(row.chosen_closes, row.objects);
+        println!(
+            "| {theta:.0} | {} | {:.1}% | {rate:.1}% |",
+            row.objects,
+            pct(row.feasible_found, row.objects)
+        );
+        if rate > best.1 + 1e-9 {
+            best = (i, rate);
+        }
+    }
+    println!(
+        "best theta_thre: {:.0} degrees ({:.1}%)",
+        THETAS_DEG[best.0], best.1
+    );
+    Ok(())
+}

@@ -1,0 +1,302 @@
+//! The normal-guided force-closure filter (GaussianGrasper Sec. III-C-3).
+//!
+//! For each proposal: the two contact points where the closing line meets the object surface
+//! (the outermost object-cloud points within `line_radius_m` of the line on each side, where
+//! the closing pads touch first; the radius doubles up to twice when no point is that close),
+//! the surface normal at each contact (the sign-aligned mean of the source normals of the
+//! object points within `normal_radius_m` of the contact), and the unsigned angle between the
+//! grasping line and each normal, `acos(|n . y|)`. A proposal is feasible when the two angles
+//! sum to at most `theta_thre_rad`. The best-scoring feasible proposal is chosen; when none is
+//! feasible, [`Fallback`] decides.
+//!
+//! Normals come from a [`NormalSource`]: the caller fills the object cloud's normals from the
+//! field's rendered normals (back-projected with the mask) or from the shortest axes of the
+//! Gaussians whose centres form the cloud; the filter reads only the normals it is given.
+
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::Grasp;
+use crate::cloud::{PointCloud, PointIndex};
+
+/// Per-point surface normals for the object cloud (sign arbitrary).
+pub trait NormalSource {
+    /// The unit normal of object point `index`, `None` when unknown.
+    fn normal(&self, index: usize) -> Option<Vec3>;
+}
+
+impl NormalSource for PointCloud {
+    fn normal(&self, index: usize) -> Option<Vec3> {
+        self.normals.as_ref()?.get(index).copied()
+    }
+}
+
+impl NormalSource for [Vec3] {
+    fn normal(&self, index: usize) -> Option<Vec3> {
+        self.get(index).copied()
+    }
+}
+
+/// What to execute when no proposal passes the filter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Fallback {
+    /// The proposal with the smallest angle sum (the one closest to passing); proposals
+    /// without contacts come last. The default: the robot still attempts a grasp, as the
+    /// paper's pipeline always executes one.
+    SmallestAngleSum,
+    /// The best-scoring proposal, as without the filter.
+    BestScore,
+    /// No grasp.
+    NoGrasp,
+}
+
+/// Configuration of the normal filter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FilterConfig {
+    /// Largest feasible sum of the two contact angles (rad; default 60 degrees, picked by the
+    /// `theta_sweep` example on training seeds 1000-1019, see ARCHITECTURE.md).
+    pub theta_thre_rad: f32,
+    /// Distance from the closing line within which object points count as on the line
+    /// (m; default 0.003).
+    pub line_radius_m: f32,
+    /// Neighbourhood of a contact whose normals are averaged (m; default 0.005).
+    pub normal_radius_m: f32,
+    /// What to choose when nothing is feasible (default [`Fallback::SmallestAngleSum`]).
+    pub fallback: Fallback,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        Self {
+            theta_thre_rad: 60f32.to_radians(),
+            line_radius_m: 0.003,
+            normal_radius_m: 0.005,
+            fallback: Fallback::SmallestAngleSum,
+        }
+    }
+}
+
+/// One estimated contact.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContactEstimate {
+    /// Contact point, an object-cloud point (world frame, m).
+    pub point: Vec3,
+    /// Unit normal there, oriented away from the grasp centre along the closing line.
+    pub normal: Vec3,
+    /// Unsigned angle between the closing line and the normal (rad), in [0, pi/2].
+    pub angle_rad: f32,
+}
+
+/// The filter's verdict on one proposal.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FilterVerdict {
+    /// Contacts on the -y and +y sides, `None` when the closing line misses the cloud or the
+    /// source has no normal near a contact.
+    pub contacts: Option<[ContactEstimate; 2]>,
+    /// Sum of the two angles (rad), `None` without contacts.
+    pub angle_sum_rad: Option<f32>,
+    /// Whether the angle sum is at most `theta_thre_rad`.
+    pub feasible: bool,
+}
+
+/// Which proposal to execute.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Selection {
+    /// The best-scoring feasible proposal (index into the proposals).
+    Feasible {
+        /// Proposal index.
+        index: usize,
+    },
+    /// No proposal was feasible; the fallback rule chose this one.
+    Fallback {
+        /// Proposal index.
+        index: usize,
+        /// The rule that chose it.
+        rule: Fallback,
+    },
+    /// Nothing to execute.
+    NoGrasp {
+        /// Why.
+        reason: String,
+    },
+}
+
+impl Selection {
+    /// The chosen proposal index, if any.
+    pub fn index(&self) -> Option<usize> {
+        match self {
+            Selection::Feasible { index } | Selection::Fallback { index, .. } => Some(*index),
+            Selection::NoGrasp { .. } => None,
+        }
+    }
+}
+
+/// Verdicts for every proposal and the selection.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FilterOutcome {
+    /// One verdict per proposal, in proposal order.
+    pub verdicts: Vec<FilterVerdict>,
+    /// The chosen proposal.
+    pub selection: Selection,
+}
+
+/// Bad filter input.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum FilterError {
+    /// A configuration value is out of range.
+    #[error("filter config: {0}")]
+    InvalidConfig(String),
+    /// An object point is NaN or infinite.
+    #[error("object cloud point {0} is not finite")]
+    NonFinitePoint(usize),
+}
+
+impl FilterConfig {
+    /// Checks ranges; `Err` names the field.
+    pub fn validate(&self) -> Result<(), FilterError> {
+        for (name, v) in [
+            ("theta_thre_rad", self.theta_thre_rad),
+            ("line_radius_m", self.line_radius_m),
+            ("normal_radius_m", self.normal_radius_m),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(FilterError::InvalidConfig(format!(
+                    "{name} must be >= 0 and finite (is {v})"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Estimates the two contacts of `grasp` on the object cloud (see the module docs).
+pub fn estimate_contacts(
+    grasp: &Grasp,
+    points: &[Vec3],
+    index: &PointIndex,
+    normals: &(impl NormalSource + ?Sized),
+    config: &FilterConfig,
+) -> Option<[ContactEstimate; 2]> {
+    let y = grasp.closing();
+    let reach = 0.5 * grasp.width_m + 0.01;
+    let near: Vec<(usize, Vec3)> = index
+        .within(grasp.translation, reach + 4.0 * config.line_radius_m)
+        .into_iter()
+        .map(|i| (i, grasp.to_grasp_frame(points[i])))
+        .collect();
+    let mut radius = config.line_radius_m;
+    for _ in 0..3 {
+        let on_line = near
+            .iter()
+            .filter(|(_, q)| q.y.abs() <= reach && (q.x * q.x + q.z * q.z) <= radius * radius);
+        let mut lo: Option<(usize, f32)> = None;
+        let mut hi: Option<(usize, f32)> = None;
+        for (i, q) in on_line {
+            if lo.is_none_or(|(_, v)| q.y < v) {
+                lo = Some((*i, q.y));
+            }
+            if hi.is_none_or(|(_, v)| q.y > v) {
+                hi = Some((*i, q.y));
+            }
+        }
+        if let (Some((li, ly)), Some((hi_i, hy))) = (lo, hi)
+            && hy - ly > 1e-3
+        {
+            let contact = |i: usize, outward: Vec3| -> Option<ContactEstimate> {
+                let p = points[i];
+                let mut sum = Vec3::ZERO;
+                for j in index.within(p, config.normal_radius_m) {
+                    if let Some(n) = normals.normal(j).filter(|n| n.is_finite()) {
+                        sum += if n.dot(outward) < 0.0 { -n } else { n };
+                    }
+                }
+                let n = sum.try_normalize()?;
+                Some(ContactEstimate {
+                    point: p,
+                    normal: n,
+                    angle_rad: n.dot(y).abs().clamp(0.0, 1.0).acos(),
+                })
+            };
+            return Some([contact(li, -y)?, contact(hi_i, y)?]);
+        }
+        radius *= 2.0;
+    }
+    None
+}
+
+/// Runs the filter over `proposals` (sorted best first or not: the best score wins) with the
+/// object cloud `points` and its `normals`.
+pub fn normal_filter(
+    proposals: &[Grasp],
+    points: &[Vec3],
+    normals: &(impl NormalSource + ?Sized),
+    config: &FilterConfig,
+) -> Result<FilterOutcome, FilterError> {
+    config.validate()?;
+    if let Some(i) = points.iter().position(|p| !p.is_finite()) {
+        return Err(FilterError::NonFinitePoint(i));
+    }
+    let index = PointIndex::new(points);
+    let verdicts: Vec<FilterVerdict> = proposals
+        .iter()
+        .map(|g| {
+            let contacts = estimate_contacts(g, points, &index, normals, config);
+            let angle_sum_rad = contacts.map(|[a, b]| a.angle_rad + b.angle_rad);
+            FilterVerdict {
+                contacts,
+                angle_sum_rad,
+                feasible: angle_sum_rad.is_some_and(|s| s <= config.theta_thre_rad),
+            }
+        })
+        .collect();
+    let best_by = |keep: &dyn Fn(usize) -> bool| {
+        (0..proposals.len()).filter(|i| keep(*i)).max_by(|a, b| {
+            proposals[*a]
+                .score
+                .total_cmp(&proposals[*b].score)
+                .then(b.cmp(a))
+        })
+    };
+    let selection = if proposals.is_empty() {
+        Selection::NoGrasp {
+            reason: "no proposals".into(),
+        }
+    } else if let Some(index) = best_by(&|i| verdicts[i].feasible) {
+        Selection::Feasible { index }
+    } else {
+        match config.fallback {
+            Fallback::NoGrasp => Selection::NoGrasp {
+                reason: format!(
+                    "none of {} proposals has a contact angle sum <= {:.1} degrees",
+                    proposals.len(),
+                    config.theta_thre_rad.to_degrees()
+                ),
+            },
+            Fallback::BestScore => Selection::Fallback {
+                index: best_by(&|_| true).unwrap_or(0),
+                rule: Fallback::BestScore,
+            },
+            Fallback::SmallestAngleSum => {
+                let index = (0..proposals.len())
+                    .min_by(|a, b| {
+                        let key = |i: usize| verdicts[i].angle_sum_rad.unwrap_or(f32::INFINITY);
+                        key(*a)
+                            .total_cmp(&key(*b))
+                            .then(proposals[*b].score.total_cmp(&proposals[*a].score))
+                            .then(a.cmp(b))
+                    })
+                    .unwrap_or(0);
+                Selection::Fallback {
+                    index,
+                    rule: Fallback::SmallestAngleSum,
+                }
+            }
+        }
+    };
+    Ok(FilterOutcome {
+        verdicts,
+        selection,
+    })
+}
