@@ -1,22 +1,27 @@
 //! The `bench` command line (clap derive, one subcommand per job).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::Context as _;
+use anyhow::{Context as _, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use perception::Models2dConfig;
+use metrics::{Tables, Tolerances, compare};
 use scenes::dataset::WriteMode;
 use scenes::sensor::SensorModel;
 
-use crate::run::{CONFIG_FILE, RESULTS_FILE, RunOptions, TABLES_FILE, run_benchmark};
+use crate::config::{BenchConfig, ConfigFile, Shard, set_ablations};
+use crate::registry::TableId;
+use crate::run::{
+    CONFIG_FILE, OutMode, REPORT_FILE, RESULTS_FILE, RunOptions, TABLES_FILE, merge, run_benchmark,
+};
 use crate::scenes_cmd::{
     Resolution, ScenesOptions, inspect, progress_bar, run_scenes, sensor_config,
 };
+use crate::stages::table_stages;
 
 /// ggbench: a simulation-backed benchmark of GaussianGrasper.
 ///
-/// Without a subcommand, same as `bench run`: the benchmark's built stages on the paper preset,
-/// written to results/run-<unix seconds>/.
+/// Without a subcommand, same as `bench run --preset paper`, written to
+/// results/run-<unix seconds>/.
 #[derive(Debug, Parser)]
 #[command(name = "bench", version, about)]
 pub struct Cli {
@@ -31,13 +36,12 @@ pub const RESULTS_DIR: &str = "results";
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Run the benchmark's built stages on a preset (what bare `bench` does).
+    /// Run the benchmark on a preset (what bare `bench` does).
     ///
-    /// Generates and captures every scene (dataset folders in OUT/scenes/, as `bench scenes`),
-    /// runs the simulated 2D models on each scene's 16 scan views, and writes OUT/config.json
-    /// (resolved configuration), OUT/results.json (schema ggbench-results/v0: per-scene and
-    /// pooled top-1 accuracy, cross-view disagreement, boundary IoU of the SAM and LSeg label
-    /// maps, timings) and OUT/tables.md. Tables I-III need stages not built yet.
+    /// Per scene: capture every view (dataset in OUT/scenes/), the simulated 2D models, then
+    /// the registered stages of Tables I-III; writes OUT/per_scene/SCENE.json atomically, then
+    /// aggregates OUT/results.json (schema ggbench-results/v1, see the README), OUT/tables.md
+    /// and OUT/report.html. Resumes an interrupted run with the same configuration.
     Run(RunArgs),
     /// Render every scene of a preset as RGB-D dataset folders.
     ///
@@ -55,6 +59,29 @@ pub enum Command {
         /// Scene folder or `bench scenes` output folder.
         #[arg(value_name = "DIR")]
         dir: PathBuf,
+    },
+    /// Print the registry: methods per table, ablations and presets, with descriptions.
+    List,
+    /// Compare a results.json against a baseline: per metric baseline, now, difference,
+    /// whether outside the baseline's 95% CI (or tolerance), verdict. Exits non-zero on a
+    /// regression.
+    Compare {
+        /// Baseline results.json (e.g. results/baseline.json).
+        #[arg(value_name = "BASELINE.json")]
+        baseline: PathBuf,
+        /// New results.json.
+        #[arg(value_name = "RESULTS.json")]
+        results: PathBuf,
+    },
+    /// Combine the folders of `bench run --shard I/N` runs (same configuration) into one
+    /// results folder and aggregate it.
+    Merge {
+        /// Output folder (new or empty).
+        #[arg(value_name = "OUT")]
+        out: PathBuf,
+        /// Shard run folders.
+        #[arg(value_name = "SHARD_DIR", required = true)]
+        shards: Vec<PathBuf>,
     },
 }
 
@@ -121,87 +148,201 @@ impl ScenesArgs {
     }
 }
 
-/// Arguments of `bench run` (bare `bench` uses the defaults).
-#[derive(Debug, Args, Clone, PartialEq, Eq)]
+/// Arguments of `bench run` (bare `bench` uses the defaults). Precedence: defaults, then
+/// `--config FILE`, then the flags.
+#[derive(Debug, Args, Clone, Default, PartialEq, Eq)]
 pub struct RunArgs {
-    /// Scene preset: paper (10 scenes), quick (3) or smoke (1).
-    #[arg(long, default_value = "paper")]
-    pub preset: String,
-    /// Run seed for scene generation, camera jitter, sensor noise and 2D-model errors.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Output folder (default results/run-UNIX_SECONDS); refused if it exists and is not empty.
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
+    /// Scene preset: paper (10 scenes), quick (3) or smoke (1) [default: paper].
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Run seed for scene generation, camera jitter, sensor noise and 2D-model errors [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Only these scenes of the preset, by name (comma-separated) [default: all].
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub scenes: Option<Vec<String>>,
+    /// Scan views the reconstruction stages use, 1..=16 [default: 16].
+    #[arg(long, value_name = "N")]
+    pub views: Option<u32>,
+    /// Image size WIDTHxHEIGHT; the D455 640x480 intrinsics are scaled to it [default: 640x480].
+    #[arg(long, value_name = "WxH")]
+    pub resolution: Option<Resolution>,
+    /// Method ids (comma-separated; see `bench list`) [default: every method of the tables].
+    #[arg(long, value_name = "M,...", value_delimiter = ',')]
+    pub methods: Option<Vec<String>>,
+    /// Tables to produce (comma-separated numbers) [default: 1,2,3].
+    #[arg(long, value_name = "1,2,3", value_delimiter = ',')]
+    pub tables: Option<Vec<String>>,
+    /// Components to switch off (comma-separated; see `bench list`) [default: none].
+    #[arg(long, value_name = "NAME,...", value_delimiter = ',')]
+    pub ablate: Option<Vec<String>>,
+    /// Configuration file (TOML) with any run parameter; unknown keys are refused.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
     /// Threads of the global rayon pool (default: one per CPU). Results do not depend on it.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
     pub threads: Option<u16>,
-    /// Sensor model.
-    #[arg(long, value_enum, default_value_t = SensorArg::D455)]
-    pub sensor: SensorArg,
-}
-
-impl Default for RunArgs {
-    /// The defaults of the command line (what bare `bench` runs).
-    fn default() -> Self {
-        Self {
-            preset: "paper".into(),
-            seed: 0,
-            out: None,
-            threads: None,
-            sensor: SensorArg::D455,
-        }
-    }
+    /// Output folder (default results/run-UNIX_SECONDS). An existing run folder with the same
+    /// configuration is resumed; anything else is refused unless --force.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Delete the run files in the output folder and start over.
+    #[arg(long)]
+    pub force: bool,
+    /// Run only the scenes at preset positions p with p mod N = I - 1 (cluster job arrays;
+    /// combine the folders with `bench merge`).
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
+    /// Sensor model [default: d455]; a `[sensor]` table in --config overrides it.
+    #[arg(long, value_enum)]
+    pub sensor: Option<SensorArg>,
 }
 
 impl RunArgs {
-    /// Resolves the arguments; the default output folder is named after `now_secs`.
-    pub fn options(&self, now_secs: u64) -> RunOptions {
-        RunOptions {
-            preset: self.preset.clone(),
-            seed: self.seed,
-            out: self
-                .out
-                .clone()
-                .unwrap_or_else(|| PathBuf::from(RESULTS_DIR).join(format!("run-{now_secs}"))),
-            resolution: Resolution::default(),
-            sensor: SensorModel::from(self.sensor).config(),
-            models: Models2dConfig::default(),
+    /// Resolves the arguments over the defaults and the config file; the default output
+    /// folder is named after `now_secs`. Returns the options and the thread count asked for.
+    pub fn options(&self, now_secs: u64) -> anyhow::Result<(RunOptions, Option<u16>)> {
+        let mut c = BenchConfig::default();
+        let mut threads = None;
+        if let Some(path) = &self.config {
+            let file = ConfigFile::read(path)?;
+            file.apply(&mut c)
+                .with_context(|| format!("config file {}", path.display()))?;
+            threads = file.threads;
         }
+        if let Some(v) = &self.preset {
+            c.preset = v.clone();
+        }
+        if let Some(v) = self.seed {
+            c.seed = v;
+        }
+        if let Some(v) = &self.scenes {
+            c.scenes = v.clone();
+        }
+        if let Some(v) = self.views {
+            c.views = v;
+        }
+        if let Some(v) = self.resolution {
+            c.resolution = v;
+        }
+        if let Some(v) = &self.methods {
+            c.methods = v.clone();
+        }
+        if let Some(v) = &self.tables {
+            c.tables = v
+                .iter()
+                .map(|t| TableId::from_name(t))
+                .collect::<anyhow::Result<_>>()?;
+        }
+        if let Some(v) = &self.ablate {
+            set_ablations(&mut c, v)?;
+        }
+        if let Some(v) = self.sensor {
+            c.sensor = SensorModel::from(v).config();
+        }
+        threads = self.threads.or(threads);
+        let out = self
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(RESULTS_DIR).join(format!("run-{now_secs}")));
+        Ok((
+            RunOptions {
+                config: c.resolve()?,
+                out,
+                shard: self.shard,
+                mode: if self.force {
+                    OutMode::StartOver
+                } else {
+                    OutMode::Resume
+                },
+            },
+            threads,
+        ))
     }
 }
 
-/// Runs `bench run` (or bare `bench`): sizes the global rayon pool, runs every built stage
-/// and prints where the results are.
+/// Runs `bench run` (or bare `bench`): sizes the global rayon pool, runs the pipeline with
+/// the registered stages and prints where the results are.
 pub fn run_command(args: &RunArgs) -> anyhow::Result<()> {
-    if let Some(n) = args.threads {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or_default();
+    let (opts, threads) = args.options(secs)?;
+    if let Some(n) = threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(usize::from(n))
             .build_global()
             .context("cannot size the thread pool")?;
     }
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or_default();
-    let opts = args.options(secs);
-    let results = run_benchmark(&opts, &indicatif::MultiProgress::new())?;
-    let o = &results.perception.overall;
+    let stages = table_stages();
+    let summary = run_benchmark(&opts, &stages, &indicatif::MultiProgress::new())?;
+    let r = &summary.results;
     eprintln!(
-        "wrote {} scenes, {}, {} and {} to {} in {:.1} s: top-1 {:.1}% over {} masks, {:.1}% of view pairs disagree, \
-         boundary IoU SAM {:.3} LSeg {:.3}; Tables I-III need stages not built yet",
-        results.perception.per_scene.len(),
-        CONFIG_FILE,
-        RESULTS_FILE,
-        TABLES_FILE,
+        "{} scenes computed, {} resumed; wrote {CONFIG_FILE}, {RESULTS_FILE}, {TABLES_FILE} and {REPORT_FILE} to {}; \
+         {} failures; tables not built: {}",
+        summary.computed.len(),
+        summary.skipped.len(),
         opts.out.display(),
-        results.timings.total_seconds,
-        100.0 * o.top1_accuracy,
-        o.masks,
-        100.0 * o.cross_view_pair_disagreement,
-        o.boundary_iou_sam,
-        o.boundary_iou_lseg,
+        r.failures.len(),
+        if r.stages_not_built.is_empty() {
+            "none".to_owned()
+        } else {
+            r.stages_not_built.join(", ")
+        },
     );
+    Ok(())
+}
+
+/// Reads the tables of a results file, naming the file when it is not one.
+pub fn read_tables(path: &Path) -> anyhow::Result<Tables> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| metrics::MetricsError::BadResults {
+            path: path.display().to_string(),
+            problem: e.to_string(),
+        })?;
+    if !value.is_object() || value.get("schema").is_none() {
+        return Err(metrics::MetricsError::BadResults {
+            path: path.display().to_string(),
+            problem: "no `schema` field".into(),
+        }
+        .into());
+    }
+    serde_json::from_value(value).map_err(|e| {
+        metrics::MetricsError::BadResults {
+            path: path.display().to_string(),
+            problem: e.to_string(),
+        }
+        .into()
+    })
+}
+
+/// `bench compare`: prints the report; an error when there are regressions.
+pub fn compare_command(baseline: &Path, results: &Path) -> anyhow::Result<()> {
+    let b = read_tables(baseline)?;
+    let n = read_tables(results)?;
+    let c = compare(&b, &n, &Tolerances::default());
+    println!(
+        "# Regression report: {} against baseline {}\n\n{}",
+        results.display(),
+        baseline.display(),
+        c.report()
+    );
+    let r = c.regressions();
+    if !r.is_empty() {
+        bail!(
+            "{} regression{} against {}: {}",
+            r.len(),
+            if r.len() == 1 { "" } else { "s" },
+            baseline.display(),
+            r.iter()
+                .map(|d| format!("{} {} {}", d.table, d.method, d.metric))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     Ok(())
 }
 
@@ -216,8 +357,63 @@ pub fn run(cli: &Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Some(Command::Run(args)) => run_command(args),
+        Some(Command::List) => {
+            print!("{}", crate::registry::list_text());
+            Ok(())
+        }
+        Some(Command::Compare { baseline, results }) => compare_command(baseline, results),
+        Some(Command::Merge { out, shards }) => {
+            let r = merge(out, shards)?;
+            eprintln!(
+                "merged {} shards, {} scenes into {}",
+                shards.len(),
+                r.scenes.len(),
+                out.display()
+            );
+            Ok(())
+        }
         None => run_command(&RunArgs::default()),
     }
+}
+
+/// One line for a command-line error: clap's first line, and for an unknown flag the valid
+/// flags of the (sub)command.
+pub fn one_line_error(err: &clap::Error, argv: &[String]) -> String {
+    use clap::CommandFactory as _;
+    let first = err
+        .to_string()
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .trim()
+        .to_owned();
+    use clap::error::ErrorKind;
+    if !matches!(
+        err.kind(),
+        ErrorKind::UnknownArgument | ErrorKind::InvalidSubcommand
+    ) {
+        return first;
+    }
+    let root = Cli::command();
+    let sub = argv
+        .get(1)
+        .and_then(|name| root.get_subcommands().find(|c| c.get_name() == name));
+    let cmd = sub.unwrap_or(&root);
+    let mut flags: Vec<String> = cmd
+        .get_arguments()
+        .filter_map(|a| a.get_long().map(|l| format!("--{l}")))
+        .collect();
+    flags.push("--help".into());
+    let subs: Vec<&str> = cmd.get_subcommands().map(|c| c.get_name()).collect();
+    let mut line = format!(
+        "{first}; valid flags of `{}`: {}",
+        cmd.get_name(),
+        flags.join(", ")
+    );
+    if !subs.is_empty() {
+        line += &format!("; subcommands: {}", subs.join(", "));
+    }
+    line
 }
 
 fn scenes(opts: &ScenesOptions) -> anyhow::Result<()> {

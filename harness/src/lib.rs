@@ -1,9 +1,14 @@
-//! The `bench` harness: command line, presets and run orchestration.
+//! The `bench` harness: command line, registry, presets, the per-scene pipeline with its
+//! stage plug-in point, aggregation, reports, resume, shards and merge.
 //!
 //! The binary (`src/main.rs`) only parses arguments and calls [`cli::run`]; all logic lives
 //! in this library so that tests drive it directly.
 
 pub mod cli;
+pub mod config;
 pub mod presets;
+pub mod registry;
+pub mod report;
 pub mod run;
 pub mod scenes_cmd;
+pub mod stages;

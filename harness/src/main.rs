@@ -3,7 +3,19 @@
 use clap::Parser as _;
 
 fn main() -> std::process::ExitCode {
-    let cli = harness::cli::Cli::parse();
+    let argv: Vec<String> = std::env::args().collect();
+    let cli = match harness::cli::Cli::try_parse_from(&argv) {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            // --help, --version.
+            let _ = e.print();
+            return std::process::ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            eprintln!("{}", harness::cli::one_line_error(&e, &argv));
+            return std::process::ExitCode::from(2);
+        }
+    };
     match harness::cli::run(&cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

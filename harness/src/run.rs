@@ -1,95 +1,137 @@
-//! `bench run` (and bare `bench`): the benchmark's built stages on one preset.
+//! `bench run` (and bare `bench`): the per-scene pipeline, resume, shards and merge.
 //!
-//! Stages, per scene in preset order: generate the scene, capture every rig view with the
-//! sensor (written as a dataset folder, see `bench scenes`), then the simulated 2D models
-//! (`perception`) on the scene's scan views. Writes, each file atomically:
+//! For each scene of the run (preset order, `--scenes` subset, `--shard I/N` subset) the
+//! pipeline captures every rig view (dataset folder `OUT/scenes/SCENE/`, as `bench scenes`),
+//! runs the built-in 2D-model statistics stage, then every registered table stage
+//! ([`crate::stages::table_stages`]) of a requested table, and writes
+//! `OUT/per_scene/SCENE.json` ([`SceneResult`]) atomically. A failing stage is recorded in
+//! the scene's `failures` and the run goes on.
 //!
-//! - `OUT/scenes/SCENE/` and `OUT/scenes/scenes.json`: the rendered dataset.
-//! - `OUT/config.json`: the resolved configuration ([`RunConfig`]: preset, seed, threads,
-//!   image size, sensor config, 2D-model config, boundary band, git revision or "unknown").
-//! - `OUT/results.json`, schema [`RESULTS_SCHEMA`] ([`RunResults`]):
-//!   `stages_built`, `stages_not_built` (`table1`, `table2`, `table3`),
-//!   `perception.per_scene[]` and `perception.overall` ([`PerceptionRow`]: `scene`, `views`,
-//!   `masks`, `top1_accuracy`, `cross_view_pair_disagreement`, `boundary_iou_sam`,
-//!   `boundary_iou_lseg`, `seconds`; fractions in \[0, 1\], times in seconds) and `timings`
-//!   ([`Timings`], seconds). Everything except the `seconds` fields and `timings` depends
-//!   only on the configuration, not on the thread count or the machine.
-//! - `OUT/tables.md`: the 2D statistics as a markdown table.
+//! Resume: `OUT/config.json` holds the hash of the resolved configuration and stage list; a
+//! run into a folder with the same hash skips every scene whose per-scene file exists; a
+//! different hash is refused unless `--force`, which deletes the run's files and starts over.
+//!
+//! Aggregation ([`aggregate`]) always reads the per-scene files and writes `results.json`,
+//! `tables.md` and `report.html`; [`merge`] combines shard folders and aggregates.
 
+use std::collections::BTreeMap;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Context as _;
-use indicatif::{MultiProgress, ProgressBar};
+use anyhow::{Context as _, bail};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use metrics::{MethodCost, QueryRecord, SceneFailure, Tables, TrialRecord, UpdateRecord};
 use perception::stats::{ConfigStats, default_band_px};
-use perception::{Models2dConfig, SceneContext, SimModels2d, ViewInput, Vocabulary};
+use perception::{SceneContext, SimModels2d, ViewInput, Vocabulary};
 use scenes::camera::{Intrinsics, ViewRole};
 use scenes::catalogue::Catalogue;
 use scenes::dataset::{WriteMode, write_scene};
-use scenes::rig::{EVAL_VIEWS, SCAN_VIEWS, UPDATE_VIEWS};
-use scenes::sensor::{Sensor, SensorConfig};
-use serde::Serialize;
+use scenes::frame::Frame;
+use scenes::scene::Scene;
+use scenes::sensor::Sensor;
+use serde::{Deserialize, Serialize};
 
+use crate::config::{BenchConfig, Shard};
+use crate::registry::TableId;
 use crate::scenes_cmd::{
-    Resolution, ScenesOptions, capture_scene, check_out_dir, check_unique_names, progress_bar,
-    write_atomic, write_manifest,
+    ScenesOptions, capture_scene, check_unique_names, write_atomic, write_manifest,
 };
+use crate::stages::{Figure, SceneInput, SceneResult, SceneStage, Stash, built_tables};
 
 /// The `schema` value of `results.json`.
-pub const RESULTS_SCHEMA: &str = "ggbench-results/v0";
+pub const RESULTS_SCHEMA: &str = "ggbench-results/v1";
 /// File name of the resolved configuration.
 pub const CONFIG_FILE: &str = "config.json";
 /// File name of the results.
 pub const RESULTS_FILE: &str = "results.json";
 /// File name of the markdown tables.
 pub const TABLES_FILE: &str = "tables.md";
+/// File name of the HTML report.
+pub const REPORT_FILE: &str = "report.html";
 /// Sub-folder of the output holding the rendered dataset.
 pub const SCENES_DIR: &str = "scenes";
-/// Stages this build runs, in order.
-pub const STAGES_BUILT: [&str; 2] = ["scenes", "perception_2d"];
-/// Stages of the paper's evaluation that are not built yet (Tables I-III).
-pub const STAGES_NOT_BUILT: [&str; 3] = ["table1", "table2", "table3"];
+/// Sub-folder of the per-scene result files.
+pub const PER_SCENE_DIR: &str = "per_scene";
+/// Sub-folder of the figures (one folder per scene).
+pub const FIGURES_DIR: &str = "figures";
+/// Name of the built-in 2D statistics stage.
+pub const PERCEPTION_STAGE: &str = "perception_2d";
+/// Bytes written (and removed) at start to prove the output folder is writable and the
+/// disk is not (nearly) full: 16 MiB.
+pub const PROBE_BYTES: usize = 16 << 20;
 
-/// Everything a run needs.
-#[derive(Clone, Debug)]
-pub struct RunOptions {
-    /// Preset name (see [`crate::presets::presets`]).
-    pub preset: String,
-    /// Run seed (scene generation, rig jitter, sensor noise, 2D-model errors).
-    pub seed: u64,
-    /// Output folder; refused if it exists and is not empty.
-    pub out: PathBuf,
-    /// Image size of every view.
-    pub resolution: Resolution,
-    /// Sensor model.
-    pub sensor: SensorConfig,
-    /// Simulated 2D models.
-    pub models: Models2dConfig,
+/// What to do with an existing run folder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutMode {
+    /// Continue a run with the same configuration (default); refuse anything else.
+    Resume,
+    /// Delete the run's files and start over (`--force`).
+    StartOver,
 }
 
-/// `config.json`: the resolved configuration of a run.
-#[derive(Clone, Debug, Serialize)]
+/// Everything a run needs besides the stages.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// The resolved configuration.
+    pub config: BenchConfig,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Subset of scenes (`--shard I/N`), or all.
+    pub shard: Option<Shard>,
+    /// Resume or start over.
+    pub mode: OutMode,
+}
+
+/// The machine a run ran on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Machine {
+    /// `std::env::consts::OS`.
+    pub os: String,
+    /// `std::env::consts::ARCH`.
+    pub arch: String,
+    /// Available parallelism.
+    pub cpus: usize,
+}
+
+impl Machine {
+    /// This machine.
+    pub fn this() -> Self {
+        Self {
+            os: std::env::consts::OS.into(),
+            arch: std::env::consts::ARCH.into(),
+            cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+}
+
+/// `config.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunConfig {
-    /// Preset name.
-    pub preset: String,
-    /// Run seed.
-    pub seed: u64,
-    /// Threads of the rayon pool the run used.
-    pub threads: usize,
-    /// Image size.
-    pub resolution: Resolution,
-    /// Sensor configuration.
-    pub sensor: SensorConfig,
-    /// 2D-model configuration.
-    pub models_2d: Models2dConfig,
+    /// The resolved configuration (hashed).
+    pub config: BenchConfig,
+    /// Stages of this build, in run order (hashed with `config`).
+    pub stages: Vec<String>,
+    /// Tables that have a registered stage in this build.
+    pub tables_built: Vec<TableId>,
+    /// [`BenchConfig::hash`] of `config` and `stages`.
+    pub config_hash: String,
+    /// Scenes of the run in preset order (before sharding).
+    pub scene_order: Vec<String>,
+    /// The shard this folder holds, if any.
+    pub shard: Option<Shard>,
     /// Band width (px) of the boundary IoU (2% of the image diagonal, Cheng et al. 2021).
     pub boundary_band_px: u32,
+    /// Threads of the rayon pool (results do not depend on it).
+    pub threads: usize,
     /// `git rev-parse HEAD` of the working directory, or "unknown".
     pub git_revision: String,
+    /// The machine.
+    pub machine: Machine,
 }
 
 /// One row of the 2D statistics: a scene, or all scenes pooled.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PerceptionRow {
     /// Scene name ("overall" for the pooled row).
     pub scene: String,
@@ -126,40 +168,83 @@ impl PerceptionRow {
 }
 
 /// The `perception` section of `results.json`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PerceptionResults {
     /// One row per scene, in preset order.
     pub per_scene: Vec<PerceptionRow>,
-    /// All scenes pooled (counts summed, boundary IoUs weighted by views).
-    pub overall: PerceptionRow,
+    /// All scenes pooled (counts summed, boundary IoUs weighted by views); absent without
+    /// scenes.
+    pub overall: Option<PerceptionRow>,
 }
 
-/// Wall times of a run (s).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+/// Per-record detail of `results.json`, for drill-down.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Detail {
+    /// Every Table I record.
+    pub query_records: Vec<QueryRecord>,
+    /// Every Table I cost record.
+    pub method_costs: Vec<MethodCost>,
+    /// Every Table II record.
+    pub trial_records: Vec<TrialRecord>,
+    /// Every Table III record.
+    pub update_records: Vec<UpdateRecord>,
+}
+
+/// Wall times (s).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Timings {
-    /// Scene generation (placement and physics settling).
-    pub generate_seconds: f64,
-    /// Capturing and writing the dataset.
-    pub capture_seconds: f64,
-    /// The 2D models (building them and running them on every scene).
-    pub perception_seconds: f64,
-    /// The whole run.
+    /// Sum of the scenes' wall times.
     pub total_seconds: f64,
+    /// Wall time per scene.
+    pub per_scene: BTreeMap<String, f64>,
+    /// Wall time per stage, summed over scenes.
+    pub per_stage: BTreeMap<String, f64>,
 }
 
-/// `results.json`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// `results.json` (schema [`RESULTS_SCHEMA`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunResults {
     /// Always [`RESULTS_SCHEMA`].
-    pub schema: &'static str,
-    /// Stages that ran.
-    pub stages_built: Vec<&'static str>,
-    /// Stages not built yet.
-    pub stages_not_built: Vec<&'static str>,
+    pub schema: String,
+    /// The run's `config_hash`.
+    pub config_hash: String,
+    /// Preset name.
+    pub preset: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Scenes with results, in preset order.
+    pub scenes: Vec<String>,
+    /// Stages that ran (perception and table stages).
+    pub stages_built: Vec<String>,
+    /// Requested tables with no registered stage (`table1`, ...).
+    pub stages_not_built: Vec<String>,
+    /// Table I rows.
+    pub table1: Vec<metrics::Table1Row>,
+    /// Table II rows.
+    pub table2: Vec<metrics::Table2Row>,
+    /// Table III rows.
+    pub table3: Vec<metrics::Table3Row>,
     /// 2D statistics.
     pub perception: PerceptionResults,
+    /// Every failure, scene by scene.
+    pub failures: Vec<SceneFailure>,
+    /// Every figure, scene by scene.
+    pub figures: Vec<Figure>,
+    /// Per-record detail.
+    pub detail: Detail,
     /// Wall times.
     pub timings: Timings,
+}
+
+impl RunResults {
+    /// The three tables.
+    pub fn tables(&self) -> Tables {
+        Tables {
+            table1: self.table1.clone(),
+            table2: self.table2.clone(),
+            table3: self.table3.clone(),
+        }
+    }
 }
 
 /// The git revision of the working directory, or "unknown".
@@ -176,171 +261,605 @@ pub fn git_revision() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// A progress bar of one stage, added to `multi`.
-fn stage_bar(multi: &MultiProgress, stage: &str, len: u64) -> ProgressBar {
-    let bar = multi.add(progress_bar());
-    bar.set_length(len);
-    bar.set_message(stage.to_owned());
+/// A progress bar over scenes with ETA, added to `multi`.
+pub fn stage_bar(multi: &MultiProgress, stage: &str, len: u64) -> ProgressBar {
+    let bar = multi.add(ProgressBar::new(len));
+    if let Ok(style) = ProgressStyle::with_template(
+        "{prefix:>14} {bar:30} {pos}/{len} scenes  {elapsed} ETA {eta}  {msg}",
+    ) {
+        bar.set_style(style);
+    }
+    bar.set_prefix(stage.to_owned());
     bar
 }
 
-/// Runs the built stages (see the module docs) and writes every output file.
-pub fn run_benchmark(opts: &RunOptions, multi: &MultiProgress) -> anyhow::Result<RunResults> {
-    let started = Instant::now();
-    check_out_dir(&opts.out, WriteMode::CreateNew)?;
-    let sensor = Sensor::new(opts.sensor.clone()).context("invalid sensor config")?;
-    let intrinsics =
-        Intrinsics::d455_640x480().scaled_to(opts.resolution.width, opts.resolution.height);
-    let catalogue = Catalogue::standard();
-
-    let t = Instant::now();
-    let scene_list = crate::presets::scenes(&opts.preset, opts.seed, &catalogue)?;
-    check_unique_names(&scene_list, &opts.preset)?;
-    let mut timings = Timings {
-        generate_seconds: t.elapsed().as_secs_f64(),
-        ..Timings::default()
-    };
-
-    let t = Instant::now();
-    let vocabulary = Vocabulary::from_catalogue(&catalogue);
-    let models = SimModels2d::new(vocabulary.clone(), &opts.models, opts.seed)
-        .context("invalid 2D-model config")?;
-    timings.perception_seconds += t.elapsed().as_secs_f64();
-    let band_px = default_band_px(opts.resolution.width, opts.resolution.height);
-
-    let scenes_dir = opts.out.join(SCENES_DIR);
-    std::fs::create_dir_all(&scenes_dir)
-        .with_context(|| format!("cannot create output folder {}", scenes_dir.display()))?;
-    let views_per_scene = SCAN_VIEWS + UPDATE_VIEWS + EVAL_VIEWS;
-    let n = scene_list.len() as u64;
-    let capture_bar = stage_bar(multi, "capture", n * views_per_scene as u64);
-    let perception_bar = stage_bar(multi, "2d models", n * SCAN_VIEWS as u64);
-
-    let mut per_scene = Vec::with_capacity(scene_list.len());
-    let mut overall = ConfigStats::default();
-    let mut overall_views = 0u32;
-    for (index, scene) in scene_list.iter().enumerate() {
-        capture_bar.set_message(format!("capture {}", scene.name));
-        let t = Instant::now();
-        let frames = capture_scene(
-            scene,
-            &catalogue,
-            &sensor,
-            intrinsics,
-            opts.seed,
-            &capture_bar,
-        )?;
-        write_scene(
-            &scenes_dir.join(&scene.name),
-            scene,
-            &frames,
-            WriteMode::CreateNew,
-        )?;
-        timings.capture_seconds += t.elapsed().as_secs_f64();
-
-        perception_bar.set_message(format!("2d models {}", scene.name));
-        let t = Instant::now();
-        let context = SceneContext::from_scene(index as u64, scene, &vocabulary)
-            .with_context(|| format!("2D models on scene {}", scene.name))?;
-        let views = frames
-            .iter()
-            .filter(|f| f.camera.role == ViewRole::Scan)
-            .map(|f| ViewInput::new(f, &context))
-            .collect::<Result<Vec<_>, _>>()
-            .with_context(|| format!("2D models on scene {}", scene.name))?;
-        let stats = ConfigStats::of_scene(&views, &models, band_px)
-            .with_context(|| format!("2D models on scene {}", scene.name))?;
-        let seconds = t.elapsed().as_secs_f64();
-        timings.perception_seconds += seconds;
-        perception_bar.inc(views.len() as u64);
-        overall.merge(&stats);
-        overall_views += views.len() as u32;
-        per_scene.push(PerceptionRow::new(
-            scene.name.clone(),
-            views.len() as u32,
-            &stats,
-            seconds,
-        ));
-    }
-    capture_bar.finish_with_message("capture done");
-    perception_bar.finish_with_message("2d models done");
-
-    write_manifest(
-        &scene_list,
-        &ScenesOptions {
-            preset: opts.preset.clone(),
-            out: scenes_dir,
-            seed: opts.seed,
-            resolution: opts.resolution,
-            sensor: opts.sensor.clone(),
-            mode: WriteMode::CreateNew,
-        },
-    )?;
-    let overall_seconds = per_scene.iter().map(|r| r.seconds).sum();
-    let perception = PerceptionResults {
-        overall: PerceptionRow::new("overall".into(), overall_views, &overall, overall_seconds),
-        per_scene,
-    };
-    let config = RunConfig {
-        preset: opts.preset.clone(),
-        seed: opts.seed,
-        threads: rayon::current_num_threads(),
-        resolution: opts.resolution,
-        sensor: opts.sensor.clone(),
-        models_2d: opts.models.clone(),
-        boundary_band_px: band_px,
-        git_revision: git_revision(),
-    };
-    write_json(&opts.out.join(CONFIG_FILE), &config)?;
-    write_atomic(
-        &opts.out.join(TABLES_FILE),
-        tables_markdown(&config, &perception).as_bytes(),
-    )?;
-    timings.total_seconds = started.elapsed().as_secs_f64();
-    let results = RunResults {
-        schema: RESULTS_SCHEMA,
-        stages_built: STAGES_BUILT.to_vec(),
-        stages_not_built: STAGES_NOT_BUILT.to_vec(),
-        perception,
-        timings,
-    };
-    write_json(&opts.out.join(RESULTS_FILE), &results)?;
-    Ok(results)
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> anyhow::Result<T> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is corrupt", path.display()))
 }
 
-fn write_json(path: &Path, value: &impl Serialize) -> anyhow::Result<()> {
+/// Writes pretty JSON atomically.
+pub fn write_json(path: &Path, value: &impl Serialize) -> anyhow::Result<()> {
     write_atomic(
         path,
         (serde_json::to_string_pretty(value)? + "\n").as_bytes(),
     )
 }
 
-/// The markdown of `tables.md`: the 2D statistics per scene and pooled, and what is missing.
-pub fn tables_markdown(config: &RunConfig, p: &PerceptionResults) -> String {
-    let mut s = format!(
-        "# ggbench run: preset {}, seed {}\n\n\
-         ## Simulated 2D models on the scan views\n\n\
-         Top-1: masks labelled with their object's type among the scene's names. \
-         Disagree: same-object view pairs with different labels. \
-         Boundary IoU: band {} px, SAM + CLIP map and LSeg-like map.\n\n\
-         | scene | views | masks | top-1 | disagree | boundary IoU SAM | boundary IoU LSeg | s |\n\
-         |---|---:|---:|---:|---:|---:|---:|---:|\n",
-        config.preset, config.seed, config.boundary_band_px
-    );
-    for r in p.per_scene.iter().chain(std::iter::once(&p.overall)) {
-        s += &format!(
-            "| {} | {} | {} | {:.1}% | {:.1}% | {:.3} | {:.3} | {:.1} |\n",
-            r.scene,
-            r.views,
-            r.masks,
-            100.0 * r.top1_accuracy,
-            100.0 * r.cross_view_pair_disagreement,
-            r.boundary_iou_sam,
-            r.boundary_iou_lseg,
-            r.seconds
+/// Entries of a run folder that `--force` deletes.
+const RUN_ENTRIES: [&str; 7] = [
+    CONFIG_FILE,
+    RESULTS_FILE,
+    TABLES_FILE,
+    REPORT_FILE,
+    SCENES_DIR,
+    PER_SCENE_DIR,
+    FIGURES_DIR,
+];
+
+/// Creates the output folder, proves it writable with room to spare ([`PROBE_BYTES`]), and
+/// decides between a fresh start and a resume. Returns whether it resumes.
+fn prepare_out(out: &Path, hash: &str, mode: OutMode) -> anyhow::Result<bool> {
+    if out.exists() && !out.is_dir() {
+        bail!("output {} exists and is not a folder", out.display());
+    }
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("cannot create output folder {}", out.display()))?;
+    probe_write(out)?;
+    let config_path = out.join(CONFIG_FILE);
+    let mut resume = false;
+    if mode == OutMode::StartOver {
+        for e in RUN_ENTRIES {
+            let p = out.join(e);
+            if p.is_dir() {
+                std::fs::remove_dir_all(&p)
+                    .with_context(|| format!("--force: cannot remove {}", p.display()))?;
+            } else if p.exists() {
+                std::fs::remove_file(&p)
+                    .with_context(|| format!("--force: cannot remove {}", p.display()))?;
+            }
+        }
+    } else if config_path.exists() {
+        let old: serde_json::Value = read_json(&config_path)?;
+        let old_hash = old["config_hash"].as_str().unwrap_or("");
+        if old_hash != hash {
+            bail!(
+                "output folder {} holds a run with another configuration (config_hash {old_hash} vs {hash}); \
+                 pass --force to start over",
+                out.display()
+            );
+        }
+        resume = true;
+    } else if std::fs::read_dir(out)
+        .with_context(|| format!("cannot read output folder {}", out.display()))?
+        .next()
+        .is_some()
+    {
+        bail!(
+            "output folder {} exists and is not empty and holds no run (pass --force to overwrite)",
+            out.display()
         );
     }
-    s += "\nTables I-III of the paper are not produced: they need the later stages \
-          (Gaussian splatting, grasping, robot trials), which are not built yet.\n";
-    s
+    Ok(resume)
+}
+
+fn probe_write(out: &Path) -> anyhow::Result<()> {
+    let probe = out.join(".write-probe");
+    let result = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&probe)?;
+        f.write_all(&vec![0u8; PROBE_BYTES])?;
+        f.sync_all()
+    })();
+    let _ = std::fs::remove_file(&probe);
+    result.with_context(|| {
+        format!(
+            "output folder {} is not writable or the disk is (nearly) full: a {} MiB probe write failed",
+            out.display(),
+            PROBE_BYTES >> 20
+        )
+    })
+}
+
+/// Summary of one `bench run`.
+#[derive(Clone, Debug)]
+pub struct RunSummary {
+    /// Scenes computed by this invocation.
+    pub computed: Vec<String>,
+    /// Scenes skipped because their per-scene file existed (resume).
+    pub skipped: Vec<String>,
+    /// The aggregated results.
+    pub results: RunResults,
+}
+
+/// Runs the pipeline (see the module docs) with the given table stages.
+pub fn run_benchmark(
+    opts: &RunOptions,
+    stages: &[Box<dyn SceneStage>],
+    multi: &MultiProgress,
+) -> anyhow::Result<RunSummary> {
+    let config = &opts.config;
+    let stage_names: Vec<String> = std::iter::once(PERCEPTION_STAGE.to_owned())
+        .chain(stages.iter().map(|s| s.name().to_owned()))
+        .collect();
+    let hash = config.hash(&stage_names)?;
+    let resume = prepare_out(&opts.out, &hash, opts.mode)?;
+
+    let catalogue = Catalogue::standard();
+    let sensor = Sensor::new(config.sensor.clone()).context("invalid sensor config")?;
+    let intrinsics =
+        Intrinsics::d455_640x480().scaled_to(config.resolution.width, config.resolution.height);
+    let all = crate::presets::scenes(&config.preset, config.seed, &catalogue)?;
+    check_unique_names(&all, &config.preset)?;
+    for s in &config.scenes {
+        if !all.iter().any(|x| &x.name == s) {
+            bail!(
+                "unknown scene {s:?} in preset {}; valid scenes: {}",
+                config.preset,
+                all.iter()
+                    .map(|x| x.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+    }
+    let selected: Vec<&Scene> = all
+        .iter()
+        .filter(|s| config.scenes.is_empty() || config.scenes.contains(&s.name))
+        .collect();
+    let scene_order: Vec<String> = selected.iter().map(|s| s.name.clone()).collect();
+    let mine: Vec<(u32, &Scene)> = all
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| scene_order.contains(&s.name))
+        .enumerate()
+        .filter(|(p, _)| opts.shard.is_none_or(|sh| sh.contains(*p)))
+        .map(|(_, (i, s))| (i as u32, s))
+        .collect();
+
+    let vocabulary = Vocabulary::from_catalogue(&catalogue);
+    let models = SimModels2d::new(vocabulary.clone(), &config.models_2d, config.seed)
+        .context("invalid 2D-model config")?;
+    let band_px = default_band_px(config.resolution.width, config.resolution.height);
+    let run_config = RunConfig {
+        config: config.clone(),
+        stages: stage_names.clone(),
+        tables_built: built_tables(stages),
+        config_hash: hash,
+        scene_order,
+        shard: opts.shard,
+        boundary_band_px: band_px,
+        threads: rayon::current_num_threads(),
+        git_revision: git_revision(),
+        machine: Machine::this(),
+    };
+    write_json(&opts.out.join(CONFIG_FILE), &run_config)?;
+    let per_scene_dir = opts.out.join(PER_SCENE_DIR);
+    let scenes_dir = opts.out.join(SCENES_DIR);
+    for d in [&per_scene_dir, &scenes_dir] {
+        std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+    }
+
+    let active: Vec<&dyn SceneStage> = stages
+        .iter()
+        .map(|s| s.as_ref())
+        .filter(|s| s.table().is_none_or(|t| config.tables.contains(&t)))
+        .collect();
+    let n = mine.len() as u64;
+    let scenes_bar = stage_bar(multi, "scenes", n);
+    let capture_bar = stage_bar(multi, "capture", n);
+    let perception_bar = stage_bar(multi, PERCEPTION_STAGE, n);
+    let bars: Vec<ProgressBar> = active
+        .iter()
+        .map(|s| stage_bar(multi, s.name(), n))
+        .collect();
+    let detail = multi.add(ProgressBar::new(0));
+    if let Ok(style) = ProgressStyle::with_template("{prefix:>14} {bar:30} {pos}/{len}  {msg}") {
+        detail.set_style(style);
+    }
+    detail.set_prefix("step");
+
+    let (mut computed, mut skipped) = (Vec::new(), Vec::new());
+    for (index, scene) in &mine {
+        let file = per_scene_dir.join(format!("{}.json", scene.name));
+        if resume && file.exists() {
+            skipped.push(scene.name.clone());
+            for b in [&scenes_bar, &capture_bar, &perception_bar]
+                .into_iter()
+                .chain(&bars)
+            {
+                b.inc(1);
+            }
+            continue;
+        }
+        scenes_bar.set_message(scene.name.clone());
+        let ctx = SceneCtx {
+            index: *index,
+            scene,
+            catalogue: &catalogue,
+            sensor: &sensor,
+            intrinsics,
+            models: &models,
+            vocabulary: &vocabulary,
+            config,
+            band_px,
+            out: &opts.out,
+        };
+        let result = run_scene(&ctx, &active, &capture_bar, &perception_bar, &bars, &detail);
+        write_json(&file, &result)?;
+        computed.push(scene.name.clone());
+        scenes_bar.inc(1);
+    }
+    write_manifest(
+        &mine.iter().map(|(_, s)| (*s).clone()).collect::<Vec<_>>(),
+        &ScenesOptions {
+            preset: config.preset.clone(),
+            out: scenes_dir,
+            seed: config.seed,
+            resolution: config.resolution,
+            sensor: config.sensor.clone(),
+            mode: WriteMode::Replace,
+        },
+    )?;
+    for b in [&scenes_bar, &capture_bar, &perception_bar]
+        .into_iter()
+        .chain(&bars)
+    {
+        b.finish();
+    }
+    detail.finish_and_clear();
+    let results = aggregate(&opts.out)?;
+    Ok(RunSummary {
+        computed,
+        skipped,
+        results,
+    })
+}
+
+struct SceneCtx<'a> {
+    index: u32,
+    scene: &'a Scene,
+    catalogue: &'a Catalogue,
+    sensor: &'a Sensor,
+    intrinsics: Intrinsics,
+    models: &'a SimModels2d,
+    vocabulary: &'a Vocabulary,
+    config: &'a BenchConfig,
+    band_px: u32,
+    out: &'a Path,
+}
+
+fn capture(ctx: &SceneCtx<'_>, detail: &ProgressBar) -> anyhow::Result<Vec<Frame>> {
+    detail.reset();
+    detail.set_message(format!("capture {}", ctx.scene.name));
+    let frames = capture_scene(
+        ctx.scene,
+        ctx.catalogue,
+        ctx.sensor,
+        ctx.intrinsics,
+        ctx.config.seed,
+        detail,
+    )?;
+    write_scene(
+        &ctx.out.join(SCENES_DIR).join(&ctx.scene.name),
+        ctx.scene,
+        &frames,
+        WriteMode::Replace,
+    )?;
+    Ok(frames)
+}
+
+fn perception_stage(
+    ctx: &SceneCtx<'_>,
+    frames: &[Frame],
+    out: &mut SceneResult,
+) -> anyhow::Result<()> {
+    let t = Instant::now();
+    let context = SceneContext::from_scene(u64::from(ctx.index), ctx.scene, ctx.vocabulary)?;
+    let views = frames
+        .iter()
+        .filter(|f| f.camera.role == ViewRole::Scan)
+        .map(|f| ViewInput::new(f, &context))
+        .collect::<Result<Vec<_>, _>>()?;
+    let stats = ConfigStats::of_scene(&views, ctx.models, ctx.band_px)?;
+    out.perception = Some(PerceptionRow::new(
+        ctx.scene.name.clone(),
+        views.len() as u32,
+        &stats,
+        t.elapsed().as_secs_f64(),
+    ));
+    out.perception_stats = Some(stats);
+    Ok(())
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+/// Runs one stage into a fresh result; merges it on success, records the failure otherwise.
+fn guarded(
+    result: &mut SceneResult,
+    name: &str,
+    f: impl FnOnce(&SceneResult, &mut SceneResult) -> anyhow::Result<()>,
+) {
+    let t = Instant::now();
+    let mut fresh = SceneResult::new(&result.scene, result.index);
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(result, &mut fresh)));
+    result
+        .stage_seconds
+        .insert(name.to_owned(), t.elapsed().as_secs_f64());
+    match outcome {
+        Ok(Ok(())) => {
+            result.absorb(fresh);
+            result.stages_completed.push(name.to_owned());
+        }
+        Ok(Err(e)) => result.fail(name, None, format!("{e:#}")),
+        Err(p) => result.fail(name, None, format!("panic: {}", panic_message(p.as_ref()))),
+    }
+}
+
+fn run_scene(
+    ctx: &SceneCtx<'_>,
+    stages: &[&dyn SceneStage],
+    capture_bar: &ProgressBar,
+    perception_bar: &ProgressBar,
+    bars: &[ProgressBar],
+    detail: &ProgressBar,
+) -> SceneResult {
+    let started = Instant::now();
+    let mut result = SceneResult::new(&ctx.scene.name, ctx.index);
+    let t = Instant::now();
+    let frames = capture(ctx, detail);
+    result
+        .stage_seconds
+        .insert("capture".into(), t.elapsed().as_secs_f64());
+    capture_bar.inc(1);
+    let frames = match frames {
+        Ok(f) => f,
+        Err(e) => {
+            result.fail("capture", None, format!("{e:#}"));
+            perception_bar.inc(1);
+            bars.iter().for_each(|b| b.inc(1));
+            result.seconds = started.elapsed().as_secs_f64();
+            return result;
+        }
+    };
+    guarded(&mut result, PERCEPTION_STAGE, |_, out| {
+        perception_stage(ctx, &frames, out)
+    });
+    perception_bar.inc(1);
+    let figures_dir = ctx.out.join(FIGURES_DIR).join(&ctx.scene.name);
+    let stash = Stash::default();
+    for (stage, bar) in stages.iter().zip(bars) {
+        bar.set_message(ctx.scene.name.clone());
+        detail.reset();
+        detail.set_message(format!("{} {}", stage.name(), ctx.scene.name));
+        guarded(&mut result, stage.name(), |earlier, out| {
+            std::fs::create_dir_all(&figures_dir)
+                .with_context(|| format!("cannot create {}", figures_dir.display()))?;
+            let input = SceneInput {
+                index: ctx.index,
+                scene: ctx.scene,
+                frames: &frames,
+                catalogue: ctx.catalogue,
+                models: ctx.models,
+                vocabulary: ctx.vocabulary,
+                config: ctx.config,
+                seed: ctx.config.seed,
+                out_dir: ctx.out,
+                figures_dir: &figures_dir,
+                progress: detail,
+                stash: &stash,
+                earlier,
+            };
+            stage.run(&input, out)
+        });
+        bar.inc(1);
+    }
+    result.seconds = started.elapsed().as_secs_f64();
+    result
+}
+
+/// Reads the per-scene files of a run folder (in `scene_order`, those present).
+pub fn read_scene_results(out: &Path, config: &RunConfig) -> anyhow::Result<Vec<SceneResult>> {
+    let mut v = Vec::new();
+    for s in &config.scene_order {
+        let p = out.join(PER_SCENE_DIR).join(format!("{s}.json"));
+        if p.exists() {
+            v.push(read_json(&p)?);
+        }
+    }
+    Ok(v)
+}
+
+/// Aggregates the per-scene files of a run folder into `results.json`, `tables.md` and
+/// `report.html` (written atomically) and returns the results.
+pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
+    let config: RunConfig = read_json(&out.join(CONFIG_FILE))?;
+    let scenes = read_scene_results(out, &config)?;
+    let c = &config.config;
+    let mut detail = Detail::default();
+    let mut failures = Vec::new();
+    let mut figures = Vec::new();
+    let mut timings = Timings::default();
+    let mut per_scene = Vec::new();
+    let mut pooled = ConfigStats::default();
+    let mut pooled_views = 0;
+    let mut pooled_seconds = 0.0;
+    for r in &scenes {
+        detail.query_records.extend(r.query_records.iter().cloned());
+        detail.method_costs.extend(r.method_costs.iter().cloned());
+        detail.trial_records.extend(r.trial_records.iter().cloned());
+        detail
+            .update_records
+            .extend(r.update_records.iter().cloned());
+        failures.extend(r.failures.iter().cloned());
+        figures.extend(r.figures.iter().cloned());
+        timings.total_seconds += r.seconds;
+        timings.per_scene.insert(r.scene.clone(), r.seconds);
+        for (k, v) in &r.stage_seconds {
+            *timings.per_stage.entry(k.clone()).or_default() += v;
+        }
+        if let (Some(row), Some(stats)) = (&r.perception, &r.perception_stats) {
+            per_scene.push(row.clone());
+            pooled.merge(stats);
+            pooled_views += row.views;
+            pooled_seconds += row.seconds;
+        }
+    }
+    let order =
+        |t: TableId| -> Vec<String> { c.methods_of(t).into_iter().map(str::to_owned).collect() };
+    let b = &c.bootstrap;
+    let built = &config.tables_built;
+    let results = RunResults {
+        schema: RESULTS_SCHEMA.into(),
+        config_hash: config.config_hash.clone(),
+        preset: c.preset.clone(),
+        seed: c.seed,
+        scenes: scenes.iter().map(|s| s.scene.clone()).collect(),
+        stages_built: config.stages.clone(),
+        stages_not_built: c
+            .tables
+            .iter()
+            .filter(|t| !built.contains(t))
+            .map(|t| t.key().to_owned())
+            .collect(),
+        table1: metrics::tables::table1(
+            &detail.query_records,
+            &detail.method_costs,
+            &order(TableId::Table1),
+            b,
+        )?,
+        table2: metrics::tables::table2(&detail.trial_records, &order(TableId::Table2), b)?,
+        table3: metrics::tables::table3(&detail.update_records, &order(TableId::Table3))?,
+        perception: PerceptionResults {
+            overall: (!per_scene.is_empty()).then(|| {
+                PerceptionRow::new("overall".into(), pooled_views, &pooled, pooled_seconds)
+            }),
+            per_scene,
+        },
+        failures,
+        figures,
+        detail,
+        timings,
+    };
+    write_json(&out.join(RESULTS_FILE), &results)?;
+    write_atomic(
+        &out.join(TABLES_FILE),
+        crate::report::tables_markdown(&config, &results).as_bytes(),
+    )?;
+    write_atomic(
+        &out.join(REPORT_FILE),
+        crate::report::report_html(&config, &results, out).as_bytes(),
+    )?;
+    Ok(results)
+}
+
+fn copy_dir(from: &Path, to: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(to).with_context(|| format!("cannot create {}", to.display()))?;
+    for e in std::fs::read_dir(from).with_context(|| format!("cannot read {}", from.display()))? {
+        let e = e?;
+        let target = to.join(e.file_name());
+        if e.file_type()?.is_dir() {
+            copy_dir(&e.path(), &target)?;
+        } else {
+            std::fs::copy(e.path(), &target).with_context(|| {
+                format!("cannot copy {} to {}", e.path().display(), target.display())
+            })?;
+        }
+    }
+    Ok(())
+}
+
+/// `bench merge OUT SHARD...`: checks the shard folders hold the same configuration, copies
+/// their per-scene files, figures and scene datasets into `out` and aggregates. Every scene
+/// of the run must be present in exactly one shard.
+pub fn merge(out: &Path, shards: &[PathBuf]) -> anyhow::Result<RunResults> {
+    if shards.is_empty() {
+        bail!("bench merge needs at least one shard folder");
+    }
+    let configs: Vec<RunConfig> = shards
+        .iter()
+        .map(|s| read_json(&s.join(CONFIG_FILE)))
+        .collect::<anyhow::Result<_>>()?;
+    let first = &configs[0];
+    for (c, dir) in configs.iter().zip(shards).skip(1) {
+        if c.config_hash != first.config_hash || c.scene_order != first.scene_order {
+            bail!(
+                "shard {} has another configuration (config_hash {} vs {} of {})",
+                dir.display(),
+                c.config_hash,
+                first.config_hash,
+                shards[0].display()
+            );
+        }
+    }
+    let mut source: BTreeMap<&str, &Path> = BTreeMap::new();
+    for (c, dir) in configs.iter().zip(shards) {
+        for s in &c.scene_order {
+            if dir.join(PER_SCENE_DIR).join(format!("{s}.json")).exists()
+                && let Some(prev) = source.insert(s, dir)
+            {
+                bail!(
+                    "scene {s} is in two shards: {} and {}",
+                    prev.display(),
+                    dir.display()
+                );
+            }
+        }
+    }
+    let missing: Vec<&str> = first
+        .scene_order
+        .iter()
+        .map(String::as_str)
+        .filter(|s| !source.contains_key(s))
+        .collect();
+    if !missing.is_empty() {
+        bail!("the shards lack scenes: {}", missing.join(", "));
+    }
+    prepare_out(out, &first.config_hash, OutMode::Resume)?;
+    if out.join(CONFIG_FILE).exists() {
+        bail!("merge output {} already holds a run", out.display());
+    }
+    for d in [PER_SCENE_DIR, SCENES_DIR] {
+        std::fs::create_dir_all(out.join(d))?;
+    }
+    let mut manifest_scenes = Vec::new();
+    let mut manifest: Option<serde_json::Value> = None;
+    for s in &first.scene_order {
+        let dir = source[s.as_str()];
+        let name = format!("{s}.json");
+        std::fs::copy(
+            dir.join(PER_SCENE_DIR).join(&name),
+            out.join(PER_SCENE_DIR).join(&name),
+        )
+        .with_context(|| format!("cannot copy scene {s} from {}", dir.display()))?;
+        for sub in [FIGURES_DIR, SCENES_DIR] {
+            let from = dir.join(sub).join(s);
+            if from.is_dir() {
+                copy_dir(&from, &out.join(sub).join(s))?;
+            }
+        }
+        manifest_scenes.push(serde_json::Value::from(s.as_str()));
+        let m = dir.join(SCENES_DIR).join(crate::scenes_cmd::MANIFEST_FILE);
+        if manifest.is_none() && m.exists() {
+            manifest = Some(read_json(&m)?);
+        }
+    }
+    if let Some(mut m) = manifest {
+        m["scenes"] = serde_json::Value::Array(manifest_scenes);
+        write_json(
+            &out.join(SCENES_DIR).join(crate::scenes_cmd::MANIFEST_FILE),
+            &m,
+        )?;
+    }
+    let merged = RunConfig {
+        shard: None,
+        ..first.clone()
+    };
+    write_json(&out.join(CONFIG_FILE), &merged)?;
+    aggregate(out)
 }

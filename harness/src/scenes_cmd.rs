@@ -15,13 +15,13 @@ use scenes::frame::Frame;
 use scenes::rig::{EVAL_VIEWS, RigConfig, SCAN_VIEWS, UPDATE_VIEWS, fov_y_rad};
 use scenes::scene::Scene;
 use scenes::sensor::{RenderScene, Sensor, SensorConfig, SensorModel};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Name of the manifest written last into the output folder.
 pub const MANIFEST_FILE: &str = "scenes.json";
 
 /// Image size `WIDTH x HEIGHT` in pixels, parsed from "640x480".
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Resolution {
     /// Width (px).
     pub width: u32,

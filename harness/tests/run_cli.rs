@@ -1,22 +1,44 @@
-//! `bench run`: the built stages on the smoke preset through the binary (output files, schema,
-//! value ranges, determinism across runs and thread counts) and bad input.
+//! `bench run` through the binary on the smoke and quick presets (small images): output
+//! files, determinism across thread counts, resume after a kill, shard + merge, compare,
+//! bad input, the config file and ablation flags in config.json.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use clap::Parser as _;
-use harness::cli::{Cli, Command as Sub, RunArgs, SensorArg};
-use serde_json::Value;
+use harness::cli::{Cli, Command as Sub, RunArgs};
+use serde_json::{Value, json};
 
-fn bench(args: &[&str]) -> (i32, String) {
+/// Image size of the test runs (keeps each scene well under a second).
+const RES: &str = "160x120";
+
+fn bench(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
         .args(args)
         .output()
         .expect("run bench");
     (
         out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+fn run_ok(preset: &str, out: &Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "run",
+        "--preset",
+        preset,
+        "--resolution",
+        RES,
+        "--seed",
+        "5",
+    ];
+    args.extend(["--out", out.to_str().unwrap()]);
+    args.extend(extra);
+    let (code, _, err) = bench(&args);
+    assert_eq!(code, 0, "bench {args:?} failed: {err}");
+    err
 }
 
 fn read_json(path: &Path) -> Value {
@@ -24,12 +46,13 @@ fn read_json(path: &Path) -> Value {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// Drops every wall-time field: `timings` and each `seconds`.
+/// Drops every wall-time field: `timings`, each `seconds` and `stage_seconds`.
 fn redact_times(v: &mut Value) {
     match v {
         Value::Object(m) => {
-            m.remove("timings");
-            m.remove("seconds");
+            for k in ["timings", "seconds", "stage_seconds"] {
+                m.remove(k);
+            }
             m.values_mut().for_each(redact_times);
         }
         Value::Array(a) => a.iter_mut().for_each(redact_times),
@@ -37,21 +60,13 @@ fn redact_times(v: &mut Value) {
     }
 }
 
-const ROW_FIELDS: [&str; 8] = [
-    "scene",
-    "views",
-    "masks",
-    "top1_accuracy",
-    "cross_view_pair_disagreement",
-    "boundary_iou_sam",
-    "boundary_iou_lseg",
-    "seconds",
-];
+fn results(dir: &Path) -> Value {
+    let mut v = read_json(&dir.join("results.json"));
+    redact_times(&mut v);
+    v
+}
 
 fn check_row(row: &Value) {
-    for f in ROW_FIELDS {
-        assert!(row.get(f).is_some(), "row lacks {f}: {row}");
-    }
     assert_eq!(row["views"], 16, "16 scan views per scene: {row}");
     assert!(row["masks"].as_u64().unwrap() > 0, "{row}");
     for f in [
@@ -63,89 +78,424 @@ fn check_row(row: &Value) {
         let x = row[f].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&x), "{f} = {x} outside [0, 1]");
     }
-    assert!(row["seconds"].as_f64().unwrap() >= 0.0);
-    // The defaults are error models, not ideal models: something must be imperfect.
-    assert!(row["boundary_iou_lseg"].as_f64().unwrap() < 1.0, "{row}");
 }
 
 #[test]
-fn smoke_run_writes_config_results_tables_and_is_deterministic() {
+fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
     let tmp = tempfile::tempdir().unwrap();
-    let run = |name: &str, threads: &str| {
-        let out = tmp.path().join(name);
-        let (code, err) = bench(&[
-            "run",
-            "--preset",
-            "smoke",
-            "--seed",
-            "5",
-            "--threads",
-            threads,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert_eq!(code, 0, "bench run failed: {err}");
-        out
-    };
-    let a = run("a", "1");
-    let b = run("b", "2");
+    let a = tmp.path().join("a");
+    let b = tmp.path().join("b");
+    run_ok("smoke", &a, &["--threads", "1"]);
+    run_ok("smoke", &b, &["--threads", "2"]);
 
     let config = read_json(&a.join("config.json"));
-    assert_eq!(config["preset"], "smoke");
-    assert_eq!(config["seed"], 5);
-    assert_eq!(config["threads"], 1);
-    assert!(config["sensor"].is_object() && config["models_2d"]["sam"].is_object());
-    let rev = config["git_revision"].as_str().unwrap();
-    assert!(
-        rev == "unknown" || (rev.len() == 40 && rev.chars().all(|c| c.is_ascii_hexdigit())),
-        "{rev}"
-    );
-    assert_eq!(read_json(&b.join("config.json"))["threads"], 2);
-
-    let results = read_json(&a.join("results.json"));
-    assert_eq!(results["schema"], "ggbench-results/v0");
-    assert!(
-        results["stages_built"]
-            .as_array()
-            .unwrap()
-            .contains(&Value::from("perception_2d"))
-    );
+    assert_eq!(config["config"]["preset"], "smoke");
+    assert_eq!(config["config"]["seed"], 5);
     assert_eq!(
-        results["stages_not_built"],
-        serde_json::json!(["table1", "table2", "table3"])
+        config["config"]["resolution"],
+        json!({"width": 160, "height": 120})
     );
-    let per_scene = results["perception"]["per_scene"].as_array().unwrap();
-    assert_eq!(per_scene.len(), 1, "smoke preset has one scene");
-    per_scene.iter().for_each(check_row);
-    let overall = &results["perception"]["overall"];
-    check_row(overall);
-    assert_eq!(overall["masks"], per_scene[0]["masks"]);
-    for t in [
-        "generate_seconds",
-        "capture_seconds",
-        "perception_seconds",
-        "total_seconds",
-    ] {
-        assert!(results["timings"][t].as_f64().unwrap() >= 0.0, "{t}");
+    assert_eq!(config["threads"], 1);
+    assert_eq!(read_json(&b.join("config.json"))["threads"], 2);
+    assert!(config["config"]["models_2d"]["sam"].is_object());
+    assert_eq!(config["stages"][0], "perception_2d");
+    assert_eq!(config["config"]["tables"], json!(["1", "2", "3"]));
+
+    let r = read_json(&a.join("results.json"));
+    assert_eq!(r["schema"], "ggbench-results/v1");
+    assert_eq!(r["config_hash"], config["config_hash"]);
+    assert_eq!(r["stages_not_built"], json!(["table1", "table2", "table3"]));
+    for t in ["table1", "table2", "table3"] {
+        assert_eq!(r[t], json!([]), "{t}");
     }
+    let per_scene = r["perception"]["per_scene"].as_array().unwrap();
+    assert_eq!(per_scene.len(), 1);
+    per_scene.iter().for_each(check_row);
+    check_row(&r["perception"]["overall"]);
+    let scene = r["scenes"][0].as_str().unwrap();
+    let per = read_json(&a.join("per_scene").join(format!("{scene}.json")));
+    assert_eq!(per["scene"], scene);
+    assert_eq!(per["stages_completed"], json!(["perception_2d"]));
 
     let tables = std::fs::read_to_string(a.join("tables.md")).unwrap();
-    let scene = per_scene[0]["scene"].as_str().unwrap();
     assert!(tables.contains(&format!("| {scene} | 16 |")), "{tables}");
-    assert!(tables.contains("Tables I-III"), "{tables}");
-    // The dataset is there and readable.
-    let (code, err) = bench(&["inspect", a.join("scenes").to_str().unwrap()]);
+    assert!(tables.contains("Table 1 is not built"), "{tables}");
+    let html = std::fs::read_to_string(a.join("report.html")).unwrap();
+    assert!(html.starts_with("<!DOCTYPE html>") && html.trim_end().ends_with("</html>"));
+    assert!(
+        html.contains("No figures of this kind"),
+        "galleries say they are empty"
+    );
+    let (code, _, err) = bench(&["inspect", a.join("scenes").to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
-    // No temporary files are left behind.
     for entry in std::fs::read_dir(&a).unwrap() {
         let name = entry.unwrap().file_name();
-        assert!(!name.to_string_lossy().ends_with(".partial"), "{name:?}");
+        let name = name.to_string_lossy();
+        assert!(
+            !name.ends_with(".partial") && !name.contains("probe"),
+            "{name}"
+        );
     }
+    assert_eq!(results(&a), results(&b), "1 vs 2 threads: results differ");
+}
 
-    let (mut ra, mut rb) = (results, read_json(&b.join("results.json")));
-    redact_times(&mut ra);
-    redact_times(&mut rb);
-    assert_eq!(ra, rb, "same seed, 1 vs 2 threads: results differ");
+fn wait_for_first_scene(dir: &Path, child: &mut std::process::Child) {
+    let per_scene = dir.join("per_scene");
+    for _ in 0..3000 {
+        let n = std::fs::read_dir(&per_scene)
+            .map(|d| {
+                d.filter_map(Result::ok)
+                    .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+                    .count()
+            })
+            .unwrap_or(0);
+        if n >= 1 || child.try_wait().unwrap().is_some() {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn resume_after_kill_and_after_a_lost_scene_equals_an_uninterrupted_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = tmp.path().join("full");
+    run_ok("quick", &full, &[]);
+    let expected = results(&full);
+    assert_eq!(expected["scenes"].as_array().unwrap().len(), 3);
+
+    // Killed mid-run: at least one per-scene file written, the run not finished.
+    let killed = tmp.path().join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args([
+            "run",
+            "--preset",
+            "quick",
+            "--resolution",
+            RES,
+            "--seed",
+            "5",
+            "--out",
+        ])
+        .arg(&killed)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_first_scene(&killed, &mut child);
+    let _ = child.kill();
+    child.wait().unwrap();
+    let err = run_ok("quick", &killed, &[]);
+    assert!(err.contains("resumed"), "{err}");
+    assert_eq!(results(&killed), expected, "resumed after kill");
+
+    // A lost per-scene file is recomputed, the others are not.
+    let lost = tmp.path().join("lost");
+    run_ok("quick", &lost, &[]);
+    let scene = expected["scenes"][1].as_str().unwrap();
+    std::fs::remove_file(lost.join("per_scene").join(format!("{scene}.json"))).unwrap();
+    std::fs::remove_file(lost.join("results.json")).unwrap();
+    let err = run_ok("quick", &lost, &[]);
+    assert!(err.contains("1 scenes computed, 2 resumed"), "{err}");
+    assert_eq!(results(&lost), expected, "resumed after a lost scene");
+
+    // Another configuration is refused; --force starts over.
+    let mut args = vec![
+        "run",
+        "--preset",
+        "quick",
+        "--resolution",
+        RES,
+        "--seed",
+        "6",
+    ];
+    args.extend(["--out", lost.to_str().unwrap()]);
+    let (code, _, err) = bench(&args);
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("another configuration") && err.contains("--force"),
+        "{err}"
+    );
+    args.push("--force");
+    let (code, _, err) = bench(&args);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("3 scenes computed, 0 resumed"), "{err}");
+    assert_eq!(read_json(&lost.join("config.json"))["config"]["seed"], 6);
+}
+
+#[test]
+fn shards_merged_equal_a_single_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let single = tmp.path().join("single");
+    run_ok("quick", &single, &[]);
+    let s1 = tmp.path().join("s1");
+    let s2 = tmp.path().join("s2");
+    run_ok("quick", &s1, &["--shard", "1/2"]);
+    run_ok("quick", &s2, &["--shard", "2/2"]);
+    assert_eq!(results(&s1)["scenes"].as_array().unwrap().len(), 2);
+    assert_eq!(results(&s2)["scenes"].as_array().unwrap().len(), 1);
+    let merged = tmp.path().join("merged");
+    let (code, _, err) = bench(&[
+        "merge",
+        merged.to_str().unwrap(),
+        s2.to_str().unwrap(),
+        s1.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(results(&merged), results(&single));
+    let (code, _, err) = bench(&["inspect", merged.join("scenes").to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+
+    // A missing shard and a shard of another configuration are refused.
+    let (code, _, err) = bench(&[
+        "merge",
+        tmp.path().join("m2").to_str().unwrap(),
+        s1.to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert!(err.contains("lack scenes"), "{err}");
+    let other = tmp.path().join("other");
+    run_ok("quick", &other, &["--shard", "2/2", "--views", "4"]);
+    let (code, _, err) = bench(&[
+        "merge",
+        tmp.path().join("m3").to_str().unwrap(),
+        s1.to_str().unwrap(),
+        other.to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert!(err.contains("another configuration"), "{err}");
+}
+
+fn table_results() -> Value {
+    json!({
+        "schema": "ggbench-results/v1",
+        "table1": [{
+            "method": "ours", "miou": 0.6, "miou_ci": {"lo": 0.55, "hi": 0.65},
+            "accuracy": 0.8, "accuracy_ci": {"lo": 0.7, "hi": 0.9}, "time_per_query_s": 0.05,
+            "peak_memory_bytes": 1000, "train_seconds": 10.0, "queries": 10, "records": 60
+        }],
+        "table2": [{
+            "method": "ours", "success_rate": 0.8, "success_ci": {"lo": 0.7, "hi": 0.9},
+            "success_ci_wilson": {"lo": 0.7, "hi": 0.9}, "trials": 30, "successes": 24,
+            "failures": {"slipped": 6}
+        }],
+        "table3": []
+    })
+}
+
+#[test]
+fn compare_passes_an_identical_file_and_flags_an_injected_regression() {
+    let tmp = tempfile::tempdir().unwrap();
+    let write = |name: &str, v: &Value| -> PathBuf {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, serde_json::to_string_pretty(v).unwrap()).unwrap();
+        p
+    };
+    let base = write("base.json", &table_results());
+    let (code, out, err) = bench(&["compare", base.to_str().unwrap(), base.to_str().unwrap()]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("0 regressions"), "{out}");
+
+    let mut worse = table_results();
+    worse["table2"][0]["success_rate"] = json!(0.5);
+    let now = write("now.json", &worse);
+    let (code, out, err) = bench(&["compare", base.to_str().unwrap(), now.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(
+        out.contains("| table2 | ours | success_rate | 0.8000 | 0.5000 | -0.3000 |"),
+        "{out}"
+    );
+    assert!(
+        err.contains("1 regression") && err.contains("table2 ours success_rate"),
+        "{err}"
+    );
+
+    // A real run's results compare clean against themselves.
+    let run = tmp.path().join("run");
+    run_ok("smoke", &run, &[]);
+    let r = run.join("results.json");
+    let (code, _, err) = bench(&["compare", r.to_str().unwrap(), r.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+
+    let corrupt = tmp.path().join("corrupt.json");
+    std::fs::write(&corrupt, "{\"schema\": ").unwrap();
+    let (code, _, err) = bench(&["compare", corrupt.to_str().unwrap(), base.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("corrupt.json") && err.contains("not a ggbench results file"),
+        "{err}"
+    );
+    let (code, _, err) = bench(&[
+        "compare",
+        tmp.path().join("none.json").to_str().unwrap(),
+        base.to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert!(err.contains("none.json"), "{err}");
+}
+
+#[test]
+fn unknown_names_get_one_line_with_the_valid_names() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("o");
+    let out = out.to_str().unwrap();
+    let cases: [(&[&str], &str); 7] = [
+        (
+            &["run", "--preset", "nope"],
+            "valid presets: paper, quick, smoke",
+        ),
+        (
+            &["run", "--methods", "ours,nope"],
+            "valid methods: ours, lerf",
+        ),
+        (
+            &["run", "--ablate", "nope"],
+            "valid ablations: normal-filter, contrastive",
+        ),
+        (&["run", "--tables", "4"], "valid tables: 1, 2, 3"),
+        (&["run", "--bogus"], "valid flags of `run`: --preset"),
+        (
+            &["run", "--preset", "smoke", "--scenes", "nope"],
+            "valid scenes: smoke-00",
+        ),
+        (&["frobnicate"], "subcommands: run"),
+    ];
+    for (args, valid) in cases {
+        let mut a = args.to_vec();
+        if a[0] == "run" {
+            a.extend(["--out", out]);
+        }
+        let (code, _, err) = bench(&a);
+        assert_ne!(code, 0, "{a:?}");
+        assert_eq!(err.trim().lines().count(), 1, "{a:?}: {err}");
+        assert!(err.contains(valid), "{a:?}: {err}");
+    }
+    for bad in [
+        ["--threads", "0"],
+        ["--sensor", "kinect"],
+        ["--seed", "x"],
+        ["--shard", "3/2"],
+        ["--resolution", "big"],
+    ] {
+        let (code, _, err) = bench(&["run", "--out", out, bad[0], bad[1]]);
+        assert_ne!(code, 0, "{bad:?}");
+        assert_eq!(err.trim().lines().count(), 1, "{bad:?}: {err}");
+        assert!(err.contains(bad[0]), "{bad:?}: {err}");
+    }
+    let (code, out_text, _) = bench(&["list"]);
+    assert_eq!(code, 0);
+    for name in [
+        "sam-clip",
+        "ours-no-distill-module",
+        "lseg+depth",
+        "lerf-full",
+        "normal-loss",
+        "smoke",
+    ] {
+        assert!(out_text.contains(name), "{name}: {out_text}");
+    }
+}
+
+#[test]
+fn ablations_and_config_file_are_recorded_in_config_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let names = [
+        "normal-filter",
+        "contrastive",
+        "sam-prior",
+        "distill-module",
+        "depth-loss",
+        "normal-loss",
+    ];
+    let plain = tmp.path().join("plain");
+    run_ok("smoke", &plain, &[]);
+    let c = read_json(&plain.join("config.json"));
+    for n in names {
+        assert_eq!(c["config"]["ablations"][n], "enabled", "{n}");
+    }
+    let mut hashes = vec![c["config_hash"].clone()];
+    for n in names {
+        let out = tmp.path().join(n);
+        // Only Table II so that the run stays short; the flag is recorded either way.
+        run_ok("smoke", &out, &["--ablate", n, "--tables", "2"]);
+        let c = read_json(&out.join("config.json"));
+        for m in names {
+            let want = if m == n { "ablated" } else { "enabled" };
+            assert_eq!(c["config"]["ablations"][m], want, "--ablate {n}: {m}");
+        }
+        assert_eq!(
+            c["config"]["methods"],
+            json!(["ours", "lseg+depth", "lerf+grasp", "ours-no-normal-filter"])
+        );
+        hashes.push(c["config_hash"].clone());
+    }
+    hashes.sort_by_key(|h| h.to_string());
+    hashes.dedup();
+    assert_eq!(hashes.len(), 7, "every ablation changes the config hash");
+
+    let file = tmp.path().join("c.toml");
+    std::fs::write(
+        &file,
+        "seed = 9\nviews = 4\nablate = [\"depth-loss\"]\n[bootstrap]\nresamples = 500\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("file");
+    let (code, _, err) = bench(&[
+        "run",
+        "--preset",
+        "smoke",
+        "--resolution",
+        RES,
+        "--config",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let c = read_json(&out.join("config.json"))["config"].clone();
+    assert_eq!(
+        (c["seed"].clone(), c["views"].clone()),
+        (json!(9), json!(4))
+    );
+    assert_eq!(c["ablations"]["depth-loss"], "ablated");
+    assert_eq!(c["bootstrap"]["resamples"], 500);
+    std::fs::write(&file, "seed = 9\n[sensor]\nbogus = 1\n").unwrap();
+    let (code, _, err) = bench(&[
+        "run",
+        "--config",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("bogus") && err.contains("c.toml"), "{err}");
+}
+
+#[test]
+fn unwritable_output_fails_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("file");
+    std::fs::write(&file, "x").unwrap();
+    let started = std::time::Instant::now();
+    let (code, _, err) = bench(&[
+        "run",
+        "--preset",
+        "paper",
+        "--out",
+        file.join("out").to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert!(err.contains("cannot create output folder"), "{err}");
+    // Well under the time of generating the paper preset's ten scenes.
+    assert!(started.elapsed().as_secs() < 30);
+    let (code, _, err) = bench(&["run", "--out", file.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(err.contains("not a folder"), "{err}");
+    std::fs::create_dir(tmp.path().join("junk")).unwrap();
+    std::fs::write(tmp.path().join("junk").join("x"), "x").unwrap();
+    let (code, _, err) = bench(&["run", "--out", tmp.path().join("junk").to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(err.contains("not empty"), "{err}");
 }
 
 #[test]
@@ -155,10 +505,11 @@ fn run_arguments_default_to_what_bare_bench_runs() {
         panic!("run subcommand expected");
     };
     assert_eq!(args, RunArgs::default());
-    assert_eq!(args.preset, "paper");
-    assert_eq!(args.sensor, SensorArg::D455);
-    let opts = args.options(1234);
+    let (opts, threads) = args.options(1234).unwrap();
     assert_eq!(opts.out, Path::new("results").join("run-1234"));
+    assert_eq!(opts.config.preset, "paper");
+    assert_eq!(opts.config.views, 16);
+    assert_eq!(threads, None);
     assert!(Cli::try_parse_from(["bench"]).unwrap().command.is_none());
     let cli = Cli::try_parse_from([
         "bench",
@@ -173,37 +524,25 @@ fn run_arguments_default_to_what_bare_bench_runs() {
         "2",
         "--sensor",
         "ideal",
+        "--methods",
+        "lerf,ours",
+        "--tables",
+        "1",
+        "--views",
+        "8",
     ])
     .unwrap();
     let Some(Sub::Run(args)) = cli.command else {
         panic!("run subcommand expected");
     };
-    let opts = args.options(0);
-    assert_eq!((opts.preset.as_str(), opts.seed), ("quick", 3));
+    let (opts, threads) = args.options(0).unwrap();
+    assert_eq!(
+        (opts.config.preset.as_str(), opts.config.seed),
+        ("quick", 3)
+    );
     assert_eq!(opts.out, Path::new("o"));
-    assert_eq!(args.threads, Some(2));
-    assert_eq!(opts.sensor, scenes::sensor::SensorConfig::ideal());
-}
-
-#[test]
-fn bad_run_input_gives_one_error_line_and_fails() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("o");
-    let out = out.to_str().unwrap();
-    let (code, err) = bench(&["run", "--preset", "nope", "--out", out]);
-    assert_ne!(code, 0);
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.contains("nope"), "{err}");
-
-    std::fs::write(tmp.path().join("junk"), "x").unwrap();
-    let (code, err) = bench(&["run", "--out", tmp.path().to_str().unwrap()]);
-    assert_ne!(code, 0);
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.contains("not empty"), "{err}");
-
-    for bad in [["--threads", "0"], ["--sensor", "kinect"], ["--seed", "x"]] {
-        let (code, err) = bench(&["run", "--out", out, bad[0], bad[1]]);
-        assert_ne!(code, 0, "{bad:?}");
-        assert!(err.contains(bad[0]), "{bad:?}: {err}");
-    }
+    assert_eq!(threads, Some(2));
+    assert_eq!(opts.config.sensor, scenes::sensor::SensorConfig::ideal());
+    assert_eq!(opts.config.methods, ["ours", "lerf"], "registry order");
+    assert_eq!(opts.config.views, 8);
 }

@@ -57,8 +57,9 @@ pub fn mean(values: &[f64]) -> Option<f64> {
     (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
 }
 
-/// Settings of the percentile bootstrap.
+/// Settings of the percentile bootstrap (missing fields take the defaults when parsed).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct BootstrapConfig {
     /// Resamples B (default: 2000).
     pub resamples: u32,

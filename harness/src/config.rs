@@ -1,0 +1,377 @@
+//! The resolved configuration of a run: defaults, then the `--config` TOML file, then the
+//! command-line flags. Its hash decides whether an existing run folder can be resumed.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::str::FromStr;
+
+use anyhow::{Context as _, bail};
+use metrics::BootstrapConfig;
+use perception::Models2dConfig;
+use scenes::rig::SCAN_VIEWS;
+use scenes::sensor::SensorConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::registry::{self, Ablation, ComponentState, TableId};
+use crate::scenes_cmd::Resolution;
+
+/// Default preset of `bench run`.
+pub const DEFAULT_PRESET: &str = "paper";
+
+/// The parameters that decide a run's results (everything but threads, output folder,
+/// shard and machine). Hashed into `config_hash`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BenchConfig {
+    /// Preset name (default: `paper`).
+    pub preset: String,
+    /// Run seed of scene generation, rig jitter, sensor noise and 2D-model errors (default: 0).
+    pub seed: u64,
+    /// Scenes to run, by name, in preset order (default: empty = every scene of the preset).
+    pub scenes: Vec<String>,
+    /// Scan views used by the reconstruction stages, 1..=16 (default: 16).
+    pub views: u32,
+    /// Image size of every view (default: 640x480).
+    pub resolution: Resolution,
+    /// Tables requested, in order (default: 1, 2, 3).
+    pub tables: Vec<TableId>,
+    /// Method ids requested, in registry order (default: every method of the requested tables).
+    pub methods: Vec<String>,
+    /// Every ablation's state (default: all enabled; `--ablate NAME` ablates one).
+    pub ablations: BTreeMap<Ablation, ComponentState>,
+    /// Sensor model (default: D455).
+    pub sensor: SensorConfig,
+    /// Simulated 2D models (default: their documented error models).
+    pub models_2d: Models2dConfig,
+    /// Bootstrap of the tables' CIs (default: B = 2000, 95%, seed 0).
+    pub bootstrap: BootstrapConfig,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            preset: DEFAULT_PRESET.into(),
+            seed: 0,
+            scenes: Vec::new(),
+            views: SCAN_VIEWS as u32,
+            resolution: Resolution::default(),
+            tables: TableId::ALL.to_vec(),
+            methods: Vec::new(),
+            ablations: Ablation::ALL
+                .into_iter()
+                .map(|a| (a, ComponentState::Enabled))
+                .collect(),
+            sensor: SensorConfig::d455(),
+            models_2d: Models2dConfig::default(),
+            bootstrap: BootstrapConfig::default(),
+        }
+    }
+}
+
+impl BenchConfig {
+    /// Whether `ablation` is switched off.
+    pub fn is_ablated(&self, ablation: Ablation) -> bool {
+        self.ablations.get(&ablation) == Some(&ComponentState::Ablated)
+    }
+
+    /// The requested methods of a table, in row order.
+    pub fn methods_of(&self, table: TableId) -> Vec<&str> {
+        if !self.tables.contains(&table) {
+            return Vec::new();
+        }
+        registry::methods_of(table)
+            .into_iter()
+            .filter(|m| self.methods.iter().any(|x| x == m))
+            .collect()
+    }
+
+    /// Checks names and ranges; fills `methods` with every method of the requested tables
+    /// when empty; sorts tables and methods into registry order.
+    pub fn resolve(mut self) -> anyhow::Result<Self> {
+        registry::check_preset(&self.preset)?;
+        if !(1..=SCAN_VIEWS as u32).contains(&self.views) {
+            bail!(
+                "views {} out of range: the rig has {SCAN_VIEWS} scan views (1..={SCAN_VIEWS})",
+                self.views
+            );
+        }
+        if self.tables.is_empty() {
+            bail!("no tables requested; valid tables: 1, 2, 3");
+        }
+        self.tables.sort_unstable();
+        self.tables.dedup();
+        for m in &self.methods {
+            registry::check_method(m)?;
+        }
+        if self.methods.is_empty() {
+            self.methods = registry::method_ids()
+                .into_iter()
+                .filter(|m| {
+                    self.tables
+                        .iter()
+                        .any(|t| registry::methods_of(*t).contains(m))
+                })
+                .map(str::to_owned)
+                .collect();
+        } else {
+            self.methods = registry::method_ids()
+                .into_iter()
+                .filter(|m| self.methods.iter().any(|x| x == m))
+                .map(str::to_owned)
+                .collect();
+        }
+        for a in Ablation::ALL {
+            self.ablations.entry(a).or_insert(ComponentState::Enabled);
+        }
+        Ok(self)
+    }
+
+    /// Stable hash (FNV-1a 64, hex) of this configuration and the stage list: runs with equal
+    /// hashes produce the same results.
+    pub fn hash(&self, stages: &[String]) -> anyhow::Result<String> {
+        let text = serde_json::to_string(&(self, stages)).context("serialising the config")?;
+        Ok(format!("{:016x}", metrics::stats::stable_hash(&text)))
+    }
+}
+
+/// `--shard I/N`: the scenes whose preset position p (0-based) has p mod N = I - 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// This shard, 1..=count.
+    pub index: u32,
+    /// Number of shards.
+    pub count: u32,
+}
+
+impl Shard {
+    /// Whether the scene at position `p` (0-based, among the run's scenes) is in this shard.
+    pub fn contains(&self, p: usize) -> bool {
+        p % self.count as usize == (self.index - 1) as usize
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl FromStr for Shard {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let err = || format!("expected I/N with 1 <= I <= N (e.g. 2/4), got {s:?}");
+        let (i, n) = s.split_once('/').ok_or_else(err)?;
+        let index: u32 = i.trim().parse().map_err(|_| err())?;
+        let count: u32 = n.trim().parse().map_err(|_| err())?;
+        if index == 0 || index > count {
+            return Err(err());
+        }
+        Ok(Self { index, count })
+    }
+}
+
+/// The `--config FILE` TOML: any of these keys; unknown keys (at any depth) are refused.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigFile {
+    /// Preset name.
+    pub preset: Option<String>,
+    /// Run seed.
+    pub seed: Option<u64>,
+    /// Scene names.
+    pub scenes: Option<Vec<String>>,
+    /// Scan views used.
+    pub views: Option<u32>,
+    /// Image size "WxH".
+    pub resolution: Option<String>,
+    /// Tables (numbers).
+    pub tables: Option<Vec<u8>>,
+    /// Method ids.
+    pub methods: Option<Vec<String>>,
+    /// Ablation names.
+    pub ablate: Option<Vec<String>>,
+    /// Threads of the rayon pool.
+    pub threads: Option<u16>,
+    /// Sensor configuration (any fields of `scenes::sensor::SensorConfig`; the rest D455).
+    pub sensor: Option<SensorConfig>,
+    /// 2D-model configuration (any fields of `perception::Models2dConfig`).
+    pub models_2d: Option<Models2dConfig>,
+    /// Bootstrap settings (`resamples`, `confidence`, `seed`).
+    pub bootstrap: Option<BootstrapConfig>,
+}
+
+/// The first key of `input` (dotted path) that `known` lacks.
+fn unknown_key(
+    input: &serde_json::Value,
+    known: &serde_json::Value,
+    prefix: &str,
+) -> Option<String> {
+    let (serde_json::Value::Object(i), serde_json::Value::Object(k)) = (input, known) else {
+        return None;
+    };
+    for (key, value) in i {
+        let path = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        match k.get(key) {
+            None => return Some(path),
+            Some(kv) => {
+                if let Some(p) = unknown_key(value, kv, &path) {
+                    return Some(p);
+                }
+            }
+        }
+    }
+    None
+}
+
+impl ConfigFile {
+    /// Reads and checks a TOML config file.
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read config file {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("config file {}", path.display()))
+    }
+
+    /// Parses TOML text, refusing unknown keys by their dotted path.
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
+        let table: toml::Table =
+            toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+        let parsed: ConfigFile = table
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?;
+        let input = serde_json::to_value(&table)?;
+        let known = serde_json::to_value(&parsed)?;
+        if let Some(key) = unknown_key(&input, &known, "") {
+            bail!("unknown key `{key}`");
+        }
+        Ok(parsed)
+    }
+
+    /// Applies the file's keys over `c`.
+    pub fn apply(&self, c: &mut BenchConfig) -> anyhow::Result<()> {
+        if let Some(v) = &self.preset {
+            c.preset = v.clone();
+        }
+        if let Some(v) = self.seed {
+            c.seed = v;
+        }
+        if let Some(v) = &self.scenes {
+            c.scenes = v.clone();
+        }
+        if let Some(v) = self.views {
+            c.views = v;
+        }
+        if let Some(v) = &self.resolution {
+            c.resolution = v
+                .parse()
+                .map_err(|e: String| anyhow::anyhow!("resolution: {e}"))?;
+        }
+        if let Some(v) = &self.tables {
+            c.tables = v
+                .iter()
+                .map(|t| TableId::from_name(&t.to_string()))
+                .collect::<anyhow::Result<_>>()?;
+        }
+        if let Some(v) = &self.methods {
+            c.methods = v.clone();
+        }
+        if let Some(v) = &self.ablate {
+            set_ablations(c, v)?;
+        }
+        if let Some(v) = &self.sensor {
+            c.sensor = v.clone();
+        }
+        if let Some(v) = &self.models_2d {
+            c.models_2d = v.clone();
+        }
+        if let Some(v) = self.bootstrap {
+            c.bootstrap = v;
+        }
+        Ok(())
+    }
+}
+
+/// Ablates the named components (every other one enabled).
+pub fn set_ablations(c: &mut BenchConfig, names: &[String]) -> anyhow::Result<()> {
+    for a in Ablation::ALL {
+        c.ablations.insert(a, ComponentState::Enabled);
+    }
+    for n in names {
+        c.ablations
+            .insert(Ablation::from_name(n)?, ComponentState::Ablated);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_file_refuses_unknown_keys_by_path() {
+        let ok = ConfigFile::parse("seed = 3\nviews = 5\n[bootstrap]\nresamples = 100\n").unwrap();
+        let mut c = BenchConfig::default();
+        ok.apply(&mut c).unwrap();
+        assert_eq!((c.seed, c.views, c.bootstrap.resamples), (3, 5, 100));
+        assert_eq!(c.bootstrap.confidence, 0.95);
+        let e = ConfigFile::parse("sed = 3\n").unwrap_err().to_string();
+        assert!(e.contains("sed"), "{e}");
+        let e = ConfigFile::parse("[bootstrap]\nresample = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bootstrap.resample"), "{e}");
+        let e = ConfigFile::parse("[models_2d]\nbogus = 1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("models_2d.bogus"), "{e}");
+    }
+
+    #[test]
+    fn resolve_checks_names_and_fills_methods() {
+        let c = BenchConfig {
+            tables: vec![TableId::Table3, TableId::Table3],
+            ..BenchConfig::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(c.tables, [TableId::Table3]);
+        assert_eq!(c.methods, ["ours-full", "ours-update", "lerf-full"]);
+        assert!(c.methods_of(TableId::Table1).is_empty());
+        let bad = BenchConfig {
+            methods: vec!["nope".into()],
+            ..BenchConfig::default()
+        };
+        assert!(
+            bad.resolve()
+                .unwrap_err()
+                .to_string()
+                .contains("valid methods")
+        );
+        let bad = BenchConfig {
+            views: 17,
+            ..BenchConfig::default()
+        };
+        assert!(bad.resolve().is_err());
+        let a = BenchConfig::default().resolve().unwrap();
+        let mut b = a.clone();
+        set_ablations(&mut b, &["contrastive".into()]).unwrap();
+        assert!(b.is_ablated(Ablation::Contrastive) && !b.is_ablated(Ablation::DepthLoss));
+        assert_ne!(a.hash(&[]).unwrap(), b.hash(&[]).unwrap());
+        assert_eq!(a.hash(&[]).unwrap(), a.clone().hash(&[]).unwrap());
+    }
+
+    #[test]
+    fn shards_partition_the_scenes() {
+        let s: Shard = "2/3".parse().unwrap();
+        assert_eq!(
+            (0..7).filter(|&p| s.contains(p)).collect::<Vec<_>>(),
+            [1, 4]
+        );
+        assert!("0/3".parse::<Shard>().is_err() && "4/3".parse::<Shard>().is_err());
+        assert!("x".parse::<Shard>().is_err());
+    }
+}

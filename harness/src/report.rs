@@ -1,0 +1,352 @@
+//! `tables.md` and `report.html` of a run, from its aggregated results.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use metrics::plots::{Bar, bar_chart_svg, stacked_failures_svg};
+use metrics::render::{table1_markdown, table2_markdown, table3_markdown};
+
+use crate::registry::TableId;
+use crate::run::{RunConfig, RunResults};
+use crate::stages::FigureKind;
+
+/// Why a table has no rows: not requested, not built, or built but empty.
+fn table_status(config: &RunConfig, t: TableId, rows: usize) -> Option<String> {
+    if !config.config.tables.contains(&t) {
+        Some(format!(
+            "Table {} was not requested (`--tables`).",
+            t.number()
+        ))
+    } else if !config.tables_built.contains(&t) {
+        Some(format!(
+            "Table {} is not built: no stage is registered for it in this build.",
+            t.number()
+        ))
+    } else if rows == 0 {
+        Some(format!(
+            "Table {} has no rows: its stage produced no records (see failures).",
+            t.number()
+        ))
+    } else {
+        None
+    }
+}
+
+/// The tables of a run as markdown sections (title, table or status line, notes).
+fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<(String, String, &'static str)> {
+    let sections = [
+        (
+            TableId::Table1,
+            "Table I: open-vocabulary localisation",
+            r.table1.len(),
+            table1_markdown(&r.table1),
+            "mIoU and localisation accuracy over every (query, eval view) record; 95% CI: \
+             percentile cluster bootstrap over queries (B resamples as configured). Columns \
+             marked paper are the paper's numbers (RA-L 2024, Table I), for reference.",
+        ),
+        (
+            TableId::Table2,
+            "Table II: language-guided grasping",
+            r.table2.len(),
+            table2_markdown(&r.table2),
+            "Success: lifted at least 10 cm and held for 3 s. 95% CI: percentile bootstrap \
+             over trials; Wilson score interval beside it. Paper column: the paper's Table II.",
+        ),
+        (
+            TableId::Table3,
+            "Table III: scene update",
+            r.table3.len(),
+            table3_markdown(&r.table3),
+            "Time and memory of the 5-view update against full 16-view rebuilds; quality on the \
+             eval views against a full reconstruction of the new scene. Paper columns: the \
+             paper's Table III.",
+        ),
+    ];
+    sections
+        .into_iter()
+        .map(
+            |(t, title, rows, md, note)| match table_status(config, t, rows) {
+                Some(status) => (title.to_owned(), status, ""),
+                None => (title.to_owned(), md, note),
+            },
+        )
+        .collect()
+}
+
+fn perception_markdown(config: &RunConfig, r: &RunResults) -> String {
+    let mut s = format!(
+        "Top-1: masks labelled with their object's type among the scene's names. Disagree: \
+         same-object view pairs with different labels. Boundary IoU: band {} px, SAM + CLIP \
+         map and LSeg-like map.\n\n\
+         | scene | views | masks | top-1 | disagree | boundary IoU SAM | boundary IoU LSeg | s |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|\n",
+        config.boundary_band_px
+    );
+    for row in r.perception.per_scene.iter().chain(&r.perception.overall) {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1}% | {:.1}% | {:.3} | {:.3} | {:.1} |",
+            row.scene,
+            row.views,
+            row.masks,
+            100.0 * row.top1_accuracy,
+            100.0 * row.cross_view_pair_disagreement,
+            row.boundary_iou_sam,
+            row.boundary_iou_lseg,
+            row.seconds
+        );
+    }
+    s
+}
+
+fn failures_markdown(r: &RunResults) -> String {
+    if r.failures.is_empty() {
+        return "No stage failed.\n".into();
+    }
+    let mut s = String::from("| scene | stage | method | reason |\n|---|---|---|---|\n");
+    for f in &r.failures {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} |",
+            f.scene,
+            f.stage,
+            f.method.as_deref().unwrap_or("—"),
+            f.reason.replace('|', "/")
+        );
+    }
+    s
+}
+
+/// The markdown of `tables.md`.
+pub fn tables_markdown(config: &RunConfig, r: &RunResults) -> String {
+    let mut s = format!(
+        "# ggbench run: preset {}, seed {}\n\n{} scenes, config_hash {}, git {}\n\n",
+        r.preset,
+        r.seed,
+        r.scenes.len(),
+        r.config_hash,
+        config.git_revision
+    );
+    for (title, body, note) in table_sections(config, r) {
+        let _ = write!(s, "## {title}\n\n{}\n\n", body.trim_end());
+        if !note.is_empty() {
+            let _ = write!(s, "{note}\n\n");
+        }
+    }
+    let _ = write!(
+        s,
+        "## Failures\n\n{}\n## Simulated 2D models on the scan views\n\n{}",
+        failures_markdown(r),
+        perception_markdown(config, r)
+    );
+    s
+}
+
+/// Escapes text for HTML.
+pub fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// A markdown table (our own `|`-rows, second row the alignment) as an HTML table; other
+/// text as paragraphs.
+fn markdown_block_html(md: &str) -> String {
+    let mut html = String::new();
+    let mut rows = md.lines().filter(|l| l.starts_with('|')).peekable();
+    if rows.peek().is_some() {
+        html += "<table>\n";
+        for (i, line) in rows.enumerate() {
+            if i == 1 {
+                continue;
+            }
+            let cells: Vec<&str> = line.trim().trim_matches('|').split('|').collect();
+            let tag = if i == 0 { "th" } else { "td" };
+            html += "<tr>";
+            for c in cells {
+                let _ = write!(html, "<{tag}>{}</{tag}>", escape(c.trim()));
+            }
+            html += "</tr>\n";
+        }
+        html += "</table>\n";
+    }
+    for line in md
+        .lines()
+        .filter(|l| !l.starts_with('|') && !l.trim().is_empty())
+    {
+        let _ = writeln!(html, "<p>{}</p>", escape(line));
+    }
+    html
+}
+
+fn plot_or_note(svg: Result<String, metrics::MetricsError>) -> String {
+    match svg {
+        // The SVG document, without its XML prolog if any, inline.
+        Ok(s) => format!("<div class=\"plot\">{s}</div>\n"),
+        Err(e) => format!("<p>No plot: {}</p>\n", escape(&e.to_string())),
+    }
+}
+
+fn plots_html(r: &RunResults) -> String {
+    let mut h = String::new();
+    if !r.table1.is_empty() {
+        let pct = |v: f64| 100.0 * v;
+        let miou: Vec<Bar> = r
+            .table1
+            .iter()
+            .map(|row| Bar {
+                label: row.method.clone(),
+                value: pct(row.miou),
+                ci: Some(metrics::Interval {
+                    lo: pct(row.miou_ci.lo),
+                    hi: pct(row.miou_ci.hi),
+                }),
+            })
+            .collect();
+        let acc: Vec<Bar> = r
+            .table1
+            .iter()
+            .map(|row| Bar {
+                label: row.method.clone(),
+                value: pct(row.accuracy),
+                ci: Some(metrics::Interval {
+                    lo: pct(row.accuracy_ci.lo),
+                    hi: pct(row.accuracy_ci.hi),
+                }),
+            })
+            .collect();
+        h += &plot_or_note(bar_chart_svg(
+            "Table I: mIoU (95% CI)",
+            "mIoU %",
+            &miou,
+            100.0,
+        ));
+        h += &plot_or_note(bar_chart_svg(
+            "Table I: localisation accuracy (95% CI)",
+            "accuracy %",
+            &acc,
+            100.0,
+        ));
+    }
+    if !r.table2.is_empty() {
+        let bars: Vec<Bar> = r
+            .table2
+            .iter()
+            .map(|row| Bar {
+                label: row.method.clone(),
+                value: 100.0 * row.success_rate,
+                ci: Some(metrics::Interval {
+                    lo: 100.0 * row.success_ci.lo,
+                    hi: 100.0 * row.success_ci.hi,
+                }),
+            })
+            .collect();
+        h += &plot_or_note(bar_chart_svg(
+            "Table II: grasp success (95% CI)",
+            "success %",
+            &bars,
+            100.0,
+        ));
+        let failures: Vec<(String, std::collections::BTreeMap<String, u32>)> = r
+            .table2
+            .iter()
+            .map(|row| (row.method.clone(), row.failures.clone()))
+            .collect();
+        h += &plot_or_note(stacked_failures_svg("Table II: failure reasons", &failures));
+    }
+    if h.is_empty() {
+        h += "<p>No plots: no table was built in this run.</p>\n";
+    }
+    h
+}
+
+fn gallery_html(r: &RunResults, out: &Path) -> String {
+    let mut h = String::new();
+    for kind in FigureKind::ALL {
+        let figs: Vec<_> = r.figures.iter().filter(|f| f.kind == kind).collect();
+        let _ = writeln!(h, "<h3>{}</h3>", escape(kind.title()));
+        if figs.is_empty() {
+            h += "<p>No figures of this kind in this run (the stage that draws them is not built or did not run).</p>\n";
+            continue;
+        }
+        h += "<div class=\"gallery\">\n";
+        for f in figs {
+            let missing = if out.join(&f.path).exists() {
+                ""
+            } else {
+                " (file missing)"
+            };
+            let _ = writeln!(
+                h,
+                "<figure><a href=\"{p}\"><img src=\"{p}\" loading=\"lazy\" alt=\"{c}\"></a><figcaption>{c}{missing}</figcaption></figure>",
+                p = escape(&f.path),
+                c = escape(&f.caption)
+            );
+        }
+        h += "</div>\n";
+    }
+    h
+}
+
+/// The self-contained `report.html` (inline CSS and SVG plots; `<img>` links to the PNG
+/// figures under `figures/`).
+pub fn report_html(config: &RunConfig, r: &RunResults, out: &Path) -> String {
+    let mut h = format!(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
+         <title>ggbench: preset {p}, seed {s}</title>\n<style>\
+         body{{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}}\
+         table{{border-collapse:collapse;margin:1em 0;font-size:0.9em}}\
+         td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}\
+         td:first-child,th:first-child{{text-align:left}}th{{background:#eee}}\
+         .plot{{display:inline-block;margin:0.5em}}\
+         .gallery{{display:flex;flex-wrap:wrap;gap:1em}}\
+         figure{{margin:0;max-width:340px}}figure img{{max-width:100%;border:1px solid #ccc}}\
+         figcaption{{font-size:0.85em}}</style></head><body>\n\
+         <h1>ggbench: preset {p}, seed {s}</h1>\n\
+         <p>{n} scenes; config_hash {hash}; git {git}; {threads} threads on {os}/{arch}; \
+         {secs:.1} s of scene work. Files: <a href=\"results.json\">results.json</a>, \
+         <a href=\"tables.md\">tables.md</a>, <a href=\"config.json\">config.json</a>.</p>\n",
+        p = escape(&r.preset),
+        s = r.seed,
+        n = r.scenes.len(),
+        hash = escape(&r.config_hash),
+        git = escape(&config.git_revision),
+        threads = config.threads,
+        os = escape(&config.machine.os),
+        arch = escape(&config.machine.arch),
+        secs = r.timings.total_seconds,
+    );
+    h += "<h2>Tables</h2>\n";
+    for (title, body, note) in table_sections(config, r) {
+        let _ = writeln!(h, "<h3>{}</h3>", escape(&title));
+        h += &markdown_block_html(&body);
+        if !note.is_empty() {
+            let _ = writeln!(h, "<p><small>{}</small></p>", escape(note));
+        }
+    }
+    h += "<h2>Plots</h2>\n";
+    h += &plots_html(r);
+    h += "<h2>Failures</h2>\n";
+    h += &markdown_block_html(&failures_markdown(r));
+    h += "<h2>Figures</h2>\n";
+    h += &gallery_html(r, out);
+    h += "<h2>Simulated 2D models on the scan views</h2>\n";
+    h += &markdown_block_html(&perception_markdown(config, r));
+    h += "</body></html>\n";
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn markdown_tables_become_html_tables() {
+        let h = markdown_block_html("| a | b |\n|---|---:|\n| x<y | 2 |\nnote & more\n");
+        assert!(h.contains("<tr><th>a</th><th>b</th></tr>"), "{h}");
+        assert!(h.contains("<td>x&lt;y</td><td>2</td>"), "{h}");
+        assert!(h.contains("<p>note &amp; more</p>"), "{h}");
+        assert!(!h.contains("---"), "{h}");
+    }
+}

@@ -1,0 +1,267 @@
+//! The per-scene stage plug-in point.
+//!
+//! A run captures each scene once and hands every stage a [`SceneInput`] (the scene, all
+//! captured frames, the catalogue, the simulated 2D models, the resolved configuration, the
+//! seed, a figures folder and a progress bar). A stage appends records, figures and
+//! per-method failures to a fresh [`SceneResult`]; the run merges it into the scene's result
+//! when the stage returns `Ok`. When a stage returns `Err` (or panics), everything it added
+//! is discarded and one [`SceneFailure`] with the error is recorded; the run goes on with the
+//! next stage and scene.
+//!
+//! Table stages are registered in ONE place, [`table_stages`]; a table without a registered
+//! stage is reported "not built".
+
+use std::any::Any;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use indicatif::ProgressBar;
+use metrics::{MethodCost, QueryRecord, SceneFailure, TrialRecord, UpdateRecord};
+use perception::stats::ConfigStats;
+use perception::{SimModels2d, Vocabulary};
+use scenes::camera::ViewRole;
+use scenes::catalogue::Catalogue;
+use scenes::frame::Frame;
+use scenes::scene::Scene;
+use serde::{Deserialize, Serialize};
+
+use crate::config::BenchConfig;
+use crate::registry::TableId;
+use crate::run::PerceptionRow;
+
+/// What a figure shows; the report groups figures by kind (the paper's figures).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FigureKind {
+    /// Relevance maps of the methods for a query (paper Fig. 3).
+    RelevanceMap,
+    /// Rendered depth and normals against ground truth (paper Fig. 4).
+    DepthNormal,
+    /// Grasp proposals, before and after the normal filter (paper Fig. 5).
+    GraspProposals,
+    /// Renders before and after a scene update (paper Fig. 6).
+    UpdateBeforeAfter,
+    /// Anything else.
+    Other,
+}
+
+impl FigureKind {
+    /// Every kind, in report order.
+    pub const ALL: [FigureKind; 5] = [
+        FigureKind::RelevanceMap,
+        FigureKind::DepthNormal,
+        FigureKind::GraspProposals,
+        FigureKind::UpdateBeforeAfter,
+        FigureKind::Other,
+    ];
+
+    /// The report section title.
+    pub fn title(self) -> &'static str {
+        match self {
+            Self::RelevanceMap => "Relevance maps (paper Fig. 3)",
+            Self::DepthNormal => "Rendered depth and normals against ground truth (paper Fig. 4)",
+            Self::GraspProposals => "Grasp proposals (paper Fig. 5)",
+            Self::UpdateBeforeAfter => "Before and after the scene update (paper Fig. 6)",
+            Self::Other => "Other figures",
+        }
+    }
+}
+
+/// A picture a stage wrote, declared in its scene's result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Figure {
+    /// Path relative to the run folder, with `/` separators (e.g.
+    /// `figures/paper-00/relevance_ours_mug.png`).
+    pub path: String,
+    /// One-line caption.
+    pub caption: String,
+    /// What it shows.
+    pub kind: FigureKind,
+}
+
+/// `OUT/per_scene/<scene>.json`: everything one scene produced.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SceneResult {
+    /// Scene name.
+    pub scene: String,
+    /// Index of the scene in the preset.
+    pub index: u32,
+    /// 2D-model statistics row (the perception stage), if it ran.
+    pub perception: Option<PerceptionRow>,
+    /// The raw 2D-model statistics, for pooling over scenes.
+    pub perception_stats: Option<ConfigStats>,
+    /// Table I records: one per method x query x eval view.
+    pub query_records: Vec<QueryRecord>,
+    /// Table I cost records: one per method.
+    pub method_costs: Vec<MethodCost>,
+    /// Table II records: one per method x object x trial.
+    pub trial_records: Vec<TrialRecord>,
+    /// Table III records.
+    pub update_records: Vec<UpdateRecord>,
+    /// Stages (or methods) that failed on this scene.
+    pub failures: Vec<SceneFailure>,
+    /// Figures written by the stages.
+    pub figures: Vec<Figure>,
+    /// Stages that completed, in order.
+    pub stages_completed: Vec<String>,
+    /// Wall time per stage (s), `capture` included.
+    pub stage_seconds: BTreeMap<String, f64>,
+    /// Wall time of the whole scene (s).
+    pub seconds: f64,
+}
+
+impl SceneResult {
+    /// An empty result for a scene.
+    pub fn new(scene: &str, index: u32) -> Self {
+        Self {
+            scene: scene.to_owned(),
+            index,
+            ..Self::default()
+        }
+    }
+
+    /// Records a failure of a stage (and optionally one method) on this scene.
+    pub fn fail(&mut self, stage: &str, method: Option<&str>, reason: impl std::fmt::Display) {
+        self.failures.push(SceneFailure {
+            scene: self.scene.clone(),
+            stage: stage.to_owned(),
+            method: method.map(str::to_owned),
+            reason: reason.to_string().replace('\n', " "),
+        });
+    }
+
+    /// Appends everything of `other` (a stage's output) to this result.
+    pub fn absorb(&mut self, other: SceneResult) {
+        if other.perception.is_some() {
+            self.perception = other.perception;
+            self.perception_stats = other.perception_stats;
+        }
+        self.query_records.extend(other.query_records);
+        self.method_costs.extend(other.method_costs);
+        self.trial_records.extend(other.trial_records);
+        self.update_records.extend(other.update_records);
+        self.failures.extend(other.failures);
+        self.figures.extend(other.figures);
+    }
+}
+
+/// Values one stage leaves for a later stage of the same scene (e.g. a reconstructed field
+/// for the grasp stage), keyed by name; dropped when the scene is done.
+#[derive(Default)]
+pub struct Stash {
+    items: Mutex<BTreeMap<String, Arc<dyn Any + Send + Sync>>>,
+}
+
+impl Stash {
+    /// Stores `value` under `key` (replacing any earlier value).
+    pub fn insert<T: Any + Send + Sync>(&self, key: &str, value: T) {
+        if let Ok(mut m) = self.items.lock() {
+            m.insert(key.to_owned(), Arc::new(value));
+        }
+    }
+
+    /// The value under `key`, if one of type `T` is there.
+    pub fn get<T: Any + Send + Sync>(&self, key: &str) -> Option<Arc<T>> {
+        let m = self.items.lock().ok()?;
+        m.get(key).cloned()?.downcast::<T>().ok()
+    }
+}
+
+/// Everything a stage gets for one scene.
+pub struct SceneInput<'a> {
+    /// Index of the scene in the preset.
+    pub index: u32,
+    /// The scene.
+    pub scene: &'a Scene,
+    /// Every captured view in rig order: 16 scan, 5 update, 6 eval (see [`Self::scan`]).
+    pub frames: &'a [Frame],
+    /// The object catalogue.
+    pub catalogue: &'a Catalogue,
+    /// The simulated 2D models of the run.
+    pub models: &'a SimModels2d,
+    /// The vocabulary of object names.
+    pub vocabulary: &'a Vocabulary,
+    /// The resolved configuration (methods, ablations, tables, views, ...).
+    pub config: &'a BenchConfig,
+    /// The run seed.
+    pub seed: u64,
+    /// The run folder.
+    pub out_dir: &'a Path,
+    /// This scene's figure folder, `OUT/figures/<scene>/` (exists).
+    pub figures_dir: &'a Path,
+    /// A progress bar for the stage's own steps: set its length and message, `inc` it.
+    pub progress: &'a ProgressBar,
+    /// Values earlier stages of this scene left.
+    pub stash: &'a Stash,
+    /// What earlier stages of this scene produced.
+    pub earlier: &'a SceneResult,
+}
+
+impl SceneInput<'_> {
+    fn role(&self, role: ViewRole) -> impl Iterator<Item = &Frame> {
+        self.frames.iter().filter(move |f| f.camera.role == role)
+    }
+
+    /// The scan views the run uses (the first `config.views` of the 16).
+    pub fn scan(&self) -> Vec<&Frame> {
+        self.role(ViewRole::Scan)
+            .take(self.config.views as usize)
+            .collect()
+    }
+
+    /// The 5 update views.
+    pub fn update(&self) -> Vec<&Frame> {
+        self.role(ViewRole::Update).collect()
+    }
+
+    /// The held-out eval views.
+    pub fn eval(&self) -> Vec<&Frame> {
+        self.role(ViewRole::Eval).collect()
+    }
+
+    /// The requested methods of a table, in row order.
+    pub fn methods(&self, table: TableId) -> Vec<&str> {
+        self.config.methods_of(table)
+    }
+
+    /// Declares a figure: returns the absolute path to write the file to and the entry to
+    /// push into [`SceneResult::figures`]. `file_name` is a plain file name (e.g.
+    /// `relevance_ours_mug.png`).
+    pub fn figure(&self, file_name: &str, caption: &str, kind: FigureKind) -> (PathBuf, Figure) {
+        let rel = format!("figures/{}/{file_name}", self.scene.name);
+        (
+            self.figures_dir.join(file_name),
+            Figure {
+                path: rel,
+                caption: caption.to_owned(),
+                kind,
+            },
+        )
+    }
+}
+
+/// One per-scene stage.
+pub trait SceneStage: Send + Sync {
+    /// Stage name (recorded in failures, timings and `config.json`).
+    fn name(&self) -> &'static str;
+    /// The table the stage fills, if any (it runs only when that table is requested).
+    fn table(&self) -> Option<TableId>;
+    /// Runs the stage on one scene, appending to `out` (a fresh, empty result).
+    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()>;
+}
+
+/// The stages that fill Tables I-III, in run order. THE registration point: add
+/// `Box::new(crate::table1::Table1Stage)` etc. here. A table with no stage here is reported
+/// "not built".
+pub fn table_stages() -> Vec<Box<dyn SceneStage>> {
+    Vec::new()
+}
+
+/// Tables that have a registered stage.
+pub fn built_tables(stages: &[Box<dyn SceneStage>]) -> Vec<TableId> {
+    let mut t: Vec<TableId> = stages.iter().filter_map(|s| s.table()).collect();
+    t.sort_unstable();
+    t.dedup();
+    t
+}
