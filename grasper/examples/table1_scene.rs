@@ -1,0 +1,93 @@
+//! Table I on one preset scene, printed per method (mIoU, accuracy, median query time, train
+//! seconds, peak memory).
+//!
+//! `cargo run --release -p grasper --example table1_scene -- PRESET SCENE WIDTH HEIGHT
+//!  GEOMETRY_ITERS DOWNSAMPLE GAUSSIANS FEATURE_ITERS IDEAL(0|1) [METHODS,...]`
+
+use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
+use grasper::features::FeatureConfig;
+use grasper::geometry::GeometryConfig;
+use perception::{Models2dConfig, SimModels2d, Vocabulary};
+use scenes::catalogue::Catalogue;
+use scenes::presets::Preset;
+use scenes::sensor::SensorConfig;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let a: Vec<String> = std::env::args().skip(1).collect();
+    let get = |i: usize, d: &str| a.get(i).cloned().unwrap_or_else(|| d.to_owned());
+    let preset = Preset::from_name(&get(0, "smoke"))?;
+    let scene_i: usize = get(1, "0").parse()?;
+    let (w, h): (u32, u32) = (get(2, "640").parse()?, get(3, "480").parse()?);
+    let ideal = get(8, "0") == "1";
+    let methods: Vec<Method> = get(
+        9,
+        "ours,lerf,lseg,sam-clip,ours-no-contrastive,ours-no-distill-module",
+    )
+    .split(',')
+    .map(|m| Method::from_id(m).ok_or(format!("unknown method {m}")))
+    .collect::<Result<_, _>>()?;
+    let seed = 11;
+    let catalogue = Catalogue::standard();
+    let sensor = if ideal {
+        SensorConfig::ideal()
+    } else {
+        SensorConfig::d455()
+    };
+    let (scene, frames) =
+        grasper::fixtures::capture_preset_scene(preset, scene_i, seed, (w, h), sensor, &catalogue)?;
+    let m2d = if ideal {
+        Models2dConfig::ideal()
+    } else {
+        Models2dConfig::default()
+    };
+    let models = SimModels2d::new(Vocabulary::from_catalogue(&catalogue), &m2d, seed)?;
+    let config = Table1Config {
+        geometry: GeometryConfig {
+            iterations: get(4, "200").parse()?,
+            train_downsample: get(5, "4").parse()?,
+            target_gaussians: get(6, "100000").parse()?,
+            ..GeometryConfig::default()
+        },
+        features: FeatureConfig {
+            iterations: get(7, "300").parse()?,
+            ..FeatureConfig::default()
+        },
+        ..Table1Config::default()
+    };
+    let t = table1_scene(
+        &scene,
+        scene_i as u64,
+        &frames,
+        &models,
+        &methods,
+        &config,
+        seed,
+    )?;
+    println!("scene {} geometry {:?}", t.scene, t.geometry);
+    println!("| method | mIoU | accuracy | median query ms | train s | peak MB | queries |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    for m in &t.methods {
+        match m {
+            MethodOutcome::Done(r) => {
+                let n = r.queries.len().max(1) as f64;
+                let miou = r.queries.iter().map(|q| f64::from(q.iou)).sum::<f64>() / n;
+                let acc = r.queries.iter().filter(|q| q.hit).count() as f64 / n;
+                let mut qs: Vec<f64> = r.queries.iter().map(|q| q.query_seconds).collect();
+                qs.sort_by(f64::total_cmp);
+                let med = qs.get(qs.len() / 2).copied().unwrap_or(f64::NAN);
+                println!(
+                    "| {} | {miou:.3} | {acc:.3} | {:.1} | {:.1} | {:.0} | {} |",
+                    r.method.id(),
+                    med * 1e3,
+                    r.train_seconds,
+                    r.peak_memory_bytes as f64 / 1e6,
+                    r.queries.len()
+                );
+            }
+            MethodOutcome::Failed { method, reason } => {
+                println!("| {} | failed: {reason} |", method.id());
+            }
+        }
+    }
+    Ok(())
+}

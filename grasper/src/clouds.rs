@@ -1,0 +1,101 @@
+//! Object and scene clouds for grasping (paper Sec. III-C-3, Table II).
+//!
+//! For a query on a field (`ours`, its ablations, `lerf`), the object cloud is the >= 0.85
+//! relevance mask of every Scan view back-projected with the RENDERED depth (the expected
+//! depth divided by the accumulated alpha, pixels with alpha >= 0.5 only), with the rendered
+//! normals (renormalised) and colours, plus its box and convex hull; the scene cloud is the
+//! Gaussian centres. For `lseg`, the LSeg mask of each Scan view back-projected with the
+//! MEASURED depth (no normals: a per-view method has none of its own).
+
+use glam::{Vec3, Vec4};
+use perception::{DenseFeatures, Embedding};
+use scenes::frame::Frame;
+use serde::{Deserialize, Serialize};
+use splat::{Camera, Channel, ChannelSet, CpuRasterizer, Rasterizer};
+
+use crate::baselines::{back_project_measured, lseg_relevance};
+use crate::error::Result;
+use crate::query::{Localisation3d, QueryConfig, QueryEngine, TextQuery, localise_points};
+
+/// An object cloud and its scene context.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectCloud {
+    /// Object points (m, world).
+    pub points_world: Vec<Vec3>,
+    /// Unit normals per point (world), empty when the method has none.
+    pub normals_world: Vec<Vec3>,
+    /// Colours per point in [0, 1], empty when not rendered.
+    pub colours: Vec<Vec3>,
+    /// Box and hull of the points after outlier removal (or why empty).
+    pub localisation: Localisation3d,
+    /// Scene cloud for collision context: the Gaussian centres (fields) or the measured
+    /// points of the scan views (lseg).
+    pub scene_points_world: Vec<Vec3>,
+}
+
+/// The object cloud of a query on a feature field, from the scan cameras.
+pub fn field_object_cloud(
+    engine: &QueryEngine<'_>,
+    scan_cameras: &[Camera],
+    q: &TextQuery,
+) -> Result<ObjectCloud> {
+    let field = &engine.feature_field().field;
+    let rast = CpuRasterizer::default();
+    let ch = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
+    let (mut points, mut normals, mut colours) = (Vec::new(), Vec::new(), Vec::new());
+    for cam in scan_cameras {
+        let cache = engine.view_cache(cam)?;
+        let map = engine.relevance_map(&cache, q)?;
+        drop(cache);
+        let (out, _) = rast.forward(field, cam, ch)?;
+        let world_from_camera = cam.world_from_camera();
+        let w = cam.width as usize;
+        for (p, r) in map.relevance.iter().enumerate() {
+            let a = out.alpha[p];
+            if *r < engine.config.threshold || a < 0.5 {
+                continue;
+            }
+            let z = out.depth[p] / a;
+            let (u, v) = ((p % w) as f32 + 0.5, (p / w) as f32 + 0.5);
+            let c = Vec4::new((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z, 1.0);
+            points.push((world_from_camera * c).truncate());
+            let n = Vec3::from_slice(&out.normal[3 * p..3 * p + 3]);
+            normals.push(n.try_normalize().unwrap_or(Vec3::Z));
+            colours.push(Vec3::from_slice(&out.rgb[3 * p..3 * p + 3]) / a);
+        }
+    }
+    let localisation = localise_points(&points, &engine.config);
+    let scene_points_world = field.means.chunks_exact(3).map(Vec3::from_slice).collect();
+    Ok(ObjectCloud {
+        points_world: points,
+        normals_world: normals,
+        colours,
+        localisation,
+        scene_points_world,
+    })
+}
+
+/// The `lseg` object cloud: each scan view's LSeg mask back-projected with its measured depth.
+pub fn lseg_object_cloud(
+    scans: &[(&Frame, &DenseFeatures)],
+    q: &TextQuery,
+    canonical: &[Embedding],
+    config: &QueryConfig,
+) -> ObjectCloud {
+    let mut points = Vec::new();
+    let mut scene = Vec::new();
+    for (frame, dense) in scans {
+        let map = lseg_relevance(dense, q, canonical, config.temperature);
+        points.extend(back_project_measured(frame, &map.mask(config.threshold)));
+        let all = vec![true; frame.depth_m.len()];
+        scene.extend(back_project_measured(frame, &all).into_iter().step_by(16));
+    }
+    let localisation = localise_points(&points, config);
+    ObjectCloud {
+        points_world: points,
+        normals_world: Vec::new(),
+        colours: Vec::new(),
+        localisation,
+        scene_points_world: scene,
+    }
+}

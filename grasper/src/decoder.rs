@@ -1,0 +1,330 @@
+//! The EFD decoder Psi: `Linear(in, hidden) - ReLU - Linear(hidden, out)`, forward and backward
+//! written by hand (checked against finite differences in the tests), with its own Adam.
+//!
+//! Weights are row-major: `w1[j * in + i]` maps input `i` to hidden unit `j`, `w2[k * hidden + j]`
+//! maps hidden `j` to output `k`. Initialisation is PyTorch's `nn.Linear` default
+//! (uniform in `+-1/sqrt(fan_in)` for weights and biases), from a seeded stream.
+
+use rand::Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// A two-layer perceptron with a ReLU between the layers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Decoder {
+    /// Input dimension (the latent dimension D, plus 1 for a scale-conditioned decoder).
+    pub in_dim: usize,
+    /// Hidden dimension (default: 128).
+    pub hidden_dim: usize,
+    /// Output dimension (512, the CLIP dimension).
+    pub out_dim: usize,
+    /// `[hidden, in]` first-layer weights.
+    pub w1: Vec<f32>,
+    /// `[hidden]` first-layer bias.
+    pub b1: Vec<f32>,
+    /// `[out, hidden]` second-layer weights.
+    pub w2: Vec<f32>,
+    /// `[out]` second-layer bias.
+    pub b2: Vec<f32>,
+}
+
+/// Gradient of a loss with respect to every decoder parameter (same shapes as [`Decoder`]).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct DecoderGrad {
+    /// d loss / d w1.
+    pub w1: Vec<f32>,
+    /// d loss / d b1.
+    pub b1: Vec<f32>,
+    /// d loss / d w2.
+    pub w2: Vec<f32>,
+    /// d loss / d b2.
+    pub b2: Vec<f32>,
+}
+
+impl Decoder {
+    /// A decoder with PyTorch's default initialisation drawn from `rng`.
+    pub fn new(in_dim: usize, hidden_dim: usize, out_dim: usize, rng: &mut impl Rng) -> Self {
+        let mut uniform = |n: usize, fan_in: usize| -> Vec<f32> {
+            let bound = 1.0 / (fan_in.max(1) as f32).sqrt();
+            (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+        };
+        let w1 = uniform(hidden_dim * in_dim, in_dim);
+        let b1 = uniform(hidden_dim, in_dim);
+        let w2 = uniform(out_dim * hidden_dim, hidden_dim);
+        let b2 = uniform(out_dim, hidden_dim);
+        Self {
+            in_dim,
+            hidden_dim,
+            out_dim,
+            w1,
+            b1,
+            w2,
+            b2,
+        }
+    }
+
+    /// Number of parameters.
+    pub fn parameter_count(&self) -> usize {
+        self.w1.len() + self.b1.len() + self.w2.len() + self.b2.len()
+    }
+
+    /// First-layer pre-activation `w1 x + b1` of one input (`[in]` -> `[hidden]`).
+    pub fn pre_activation(&self, x: &[f32], out: &mut [f32]) {
+        for (j, o) in out.iter_mut().enumerate() {
+            let row = &self.w1[j * self.in_dim..(j + 1) * self.in_dim];
+            *o = self.b1[j] + row.iter().zip(x).map(|(w, v)| w * v).sum::<f32>();
+        }
+    }
+
+    /// Output `w2 h + b2` of one hidden activation (`[hidden]` -> `[out]`).
+    pub fn output(&self, h: &[f32], out: &mut [f32]) {
+        out.copy_from_slice(&self.b2);
+        for (j, hj) in h.iter().enumerate() {
+            if *hj == 0.0 {
+                continue;
+            }
+            // w2 is [out, hidden]: column j is strided.
+            for (k, o) in out.iter_mut().enumerate() {
+                *o += self.w2[k * self.hidden_dim + j] * hj;
+            }
+        }
+    }
+
+    /// Forward pass of a batch `x` `[B, in]`: returns hidden activations `[B, hidden]` (after
+    /// ReLU) and outputs `[B, out]`.
+    pub fn forward(&self, x: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let b = x.len() / self.in_dim.max(1);
+        let mut h = vec![0.0f32; b * self.hidden_dim];
+        let mut f = vec![0.0f32; b * self.out_dim];
+        h.par_chunks_mut(self.hidden_dim)
+            .zip(f.par_chunks_mut(self.out_dim))
+            .zip(x.par_chunks(self.in_dim))
+            .for_each(|((hr, fr), xr)| {
+                self.pre_activation(xr, hr);
+                for v in hr.iter_mut() {
+                    *v = v.max(0.0);
+                }
+                self.output(hr, fr);
+            });
+        (h, f)
+    }
+
+    /// Backward pass of a batch: given inputs `x` `[B, in]`, the hidden activations `h` of
+    /// [`Decoder::forward`] and `grad_f` = d loss / d outputs `[B, out]`, returns the parameter
+    /// gradient and d loss / d inputs `[B, in]`. Deterministic (fixed-order reductions).
+    pub fn backward(&self, x: &[f32], h: &[f32], grad_f: &[f32]) -> (DecoderGrad, Vec<f32>) {
+        let (ni, nh, no) = (self.in_dim, self.hidden_dim, self.out_dim);
+        let b = x.len() / ni.max(1);
+        // d loss / d pre-activation, per sample.
+        let mut grad_a = vec![0.0f32; b * nh];
+        grad_a.par_chunks_mut(nh).enumerate().for_each(|(s, ga)| {
+            let gf = &grad_f[s * no..(s + 1) * no];
+            let hs = &h[s * nh..(s + 1) * nh];
+            for (j, g) in ga.iter_mut().enumerate() {
+                if hs[j] > 0.0 {
+                    *g = (0..no).map(|k| self.w2[k * nh + j] * gf[k]).sum();
+                }
+            }
+        });
+        // Parameter gradients: per output row, summed over samples in order.
+        let mut w2 = vec![0.0f32; no * nh];
+        w2.par_chunks_mut(nh).enumerate().for_each(|(k, row)| {
+            for s in 0..b {
+                let g = grad_f[s * no + k];
+                if g != 0.0 {
+                    for (r, hv) in row.iter_mut().zip(&h[s * nh..(s + 1) * nh]) {
+                        *r += g * hv;
+                    }
+                }
+            }
+        });
+        let b2: Vec<f32> = (0..no)
+            .map(|k| (0..b).map(|s| grad_f[s * no + k]).sum())
+            .collect();
+        let mut w1 = vec![0.0f32; nh * ni];
+        w1.par_chunks_mut(ni).enumerate().for_each(|(j, row)| {
+            for s in 0..b {
+                let g = grad_a[s * nh + j];
+                if g != 0.0 {
+                    for (r, xv) in row.iter_mut().zip(&x[s * ni..(s + 1) * ni]) {
+                        *r += g * xv;
+                    }
+                }
+            }
+        });
+        let b1: Vec<f32> = (0..nh)
+            .map(|j| (0..b).map(|s| grad_a[s * nh + j]).sum())
+            .collect();
+        let mut grad_x = vec![0.0f32; b * ni];
+        grad_x
+            .par_chunks_mut(ni)
+            .zip(grad_a.par_chunks(nh))
+            .for_each(|(gx, ga)| {
+                for (j, g) in ga.iter().enumerate() {
+                    if *g != 0.0 {
+                        for (i, v) in gx.iter_mut().enumerate() {
+                            *v += self.w1[j * ni + i] * g;
+                        }
+                    }
+                }
+            });
+        (DecoderGrad { w1, b1, w2, b2 }, grad_x)
+    }
+}
+
+/// Adam for a [`Decoder`] (beta1 0.9, beta2 0.999, eps 1e-15 as the official code).
+#[derive(Clone, Debug)]
+pub struct DecoderAdam {
+    m: DecoderGrad,
+    v: DecoderGrad,
+    steps: i32,
+}
+
+impl DecoderAdam {
+    /// Zero moments for `decoder`.
+    pub fn new(decoder: &Decoder) -> Self {
+        let zeros = DecoderGrad {
+            w1: vec![0.0; decoder.w1.len()],
+            b1: vec![0.0; decoder.b1.len()],
+            w2: vec![0.0; decoder.w2.len()],
+            b2: vec![0.0; decoder.b2.len()],
+        };
+        Self {
+            m: zeros.clone(),
+            v: zeros,
+            steps: 0,
+        }
+    }
+
+    /// Bytes of optimiser state.
+    pub fn memory_bytes(&self) -> usize {
+        4 * 2 * (self.m.w1.len() + self.m.b1.len() + self.m.w2.len() + self.m.b2.len())
+    }
+
+    /// One step with learning rate `lr`.
+    pub fn step(&mut self, decoder: &mut Decoder, grad: &DecoderGrad, lr: f32) {
+        const B1: f32 = 0.9;
+        const B2: f32 = 0.999;
+        const EPS: f32 = 1e-15;
+        self.steps += 1;
+        let bc1 = 1.0 - B1.powi(self.steps);
+        let bc2 = 1.0 - B2.powi(self.steps);
+        let update = |x: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
+            for (((x, g), m), v) in x.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+                *m = B1 * *m + (1.0 - B1) * g;
+                *v = B2 * *v + (1.0 - B2) * g * g;
+                *x -= lr * (*m / bc1) / ((*v / bc2).sqrt() + EPS);
+            }
+        };
+        update(&mut decoder.w1, &grad.w1, &mut self.m.w1, &mut self.v.w1);
+        update(&mut decoder.b1, &grad.b1, &mut self.m.b1, &mut self.v.b1);
+        update(&mut decoder.w2, &grad.w2, &mut self.m.w2, &mut self.v.w2);
+        update(&mut decoder.b2, &grad.b2, &mut self.m.b2, &mut self.v.b2);
+    }
+}
+
+/// `1 - cos(a, b)` and its gradient with respect to `a` (eps 1e-8 on the norms).
+pub fn cosine_loss(a: &[f32], b: &[f32], grad_a: &mut [f32]) -> f32 {
+    const EPS: f32 = 1e-8;
+    let na = a.iter().map(|x| x * x).sum::<f32>().sqrt().max(EPS);
+    let nb = b.iter().map(|x| x * x).sum::<f32>().sqrt().max(EPS);
+    let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    let cos = dot / (na * nb);
+    for ((g, x), y) in grad_a.iter_mut().zip(a).zip(b) {
+        *g = -(y / (na * nb) - cos * x / (na * na));
+    }
+    1.0 - cos
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn loss(d: &Decoder, x: &[f32], target: &[f32]) -> f64 {
+        let (_, f) = d.forward(x);
+        let mut g = vec![0.0; d.out_dim];
+        f.chunks(d.out_dim)
+            .zip(target.chunks(d.out_dim))
+            .map(|(a, b)| f64::from(cosine_loss(a, b, &mut g)))
+            .sum()
+    }
+
+    #[test]
+    fn decoder_backward_matches_finite_differences() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let d = Decoder::new(5, 7, 6, &mut rng);
+        let b = 4;
+        let x: Vec<f32> = (0..b * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let target: Vec<f32> = (0..b * 6).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (h, f) = d.forward(&x);
+        let mut grad_f = vec![0.0; f.len()];
+        for ((a, t), g) in f.chunks(6).zip(target.chunks(6)).zip(grad_f.chunks_mut(6)) {
+            cosine_loss(a, t, g);
+        }
+        let (g, gx) = d.backward(&x, &h, &grad_f);
+        let eps = 1e-3f32;
+        let check = |analytic: f32, plus: f64, minus: f64, what: &str| {
+            let numeric = (plus - minus) / (2.0 * f64::from(eps));
+            let err = (f64::from(analytic) - numeric).abs();
+            assert!(
+                err < 2e-3 + 2e-2 * numeric.abs(),
+                "{what}: analytic {analytic}, numeric {numeric}"
+            );
+        };
+        type Field = fn(&mut Decoder) -> &mut Vec<f32>;
+        let params: [(&str, Field, &Vec<f32>); 4] = [
+            ("w1", |d| &mut d.w1, &g.w1),
+            ("b1", |d| &mut d.b1, &g.b1),
+            ("w2", |d| &mut d.w2, &g.w2),
+            ("b2", |d| &mut d.b2, &g.b2),
+        ];
+        for (name, get, analytic) in params {
+            for (i, a) in analytic.iter().enumerate() {
+                let mut p = d.clone();
+                get(&mut p)[i] += eps;
+                let mut m = d.clone();
+                get(&mut m)[i] -= eps;
+                check(
+                    *a,
+                    loss(&p, &x, &target),
+                    loss(&m, &x, &target),
+                    &format!("{name}[{i}]"),
+                );
+            }
+        }
+        for i in 0..x.len() {
+            let mut xp = x.clone();
+            xp[i] += eps;
+            let mut xm = x.clone();
+            xm[i] -= eps;
+            check(
+                gx[i],
+                loss(&d, &xp, &target),
+                loss(&d, &xm, &target),
+                &format!("x[{i}]"),
+            );
+        }
+    }
+
+    #[test]
+    fn adam_reduces_the_cosine_loss() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut d = Decoder::new(4, 16, 8, &mut rng);
+        let x: Vec<f32> = (0..8 * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let t: Vec<f32> = (0..8 * 8).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let before = loss(&d, &x, &t);
+        let mut adam = DecoderAdam::new(&d);
+        for _ in 0..200 {
+            let (h, f) = d.forward(&x);
+            let mut gf = vec![0.0; f.len()];
+            for ((a, b), g) in f.chunks(8).zip(t.chunks(8)).zip(gf.chunks_mut(8)) {
+                cosine_loss(a, b, g);
+            }
+            let (g, _) = d.backward(&x, &h, &gf);
+            adam.step(&mut d, &g, 1e-2);
+        }
+        let after = loss(&d, &x, &t);
+        assert!(after < 0.5 * before, "loss {before} -> {after}");
+    }
+}

@@ -1,0 +1,453 @@
+//! Table I per scene: every object queried by its canonical name (the catalogue type name),
+//! evaluated on the Eval views where it is visible, for each method.
+//!
+//! Per (method, query, eval view): IoU of the >= 0.85 relevance mask against the ground-truth
+//! instance mask, hit = the highest-relevance pixel lies on the target (LERF's localisation
+//! rule), and the query seconds (text to the 640 x 480 relevance map plus the 3D box). Per
+//! method: training seconds, peak memory bytes (an exact byte account of the training state,
+//! see [`crate::geometry::GeometryStats::peak_memory_bytes`] and
+//! [`crate::features::FeatureStats::peak_memory_bytes`], plus the per-camera query cache; for
+//! the per-view baselines the bytes of the evaluated views' 2D features) and the Gaussian
+//! count. A method whose training fails (NaN, bad input) is recorded as failed with the reason
+//! and the others go on.
+
+use std::time::Instant;
+
+use perception::{PatchFeatures, SceneContext, SimModels2d, ViewInput, ViewOutput2d, run_views};
+use scenes::camera::ViewRole;
+use scenes::frame::Frame;
+use scenes::scene::Scene;
+use serde::{Deserialize, Serialize};
+
+use crate::baselines::{back_project_measured, lseg_relevance, sam_clip_relevance};
+use crate::error::{GrasperError, Result};
+use crate::features::{FeatureConfig, FeatureVariant, ViewSupervision, train_features};
+use crate::frames::camera_of;
+use crate::geometry::{GeometryConfig, GeometryStats, train_geometry};
+use crate::query::{
+    QueryConfig, QueryEngine, RelevanceMap, canonical_embeddings, encode_query, localise_points,
+};
+
+/// A Table I method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// GaussianGrasper (EFD).
+    Ours,
+    /// EFD without the contrastive loss.
+    OursNoContrastive,
+    /// EFD without the distillation module.
+    OursNoDistillModule,
+    /// LERF-style multi-scale patch field.
+    Lerf,
+    /// Per-view LSeg-like dense features.
+    Lseg,
+    /// Per-view SAM + CLIP pseudo-labels.
+    SamClip,
+}
+
+impl Method {
+    /// The method id used in results.
+    pub fn id(self) -> &'static str {
+        match self {
+            Self::Ours => "ours",
+            Self::OursNoContrastive => "ours-no-contrastive",
+            Self::OursNoDistillModule => "ours-no-distill-module",
+            Self::Lerf => "lerf",
+            Self::Lseg => "lseg",
+            Self::SamClip => "sam-clip",
+        }
+    }
+
+    /// Every Table I method, in table order.
+    pub fn all() -> [Self; 6] {
+        [
+            Self::Ours,
+            Self::Lerf,
+            Self::Lseg,
+            Self::SamClip,
+            Self::OursNoContrastive,
+            Self::OursNoDistillModule,
+        ]
+    }
+
+    /// The method with this id.
+    pub fn from_id(id: &str) -> Option<Self> {
+        Self::all().into_iter().find(|m| m.id() == id)
+    }
+
+    /// The feature variant of a field method (`None` for the per-view baselines).
+    pub fn feature_variant(self) -> Option<FeatureVariant> {
+        match self {
+            Self::Ours => Some(FeatureVariant::Ours),
+            Self::OursNoContrastive => Some(FeatureVariant::OursNoContrastive),
+            Self::OursNoDistillModule => Some(FeatureVariant::OursNoDistillModule),
+            Self::Lerf => Some(FeatureVariant::Lerf),
+            Self::Lseg | Self::SamClip => None,
+        }
+    }
+}
+
+/// Table I settings.
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Table1Config {
+    /// Geometry stage.
+    pub geometry: GeometryConfig,
+    /// Feature stage.
+    pub features: FeatureConfig,
+    /// Query.
+    pub query: QueryConfig,
+    /// An object counts as visible in an eval view with at least this many ground-truth pixels
+    /// (default: 0 means 100 px).
+    pub min_visible_px: u32,
+}
+
+impl Table1Config {
+    fn min_visible(&self) -> usize {
+        if self.min_visible_px == 0 {
+            100
+        } else {
+            self.min_visible_px as usize
+        }
+    }
+}
+
+/// One query on one eval view.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct QueryRecord {
+    /// Query text (the canonical type name).
+    pub query: String,
+    /// Target instance id.
+    pub target_instance: u16,
+    /// Eval view index (rig index).
+    pub view_index: u32,
+    /// IoU of the >= threshold mask with the ground-truth instance mask, in [0, 1].
+    pub iou: f32,
+    /// Whether the highest-relevance pixel lies on the target.
+    pub hit: bool,
+    /// Highest relevance in the view.
+    pub max_relevance: f32,
+    /// Seconds from text to relevance map plus 3D box.
+    pub query_seconds: f64,
+    /// Why the 3D localisation is empty, if it is.
+    pub empty_reason: Option<String>,
+}
+
+/// A method's results on a scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MethodRecord {
+    /// The method.
+    pub method: Method,
+    /// Training seconds: geometry + features for field methods, 0 for per-view baselines.
+    pub train_seconds: f64,
+    /// Feature-stage seconds alone (0 for per-view baselines).
+    pub feature_seconds: f64,
+    /// Peak memory bytes (see the module docs for what is counted).
+    pub peak_memory_bytes: usize,
+    /// Gaussians in the field (0 for per-view baselines).
+    pub gaussians: usize,
+    /// Per query and eval view.
+    pub queries: Vec<QueryRecord>,
+}
+
+/// A method's outcome: results, or why it failed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodOutcome {
+    /// It ran.
+    Done(MethodRecord),
+    /// It failed (the reason is the error's message).
+    Failed {
+        /// The method.
+        method: Method,
+        /// The reason.
+        reason: String,
+    },
+}
+
+impl MethodOutcome {
+    /// The method.
+    pub fn method(&self) -> Method {
+        match self {
+            Self::Done(r) => r.method,
+            Self::Failed { method, .. } => *method,
+        }
+    }
+}
+
+/// Table I results of one scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Table1Scene {
+    /// Scene name.
+    pub scene: String,
+    /// Geometry statistics (`None` when no field method ran or geometry failed).
+    pub geometry: Option<GeometryStats>,
+    /// Per method, in the order asked.
+    pub methods: Vec<MethodOutcome>,
+}
+
+/// IoU of a predicted mask with the instance's ground-truth mask.
+pub fn mask_iou(pred: &[bool], instance: &[u16], target: u16) -> f32 {
+    let (mut inter, mut uni) = (0usize, 0usize);
+    for (p, id) in pred.iter().zip(instance) {
+        let g = *id == target;
+        inter += usize::from(*p && g);
+        uni += usize::from(*p || g);
+    }
+    if uni == 0 {
+        0.0
+    } else {
+        inter as f32 / uni as f32
+    }
+}
+
+fn score(map: &RelevanceMap, frame: &Frame, target: u16, threshold: f32) -> (f32, bool) {
+    let iou = mask_iou(&map.mask(threshold), &frame.instance, target);
+    let hit = map
+        .argmax()
+        .is_some_and(|i| frame.instance.get(i) == Some(&target));
+    (iou, hit)
+}
+
+/// The 2D pass (SAM + CLIP feature maps and LSeg features) over `frames`.
+pub fn perceive(
+    frames: &[&Frame],
+    ctx: &SceneContext,
+    models: &SimModels2d,
+) -> Result<Vec<ViewOutput2d>> {
+    let inputs = frames
+        .iter()
+        .map(|f| ViewInput::new(f, ctx))
+        .collect::<perception::Result<Vec<_>>>()?;
+    Ok(run_views(&inputs, &models.sam, &models.clip, &models.lseg)?)
+}
+
+/// Runs Table I on one scene. `frames` holds every captured view (Scan and Eval are used);
+/// `scene_index` seeds the 2D models' streams (as in `perception::SceneContext`).
+pub fn table1_scene(
+    scene: &Scene,
+    scene_index: u64,
+    frames: &[Frame],
+    models: &SimModels2d,
+    methods: &[Method],
+    config: &Table1Config,
+    seed: u64,
+) -> Result<Table1Scene> {
+    let scans: Vec<&Frame> = frames
+        .iter()
+        .filter(|f| f.camera.role == ViewRole::Scan)
+        .collect();
+    let evals: Vec<&Frame> = frames
+        .iter()
+        .filter(|f| f.camera.role == ViewRole::Eval)
+        .collect();
+    if scans.is_empty() || evals.is_empty() {
+        return Err(GrasperError::InvalidInput {
+            input: format!("scene {}", scene.name),
+            problem: format!("{} scan and {} eval views", scans.len(), evals.len()),
+        });
+    }
+    let ctx = SceneContext::from_scene(scene_index, scene, models.text.vocabulary())?;
+    let canonical = canonical_embeddings(&models.text)?;
+    let thr = config.query.threshold;
+    // Targets: every object, with the eval views where it is visible.
+    let targets: Vec<(String, u16, Vec<usize>)> = scene
+        .objects
+        .iter()
+        .map(|o| {
+            let views = evals
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| {
+                    f.instance.iter().filter(|id| **id == o.instance_id).count()
+                        >= config.min_visible()
+                })
+                .map(|(i, _)| i)
+                .collect();
+            (o.type_name.clone(), o.instance_id, views)
+        })
+        .filter(|(_, _, v): &(String, u16, Vec<usize>)| !v.is_empty())
+        .collect();
+    let needs_field = methods.iter().any(|m| m.feature_variant().is_some());
+    let needs_eval_2d = methods.iter().any(|m| m.feature_variant().is_none());
+    let scan_2d = if needs_field {
+        perceive(&scans, &ctx, models)?
+    } else {
+        Vec::new()
+    };
+    let eval_2d = if needs_eval_2d {
+        perceive(&evals, &ctx, models)?
+    } else {
+        Vec::new()
+    };
+    let patches: Vec<PatchFeatures> = if methods.contains(&Method::Lerf) {
+        scans
+            .iter()
+            .map(|f| ViewInput::new(f, &ctx).map(|v| models.patch.prepare(&v)))
+            .collect::<perception::Result<_>>()?
+    } else {
+        Vec::new()
+    };
+    let geometry = if needs_field {
+        let mut g = config.geometry.clone();
+        g.seed = seed;
+        Some(train_geometry(&scans, &g).map_err(|e| e.to_string()))
+    } else {
+        None
+    };
+    let mut outcomes = Vec::new();
+    for &method in methods {
+        let outcome = match method.feature_variant() {
+            Some(variant) => {
+                let geo = geometry.as_ref().expect("geometry for field methods");
+                match geo {
+                    Err(reason) => MethodOutcome::Failed {
+                        method,
+                        reason: format!("geometry: {reason}"),
+                    },
+                    Ok(geo) => {
+                        let sup: Vec<ViewSupervision<'_>> = scans
+                            .iter()
+                            .enumerate()
+                            .map(|(i, f)| ViewSupervision {
+                                frame: f,
+                                features: &scan_2d[i].features,
+                                patches: patches.get(i),
+                            })
+                            .collect();
+                        let mut fc = config.features.clone();
+                        fc.seed = seed;
+                        match run_field_method(
+                            method, variant, &geo.field, &geo.stats, &sup, &fc, config, models,
+                            &evals, &targets,
+                        ) {
+                            Ok(r) => MethodOutcome::Done(r),
+                            Err(e) => MethodOutcome::Failed {
+                                method,
+                                reason: e.to_string(),
+                            },
+                        }
+                    }
+                }
+            }
+            None => {
+                let mut queries = Vec::new();
+                let mut bytes = 0usize;
+                for (vi, out) in eval_2d.iter().enumerate() {
+                    bytes += match method {
+                        Method::Lseg => out.dense.memory_bytes(),
+                        _ => {
+                            4 * (out.features.embeddings.len() * perception::EMBED_DIM
+                                + out.features.segmentation.mask_of_pixel.len())
+                        }
+                    };
+                    let _ = vi;
+                }
+                for (name, id, views) in &targets {
+                    for &vi in views {
+                        let frame = evals[vi];
+                        let started = Instant::now();
+                        let q = encode_query(&models.text, name)?;
+                        let map = match method {
+                            Method::Lseg => lseg_relevance(
+                                &eval_2d[vi].dense,
+                                &q,
+                                &canonical,
+                                config.query.temperature,
+                            ),
+                            _ => sam_clip_relevance(
+                                &eval_2d[vi].features,
+                                &q,
+                                &canonical,
+                                config.query.temperature,
+                            ),
+                        };
+                        let pts = back_project_measured(frame, &map.mask(thr));
+                        let loc = localise_points(&pts, &config.query);
+                        let seconds = started.elapsed().as_secs_f64();
+                        let (iou, hit) = score(&map, frame, *id, thr);
+                        queries.push(QueryRecord {
+                            query: name.clone(),
+                            target_instance: *id,
+                            view_index: frame.camera.index,
+                            iou,
+                            hit,
+                            max_relevance: map.max(),
+                            query_seconds: seconds,
+                            empty_reason: loc.empty_reason,
+                        });
+                    }
+                }
+                MethodOutcome::Done(MethodRecord {
+                    method,
+                    train_seconds: 0.0,
+                    feature_seconds: 0.0,
+                    peak_memory_bytes: bytes,
+                    gaussians: 0,
+                    queries,
+                })
+            }
+        };
+        outcomes.push(outcome);
+    }
+    Ok(Table1Scene {
+        scene: scene.name.clone(),
+        geometry: geometry.and_then(|g| g.ok().map(|g| g.stats)),
+        methods: outcomes,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_field_method(
+    method: Method,
+    variant: FeatureVariant,
+    geometry: &splat::GaussianField,
+    geo_stats: &GeometryStats,
+    sup: &[ViewSupervision<'_>],
+    fc: &FeatureConfig,
+    config: &Table1Config,
+    models: &SimModels2d,
+    evals: &[&Frame],
+    targets: &[(String, u16, Vec<usize>)],
+) -> Result<MethodRecord> {
+    let (ff, fstats) = train_features(geometry, sup, variant, fc)?;
+    let engine = QueryEngine::new(&ff, &models.text, config.query.clone())?;
+    let thr = config.query.threshold;
+    let mut queries = Vec::new();
+    let mut cache_bytes = 0usize;
+    for (vi, frame) in evals.iter().enumerate() {
+        let wanted: Vec<&(String, u16, Vec<usize>)> =
+            targets.iter().filter(|t| t.2.contains(&vi)).collect();
+        if wanted.is_empty() {
+            continue;
+        }
+        let cache = engine.view_cache(&camera_of(&frame.camera))?;
+        cache_bytes = cache_bytes.max(cache.memory_bytes());
+        for (name, id, _) in wanted {
+            let out = engine.query(&cache, name)?;
+            let (iou, hit) = score(&out.map, frame, *id, thr);
+            queries.push(QueryRecord {
+                query: name.clone(),
+                target_instance: *id,
+                view_index: frame.camera.index,
+                iou,
+                hit,
+                max_relevance: out.map.max(),
+                query_seconds: out.seconds,
+                empty_reason: out.localisation.empty_reason,
+            });
+        }
+    }
+    Ok(MethodRecord {
+        method,
+        train_seconds: geo_stats.seconds + fstats.seconds,
+        feature_seconds: fstats.seconds,
+        peak_memory_bytes: geo_stats
+            .peak_memory_bytes
+            .max(fstats.peak_memory_bytes)
+            .max(cache_bytes),
+        gaussians: ff.field.len(),
+        queries,
+    })
+}

@@ -1,0 +1,669 @@
+//! Stage 2: language features on the frozen geometry.
+//!
+//! DESIGN DECISION: features are trained in a second stage on the frozen geometry of
+//! [`crate::geometry`], so that every feature variant of one capture shares one geometry and the
+//! ablations isolate the feature effect. The paper (and its code) trains geometry and features
+//! jointly; here only the latents (and the decoder) are optimised in this stage, so the
+//! feature losses cannot move the Gaussians.
+//!
+//! Variants ([`FeatureVariant`]):
+//! - `ours` (EFD, paper Sec. III-B-2): latent D = 32 per Gaussian, decoder
+//!   `Linear(D, 128) - ReLU - Linear(128, 512)` trained jointly with the latents. Contrastive
+//!   loss `1 - mean cos(L(u), L(v))` over pixel pairs inside each SAM mask (pairs proportional to
+//!   the mask's area with a fixed total n, the paper; or the official code's fixed number per
+//!   mask); distillation `1 - cos(Psi(L(p)), F(p))` on k pixels spread evenly across the masks
+//!   (k / masks per mask, capped by its area), F = the SAM + CLIP feature map. Latents are
+//!   rendered only at the sampled pixels (sparse mode). Optional negative term (off by
+//!   default): `mean max(0, cos(L(a), L(b)))` for pixels of different masks.
+//! - `ours-no-contrastive`: no contrastive term; the pixels the pairs would have used are given
+//!   to distillation instead (k + 2n distillation pixels), as the paper says.
+//! - `ours-no-distill-module`: no decoder; a 512-d feature per Gaussian is rendered and
+//!   supervised directly (`1 - cos(L(p), F(p))`, plus the contrastive term). Its memory is the
+//!   point of the ablation.
+//! - `lerf` (LERF-style): multi-scale patch features of `perception::SimPatchEncoder` distilled
+//!   into the field: pixels uniform over the image, each at a random one of the 7 patch scales,
+//!   target = the patch's CLIP embedding; no SAM masks, no contrastive loss; a scale-conditioned
+//!   decoder `Linear(D + 1, 128) - ReLU - Linear(128, 512)` whose extra input is the patch side
+//!   as a fraction of the image's shorter side. Differences from real LERF: LERF is a NeRF with
+//!   its own hash-grid language field (and a DINO head), trained jointly with its density on
+//!   4096 rays per batch for 30k steps, with scales in world units (0 to 1.5 m); here it shares
+//!   our Gaussian geometry (depth supervised, like the paper's LERF*), so the comparison isolates
+//!   the supervision, not the representation.
+
+use std::time::Instant;
+
+use perception::{FeatureMap, NO_MASK, PatchFeatures};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use scenes::frame::Frame;
+use serde::{Deserialize, Serialize};
+use splat::optim::{Adam, AdamConfig, GroupConfig, LrSchedule};
+use splat::{
+    Camera, Channel, ChannelSet, CpuRasterizer, GaussianField, Param, Rasterizer, RenderOutput,
+};
+
+use crate::decoder::{Decoder, DecoderAdam, cosine_loss};
+use crate::error::{GrasperError, Result};
+use crate::frames::camera_of;
+use crate::geometry::field_bytes;
+
+/// Which feature method trains the latents.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FeatureVariant {
+    /// Efficient Feature Distillation (contrastive + distillation, latent + decoder).
+    Ours,
+    /// EFD without the contrastive loss.
+    OursNoContrastive,
+    /// EFD without the distillation module (512-d features per Gaussian).
+    OursNoDistillModule,
+    /// LERF-style multi-scale patch distillation with a scale-conditioned decoder.
+    Lerf,
+}
+
+impl FeatureVariant {
+    /// The method id (`ours`, `ours-no-contrastive`, `ours-no-distill-module`, `lerf`).
+    pub fn id(self) -> &'static str {
+        match self {
+            Self::Ours => "ours",
+            Self::OursNoContrastive => "ours-no-contrastive",
+            Self::OursNoDistillModule => "ours-no-distill-module",
+            Self::Lerf => "lerf",
+        }
+    }
+
+    /// Every variant.
+    pub fn all() -> [Self; 4] {
+        [
+            Self::Ours,
+            Self::OursNoContrastive,
+            Self::OursNoDistillModule,
+            Self::Lerf,
+        ]
+    }
+}
+
+/// How contrastive pairs are spread over the SAM masks of a view.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PairSampling {
+    /// Paper eq. 3: a fixed total of `contrastive_pairs` per view, per mask proportional to its
+    /// area; the loss is the mean over all pairs (default).
+    #[default]
+    AreaProportional,
+    /// The official code: `contrastive_pairs` pairs in every mask (capped by its area); the loss
+    /// is the mean per mask, averaged over masks.
+    FixedPerMask,
+}
+
+/// The optional push-apart term.
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NegativeTerm {
+    /// Positive pairs only, as the official code (default).
+    #[default]
+    Off,
+    /// `weight * mean max(0, cos(L(a), L(b)))` over `pairs` pixel pairs from different masks.
+    PushApart {
+        /// Loss weight.
+        weight: f32,
+        /// Pairs per view and iteration.
+        pairs: usize,
+    },
+}
+
+/// Feature training settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FeatureConfig {
+    /// Iterations, one scan view each (default: 300).
+    pub iterations: u32,
+    /// Latent dimension D of the decoded variants (default: 32, official).
+    pub latent_dim: usize,
+    /// Hidden width of the decoder (default: 128, official).
+    pub hidden_dim: usize,
+    /// Distillation pixels k per view and iteration (default: 1000, official).
+    pub distill_pixels: usize,
+    /// Contrastive pairs: the total n per view (area-proportional) or per mask (fixed)
+    /// (default: 800, the official per-mask count).
+    pub contrastive_pairs: usize,
+    /// Pair spreading (default: area-proportional, the paper).
+    pub pair_sampling: PairSampling,
+    /// Push-apart term (default: off).
+    pub negative: NegativeTerm,
+    /// Weight of the contrastive term (default: 1, official).
+    pub contrastive_weight: f32,
+    /// Weight of the distillation term (default: 1, official).
+    pub distill_weight: f32,
+    /// Latent learning rate, start and end of an exponential schedule (default: 2.5e-2 ->
+    /// 2.5e-3; official 5e-4 -> 1e-4 over 30k steps with 10-step accumulation, far too slow for
+    /// a few hundred CPU iterations).
+    pub latent_lr: [f32; 2],
+    /// Decoder learning rate, start and end (default: 1e-3 -> 5e-5, official).
+    pub decoder_lr: [f32; 2],
+    /// Seed of the pixel sampling and the decoder initialisation (default: 0).
+    pub seed: u64,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        Self {
+            iterations: 300,
+            latent_dim: 32,
+            hidden_dim: 128,
+            distill_pixels: 1000,
+            contrastive_pairs: 800,
+            pair_sampling: PairSampling::AreaProportional,
+            negative: NegativeTerm::Off,
+            contrastive_weight: 1.0,
+            distill_weight: 1.0,
+            latent_lr: [2.5e-2, 2.5e-3],
+            decoder_lr: [1e-3, 5e-5],
+            seed: 0,
+        }
+    }
+}
+
+impl FeatureConfig {
+    /// Checks every value against its documented range.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name: &'static str, problem: String| {
+            Err(GrasperError::InvalidConfig { name, problem })
+        };
+        if self.latent_dim == 0 || self.hidden_dim == 0 {
+            return bad(
+                "latent_dim",
+                "latent and hidden dimensions must be positive".into(),
+            );
+        }
+        if self.distill_pixels == 0 {
+            return bad("distill_pixels", "must be positive".into());
+        }
+        for (name, v) in [
+            ("latent_lr", self.latent_lr[0]),
+            ("latent_lr", self.latent_lr[1]),
+            ("decoder_lr", self.decoder_lr[0]),
+            ("decoder_lr", self.decoder_lr[1]),
+            ("contrastive_weight", self.contrastive_weight),
+            ("distill_weight", self.distill_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, format!("{v} is not finite and >= 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A feature field: the geometry with trained latents and (except for
+/// `ours-no-distill-module`) the decoder.
+#[derive(Clone, Debug)]
+pub struct FeatureField {
+    /// Which method trained it.
+    pub variant: FeatureVariant,
+    /// Geometry plus latents (`latent_dim` 32, or 512 without the distillation module).
+    pub field: GaussianField,
+    /// The decoder Psi (`None` for `ours-no-distill-module`).
+    pub decoder: Option<Decoder>,
+    /// Decoder scale inputs of the LERF scales (patch side / shorter image side); empty for
+    /// the other variants.
+    pub scales: Vec<f32>,
+}
+
+/// What feature training did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FeatureStats {
+    /// Wall-clock seconds of this stage.
+    pub seconds: f64,
+    /// Iterations run.
+    pub iterations: u32,
+    /// Mean distillation loss over the last 10% of iterations.
+    pub final_distill_loss: f32,
+    /// Mean contrastive loss over the last 10% of iterations (0 when unused).
+    pub final_contrastive_loss: f32,
+    /// Bytes of the training state: field with latents, full field gradient, latent Adam
+    /// moments and accumulator, decoder with its gradient and Adam moments, sample buffers (an
+    /// exact account of what this stage allocates; rasterizer scratch not included).
+    pub peak_memory_bytes: usize,
+}
+
+/// The 2D supervision of one scan view.
+#[derive(Clone, Copy, Debug)]
+pub struct ViewSupervision<'a> {
+    /// The captured frame (its camera is used).
+    pub frame: &'a Frame,
+    /// SAM + CLIP feature map F of the frame (EFD variants).
+    pub features: &'a FeatureMap,
+    /// Multi-scale patch features of the frame (LERF; `None` for the others).
+    pub patches: Option<&'a PatchFeatures>,
+}
+
+/// One sampled training pixel and its role.
+struct Samples {
+    pixels: Vec<[u32; 2]>,
+    /// (sample index, target mask id) for distillation (EFD variants).
+    distill: Vec<(usize, usize)>,
+    /// (sample index, scale index) for LERF distillation.
+    lerf: Vec<(usize, usize)>,
+    /// (a, b, mask id) contrastive pairs.
+    pairs: Vec<(usize, usize, usize)>,
+    /// (a, b) negative pairs.
+    negatives: Vec<(usize, usize)>,
+}
+
+fn owned_pixels(fm: &FeatureMap) -> Vec<Vec<u32>> {
+    let mut lists = vec![Vec::new(); fm.segmentation.masks.len()];
+    for (p, m) in fm.segmentation.mask_of_pixel.iter().enumerate() {
+        if *m != NO_MASK {
+            lists[*m as usize].push(p as u32);
+        }
+    }
+    lists
+}
+
+#[allow(clippy::too_many_arguments)]
+fn sample_efd(
+    lists: &[Vec<u32>],
+    width: u32,
+    distill_k: usize,
+    pairs_n: usize,
+    sampling: PairSampling,
+    negative_pairs: usize,
+    rng: &mut ChaCha8Rng,
+) -> Samples {
+    let mut s = Samples {
+        pixels: Vec::new(),
+        distill: Vec::new(),
+        lerf: Vec::new(),
+        pairs: Vec::new(),
+        negatives: Vec::new(),
+    };
+    let live: Vec<usize> = (0..lists.len()).filter(|&m| !lists[m].is_empty()).collect();
+    if live.is_empty() {
+        return s;
+    }
+    let push = |s: &mut Samples, p: u32| {
+        s.pixels.push([p % width, p / width]);
+        s.pixels.len() - 1
+    };
+    let per_mask = (distill_k / live.len()).max(1);
+    for &m in &live {
+        let list = &lists[m];
+        for _ in 0..per_mask.min(list.len()) {
+            let p = list[rng.random_range(0..list.len())];
+            let i = push(&mut s, p);
+            s.distill.push((i, m));
+        }
+    }
+    if pairs_n > 0 {
+        let total: usize = live.iter().map(|&m| lists[m].len()).sum();
+        for &m in &live {
+            let list = &lists[m];
+            let count = match sampling {
+                PairSampling::AreaProportional => {
+                    ((pairs_n as f64 * list.len() as f64 / total as f64).round() as usize).max(1)
+                }
+                PairSampling::FixedPerMask => pairs_n.min(list.len()),
+            };
+            for _ in 0..count {
+                let a = push(&mut s, list[rng.random_range(0..list.len())]);
+                let b = push(&mut s, list[rng.random_range(0..list.len())]);
+                s.pairs.push((a, b, m));
+            }
+        }
+    }
+    if live.len() >= 2 {
+        for _ in 0..negative_pairs {
+            let i = rng.random_range(0..live.len());
+            let mut j = rng.random_range(0..live.len() - 1);
+            if j >= i {
+                j += 1;
+            }
+            let (li, lj) = (&lists[live[i]], &lists[live[j]]);
+            let a = push(&mut s, li[rng.random_range(0..li.len())]);
+            let b = push(&mut s, lj[rng.random_range(0..lj.len())]);
+            s.negatives.push((a, b));
+        }
+    }
+    s
+}
+
+/// Trains the features of `variant` on a copy of `geometry` (its latents are replaced).
+pub fn train_features(
+    geometry: &GaussianField,
+    views: &[ViewSupervision<'_>],
+    variant: FeatureVariant,
+    config: &FeatureConfig,
+) -> Result<(FeatureField, FeatureStats)> {
+    config.validate()?;
+    if views.is_empty() {
+        return Err(GrasperError::InvalidInput {
+            input: "feature supervision".into(),
+            problem: "no scan view".into(),
+        });
+    }
+    for v in views {
+        let fm = &v.features.segmentation;
+        if (fm.width, fm.height) != (v.frame.width(), v.frame.height()) {
+            return Err(GrasperError::InvalidInput {
+                input: format!("feature map of view {}", v.frame.camera.index),
+                problem: format!(
+                    "{} x {} does not match the frame's {} x {}",
+                    fm.width,
+                    fm.height,
+                    v.frame.width(),
+                    v.frame.height()
+                ),
+            });
+        }
+        if variant == FeatureVariant::Lerf && v.patches.is_none() {
+            return Err(GrasperError::InvalidInput {
+                input: format!("view {}", v.frame.camera.index),
+                problem: "lerf needs the view's patch features".into(),
+            });
+        }
+    }
+    let started = Instant::now();
+    let stage = format!("features {}", variant.id());
+    let mut rng = scenes::rng::rng_for(config.seed, "grasper-features", &[variant as u64]);
+    let dim = match variant {
+        FeatureVariant::OursNoDistillModule => perception::EMBED_DIM,
+        _ => config.latent_dim,
+    };
+    let n = geometry.len();
+    let mut field = geometry.clone();
+    field.latent_dim = dim;
+    field.latents = (0..n * dim)
+        .map(|_| rng.random_range(-1.0f32..1.0))
+        .collect();
+    let sizes_px: Vec<u32> = views
+        .iter()
+        .find_map(|v| v.patches)
+        .map(|p| p.sizes_px().to_vec())
+        .unwrap_or_default();
+    let (w0, h0) = (views[0].frame.width(), views[0].frame.height());
+    let scales: Vec<f32> = if variant == FeatureVariant::Lerf {
+        sizes_px
+            .iter()
+            .map(|s| *s as f32 / w0.min(h0) as f32)
+            .collect()
+    } else {
+        Vec::new()
+    };
+    if variant == FeatureVariant::Lerf && scales.is_empty() {
+        return Err(GrasperError::InvalidInput {
+            input: "patch features".into(),
+            problem: "no patch scale".into(),
+        });
+    }
+    let mut decoder = match variant {
+        FeatureVariant::OursNoDistillModule => None,
+        FeatureVariant::Lerf => Some(Decoder::new(
+            dim + 1,
+            config.hidden_dim,
+            perception::EMBED_DIM,
+            &mut rng,
+        )),
+        _ => Some(Decoder::new(
+            dim,
+            config.hidden_dim,
+            perception::EMBED_DIM,
+            &mut rng,
+        )),
+    };
+    let mut dec_adam = decoder.as_ref().map(DecoderAdam::new);
+    let iters = config.iterations.max(1);
+    let mut adam = Adam::new(
+        AdamConfig {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-15,
+            groups: vec![GroupConfig {
+                param: Param::Latent,
+                lr: LrSchedule::exponential(config.latent_lr[0], config.latent_lr[1], iters),
+                accumulate_steps: 1,
+            }],
+        },
+        &field,
+    );
+    let dec_lr = LrSchedule::exponential(config.decoder_lr[0], config.decoder_lr[1], iters);
+    let cameras: Vec<Camera> = views.iter().map(|v| camera_of(&v.frame.camera)).collect();
+    let lists: Vec<Vec<Vec<u32>>> = views.iter().map(|v| owned_pixels(v.features)).collect();
+    let list_bytes: usize = lists
+        .iter()
+        .map(|l| l.iter().map(|x| 4 * x.len()).sum::<usize>())
+        .sum();
+    let (distill_k, pairs_n) = match variant {
+        FeatureVariant::OursNoContrastive => {
+            (config.distill_pixels + 2 * config.contrastive_pairs, 0)
+        }
+        FeatureVariant::Lerf => (config.distill_pixels + 2 * config.contrastive_pairs, 0),
+        _ => (config.distill_pixels, config.contrastive_pairs),
+    };
+    let negative_pairs = match config.negative {
+        NegativeTerm::Off => 0,
+        NegativeTerm::PushApart { pairs, .. } => pairs,
+    };
+    let rast = CpuRasterizer::default();
+    let channels = ChannelSet::NONE.with(Channel::Latent);
+    let mut peak = 0usize;
+    let mut batch_peak = 0usize;
+    let tail = (iters / 10).max(1);
+    let (mut tail_distill, mut tail_contrast) = (0.0f64, 0.0f64);
+    for step in 0..config.iterations {
+        let vi = (step as usize * 7) % views.len();
+        let view = &views[vi];
+        let cam = &cameras[vi];
+        let mut samples = if variant == FeatureVariant::Lerf {
+            let mut s = Samples {
+                pixels: Vec::with_capacity(distill_k),
+                distill: Vec::new(),
+                lerf: Vec::with_capacity(distill_k),
+                pairs: Vec::new(),
+                negatives: Vec::new(),
+            };
+            for i in 0..distill_k {
+                s.pixels.push([
+                    rng.random_range(0..cam.width),
+                    rng.random_range(0..cam.height),
+                ]);
+                s.lerf.push((i, rng.random_range(0..scales.len())));
+            }
+            s
+        } else {
+            sample_efd(
+                &lists[vi],
+                cam.width,
+                distill_k,
+                pairs_n,
+                config.pair_sampling,
+                negative_pairs,
+                &mut rng,
+            )
+        };
+        if samples.pixels.is_empty() {
+            continue;
+        }
+        let (out, state) = rast.forward_sparse(&field, cam, channels, &samples.pixels)?;
+        let s_count = out.pixel_count;
+        let mut grad = RenderOutput::zeros(s_count, channels, dim);
+        let lat = |i: usize| &out.latent[i * dim..(i + 1) * dim];
+        // Distillation.
+        let mut distill_loss = 0.0f32;
+        let targets: Vec<(usize, Vec<f32>)> = match variant {
+            FeatureVariant::Lerf => {
+                let patches = view.patches.expect("checked above");
+                samples
+                    .lerf
+                    .iter()
+                    .map(|&(i, k)| {
+                        let [u, v] = samples.pixels[i];
+                        patches.embedding(u, v, k).map(|e| (i, e))
+                    })
+                    .collect::<std::result::Result<_, _>>()?
+            }
+            _ => samples
+                .distill
+                .iter()
+                .map(|&(i, m)| (i, view.features.embeddings[m].clone()))
+                .collect(),
+        };
+        let count = targets.len().max(1) as f32;
+        match (&mut decoder, &mut dec_adam) {
+            (Some(dec), Some(dadam)) => {
+                let in_dim = dec.in_dim;
+                let mut x = Vec::with_capacity(targets.len() * in_dim);
+                for (t, (i, _)) in targets.iter().enumerate() {
+                    x.extend_from_slice(lat(*i));
+                    if variant == FeatureVariant::Lerf {
+                        x.push(scales[samples.lerf[t].1]);
+                    }
+                }
+                let (h, f) = dec.forward(&x);
+                let mut gf = vec![0.0f32; f.len()];
+                for (t, (_, target)) in targets.iter().enumerate() {
+                    let o = perception::EMBED_DIM;
+                    distill_loss +=
+                        cosine_loss(&f[t * o..(t + 1) * o], target, &mut gf[t * o..(t + 1) * o]);
+                }
+                let wgt = config.distill_weight / count;
+                for g in &mut gf {
+                    *g *= wgt;
+                }
+                let (dg, gx) = dec.backward(&x, &h, &gf);
+                for (t, (i, _)) in targets.iter().enumerate() {
+                    let g = &mut grad.latent[i * dim..(i + 1) * dim];
+                    for (a, b) in g.iter_mut().zip(&gx[t * in_dim..t * in_dim + dim]) {
+                        *a += b;
+                    }
+                }
+                dadam.step(dec, &dg, dec_lr.at(step));
+                batch_peak = batch_peak.max(4 * (x.len() + h.len() + 2 * f.len()));
+            }
+            _ => {
+                let mut g = vec![0.0f32; dim];
+                for (i, target) in &targets {
+                    distill_loss += cosine_loss(lat(*i), target, &mut g);
+                    for (a, b) in grad.latent[i * dim..(i + 1) * dim].iter_mut().zip(&g) {
+                        *a += b * config.distill_weight / count;
+                    }
+                }
+            }
+        }
+        distill_loss /= count;
+        // Contrastive pairs.
+        let mut contrast_loss = 0.0f32;
+        if !samples.pairs.is_empty() {
+            let mut per_mask_count = vec![0usize; view.features.embeddings.len()];
+            for &(_, _, m) in &samples.pairs {
+                per_mask_count[m] += 1;
+            }
+            let masks_used = per_mask_count.iter().filter(|c| **c > 0).count().max(1);
+            let mut ga = vec![0.0f32; dim];
+            let mut gb = vec![0.0f32; dim];
+            for &(a, b, m) in &samples.pairs {
+                let w = match config.pair_sampling {
+                    PairSampling::AreaProportional => 1.0 / samples.pairs.len() as f32,
+                    PairSampling::FixedPerMask => {
+                        1.0 / (per_mask_count[m] as f32 * masks_used as f32)
+                    }
+                };
+                let l = cosine_loss(lat(a), lat(b), &mut ga);
+                cosine_loss(lat(b), lat(a), &mut gb);
+                contrast_loss += w * l;
+                let cw = config.contrastive_weight * w;
+                for (x, y) in grad.latent[a * dim..(a + 1) * dim].iter_mut().zip(&ga) {
+                    *x += cw * y;
+                }
+                for (x, y) in grad.latent[b * dim..(b + 1) * dim].iter_mut().zip(&gb) {
+                    *x += cw * y;
+                }
+            }
+        }
+        // Push-apart.
+        if let NegativeTerm::PushApart { weight, .. } = config.negative
+            && !samples.negatives.is_empty()
+        {
+            let w = weight / samples.negatives.len() as f32;
+            let mut ga = vec![0.0f32; dim];
+            let mut gb = vec![0.0f32; dim];
+            for &(a, b) in &samples.negatives {
+                let l = cosine_loss(lat(a), lat(b), &mut ga);
+                // cos = 1 - l; the hinge max(0, cos) is active while cos > 0; d cos = -d l.
+                if 1.0 - l > 0.0 {
+                    cosine_loss(lat(b), lat(a), &mut gb);
+                    for (x, y) in grad.latent[a * dim..(a + 1) * dim].iter_mut().zip(&ga) {
+                        *x -= w * y;
+                    }
+                    for (x, y) in grad.latent[b * dim..(b + 1) * dim].iter_mut().zip(&gb) {
+                        *x -= w * y;
+                    }
+                }
+            }
+        }
+        let total =
+            config.distill_weight * distill_loss + config.contrastive_weight * contrast_loss;
+        if !total.is_finite() {
+            return Err(GrasperError::NonFinite {
+                stage,
+                step,
+                detail: format!("loss {total}"),
+            });
+        }
+        if step + tail >= config.iterations {
+            tail_distill += f64::from(distill_loss);
+            tail_contrast += f64::from(contrast_loss);
+        }
+        let g = rast.backward_sparse(&field, &state, &grad)?;
+        adam.step(&mut field, &g, step)?;
+        let bytes = field_bytes(&field)
+            + field_bytes(&field) // the full gradient returned by the backward pass
+            + 3 * 4 * field.latents.len()
+            + list_bytes
+            + 4 * 2 * (out.latent.len() + out.alpha.len())
+            + 8 * samples.pixels.len();
+        peak = peak.max(bytes + batch_peak);
+        samples.pixels.clear();
+        {
+            let bad_latent = field.latents.iter().position(|v| !v.is_finite());
+            let bad_decoder = decoder.as_ref().is_some_and(|d| {
+                d.w1.iter()
+                    .chain(&d.w2)
+                    .chain(&d.b1)
+                    .chain(&d.b2)
+                    .any(|v| !v.is_finite())
+            });
+            if let Some(i) = bad_latent {
+                return Err(GrasperError::NonFinite {
+                    stage,
+                    step,
+                    detail: format!("latent of Gaussian {}", i / dim),
+                });
+            }
+            if bad_decoder {
+                return Err(GrasperError::NonFinite {
+                    stage,
+                    step,
+                    detail: "decoder weight".into(),
+                });
+            }
+        }
+    }
+    let dec_total = decoder.as_ref().map_or(0, |d| 4 * 4 * d.parameter_count()); // weights, gradient, Adam m and v
+    let stats = FeatureStats {
+        seconds: started.elapsed().as_secs_f64(),
+        iterations: config.iterations,
+        final_distill_loss: (tail_distill / f64::from(tail)) as f32,
+        final_contrastive_loss: (tail_contrast / f64::from(tail)) as f32,
+        peak_memory_bytes: peak + dec_total,
+    };
+    Ok((
+        FeatureField {
+            variant,
+            field,
+            decoder,
+            scales,
+        },
+        stats,
+    ))
+}

@@ -1,0 +1,827 @@
+//! Open-vocabulary query (paper Sec. III-C-1): LERF's relevance against the canonical phrases
+//! "object", "things", "stuff", "texture", per pixel of any camera and per Gaussian, the
+//! mask of relevance at least 0.85, and 3D localisation (points above threshold, outliers removed, axis-aligned
+//! box, parry convex hull).
+//!
+//! Relevance: `min_c exp(T s_q) / (exp(T s_q) + exp(T s_c))` with `s` the cosine between the
+//! decoded feature and the text, `T` = 10 (LERF code, `softmax(10 * sims)`; the paper gives no
+//! temperature).
+//!
+//! Query time is first-class, so everything that does not depend on the text is cached: per
+//! camera ([`ViewCache`]) the rendered latents' first-layer pre-activations
+//! `a = W1 L + b1` `[P, 128]`, and per decoder scale the norm `|f|` of the decoded feature
+//! `f = W2 relu(a) + b2` (via `|f|^2 = h^T (W2^T W2) h + 2 (W2^T b2) . h + |b2|^2`) and the four
+//! canonical cosines; per Gaussian the same. A text then costs one 512 x 128 product
+//! `W2^T t` and per pixel `(relu(a) . W2^T t + b2 . t) / |f|`: 2 x 128 operations.
+//! Without the distillation module (512-d features per Gaussian) the per-pixel norm and
+//! canonical cosines are cached from a chunked 512-d render, and a text renders the per-Gaussian
+//! scalar `l_i . t` (the composite is linear in the latents).
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use glam::Vec3;
+use perception::{CANONICAL_PHRASES, Embedding, TextEncoder};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use splat::{Camera, Channel, ChannelSet, CpuRasterizer, GaussianField, Rasterizer};
+
+use crate::decoder::Decoder;
+use crate::error::{GrasperError, Result};
+use crate::features::{FeatureField, FeatureVariant};
+
+/// Query settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct QueryConfig {
+    /// Relevance threshold of the mask (default: 0.85, the paper).
+    pub threshold: f32,
+    /// Softmax temperature (default: 10, LERF's code).
+    pub temperature: f32,
+    /// Gaussians below this opacity are not localised (default: 0.3).
+    pub min_opacity: f32,
+    /// Voxel size of the radius outlier removal (m) (default: 0.01).
+    pub outlier_voxel_m: f32,
+    /// A point is an outlier when its voxel and the 26 around it hold fewer than this many
+    /// points in all (default: 4).
+    pub outlier_min_neighbours: usize,
+}
+
+impl Default for QueryConfig {
+    fn default() -> Self {
+        Self {
+            threshold: 0.85,
+            temperature: 10.0,
+            min_opacity: 0.3,
+            outlier_voxel_m: 0.01,
+            outlier_min_neighbours: 4,
+        }
+    }
+}
+
+/// LERF's relevance from the query cosine and the canonical cosines.
+pub fn relevance(query_cos: f32, canonical_cos: &[f32], temperature: f32) -> f32 {
+    canonical_cos
+        .iter()
+        .map(|c| 1.0 / (1.0 + (temperature * (c - query_cos)).exp()))
+        .fold(1.0, f32::min)
+}
+
+/// The canonical phrase embeddings.
+pub fn canonical_embeddings(text: &dyn TextEncoder) -> Result<Vec<Embedding>> {
+    CANONICAL_PHRASES
+        .iter()
+        .map(|p| text.encode_text(p).map_err(GrasperError::from))
+        .collect()
+}
+
+/// An encoded text.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TextQuery {
+    /// The text as given.
+    pub text: String,
+    /// Its unit embedding.
+    pub embedding: Embedding,
+}
+
+/// Encodes a text with unit norm (an error only for empty text).
+pub fn encode_query(text: &dyn TextEncoder, query: &str) -> Result<TextQuery> {
+    let mut e = text.encode_text(query)?;
+    let n = e.iter().map(|x| x * x).sum::<f32>().sqrt();
+    if n > 0.0 {
+        for x in &mut e {
+            *x /= n;
+        }
+    }
+    Ok(TextQuery {
+        text: query.to_owned(),
+        embedding: e,
+    })
+}
+
+/// A relevance map of one camera.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RelevanceMap {
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// `[H * W]` relevance in [0, 1].
+    pub relevance: Vec<f32>,
+    /// The decoder scale used (LERF's best scale), `None` for single-scale methods.
+    pub scale_index: Option<usize>,
+}
+
+impl RelevanceMap {
+    /// Pixels at or above `threshold`.
+    pub fn mask(&self, threshold: f32) -> Vec<bool> {
+        self.relevance.iter().map(|r| *r >= threshold).collect()
+    }
+
+    /// Row-major index of the most relevant pixel (first on ties).
+    pub fn argmax(&self) -> Option<usize> {
+        let mut best: Option<(usize, f32)> = None;
+        for (i, r) in self.relevance.iter().enumerate() {
+            if best.is_none_or(|(_, b)| *r > b) {
+                best = Some((i, *r));
+            }
+        }
+        best.map(|(i, _)| i)
+    }
+
+    /// The highest relevance (0 for an empty map).
+    pub fn max(&self) -> f32 {
+        self.relevance.iter().copied().fold(0.0, f32::max)
+    }
+}
+
+/// Axis-aligned box in the world frame (m).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Aabb {
+    /// Minimum corner.
+    pub min_world: Vec3,
+    /// Maximum corner.
+    pub max_world: Vec3,
+}
+
+/// A convex hull (parry), world frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ConvexHull {
+    /// Hull vertices (m).
+    pub vertices_world: Vec<Vec3>,
+    /// Triangles (indices into `vertices_world`).
+    pub triangles: Vec<[u32; 3]>,
+}
+
+/// A 3D localisation: the points kept, their box and hull, or why there is none.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Localisation3d {
+    /// Points kept after outlier removal (m, world).
+    pub points_world: Vec<Vec3>,
+    /// Their axis-aligned box (`None` when empty).
+    pub aabb: Option<Aabb>,
+    /// Their convex hull (`None` when empty or degenerate).
+    pub hull: Option<ConvexHull>,
+    /// Why the result is empty (`None` when it is not).
+    pub empty_reason: Option<String>,
+}
+
+impl Localisation3d {
+    /// An empty result with a reason.
+    pub fn empty(reason: String) -> Self {
+        Self {
+            points_world: Vec::new(),
+            aabb: None,
+            hull: None,
+            empty_reason: Some(reason),
+        }
+    }
+}
+
+/// Radius outlier removal on a voxel grid (see [`QueryConfig::outlier_min_neighbours`]), then
+/// box and hull. Deterministic: points keep their input order.
+pub fn localise_points(points: &[Vec3], config: &QueryConfig) -> Localisation3d {
+    if points.is_empty() {
+        return Localisation3d::empty("no point above the relevance threshold".into());
+    }
+    let voxel = config.outlier_voxel_m.max(1e-6);
+    let key = |p: Vec3| {
+        let q = (p / voxel).floor();
+        (q.x as i32, q.y as i32, q.z as i32)
+    };
+    let mut counts: HashMap<(i32, i32, i32), usize> = HashMap::new();
+    for p in points {
+        *counts.entry(key(*p)).or_default() += 1;
+    }
+    let kept: Vec<Vec3> = points
+        .iter()
+        .copied()
+        .filter(|p| {
+            let (x, y, z) = key(*p);
+            let mut n = 0;
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        n += counts.get(&(x + dx, y + dy, z + dz)).copied().unwrap_or(0);
+                    }
+                }
+            }
+            n >= config.outlier_min_neighbours
+        })
+        .collect();
+    if kept.is_empty() {
+        return Localisation3d::empty(format!(
+            "all {} points above the threshold are isolated outliers",
+            points.len()
+        ));
+    }
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for p in &kept {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    // The hull of the occupied voxel centres' points (one per voxel) keeps parry fast.
+    let mut seen = HashMap::new();
+    let thin: Vec<Vec3> = kept
+        .iter()
+        .copied()
+        .filter(|p| seen.insert(key(*p), ()).is_none())
+        .collect();
+    let hull = parry3d::transformation::try_convex_hull(&thin)
+        .ok()
+        .map(|(v, t)| ConvexHull {
+            vertices_world: v,
+            triangles: t,
+        });
+    Localisation3d {
+        points_world: kept,
+        aabb: Some(Aabb {
+            min_world: lo,
+            max_world: hi,
+        }),
+        hull,
+        empty_reason: None,
+    }
+}
+
+/// Text-independent decoder quantities.
+#[derive(Clone, Debug)]
+struct DecoderCache {
+    /// `[H, H]` `W2^T W2`.
+    gram: Vec<f32>,
+    /// `[H]` `W2^T b2`.
+    u: Vec<f32>,
+    /// `|b2|^2`.
+    b2_sq: f32,
+    /// Per canonical phrase: `W2^T c` `[H]` and `b2 . c`.
+    canonical: Vec<(Vec<f32>, f32)>,
+    /// `[H]` the scale column of `W1` (zeros for an unconditioned decoder).
+    scale_col: Vec<f32>,
+    /// Scale inputs (one `0.0` for an unconditioned decoder).
+    scales: Vec<f32>,
+}
+
+impl DecoderCache {
+    fn new(dec: &Decoder, canonical: &[Embedding], scales: &[f32], conditioned: bool) -> Self {
+        let (nh, no) = (dec.hidden_dim, dec.out_dim);
+        let mut gram = vec![0.0f32; nh * nh];
+        gram.par_chunks_mut(nh).enumerate().for_each(|(j, row)| {
+            for k in 0..no {
+                let a = dec.w2[k * nh + j];
+                let wr = &dec.w2[k * nh..(k + 1) * nh];
+                for (g, b) in row.iter_mut().zip(wr) {
+                    *g += a * b;
+                }
+            }
+        });
+        let project = |t: &[f32]| -> Vec<f32> {
+            let mut out = vec![0.0f32; nh];
+            for (k, tk) in t.iter().enumerate().take(no) {
+                for (o, w) in out.iter_mut().zip(&dec.w2[k * nh..(k + 1) * nh]) {
+                    *o += w * tk;
+                }
+            }
+            out
+        };
+        let u = project(&dec.b2);
+        let b2_sq = dec.b2.iter().map(|x| x * x).sum();
+        let canonical = canonical
+            .iter()
+            .map(|c| (project(c), dec.b2.iter().zip(c).map(|(a, b)| a * b).sum()))
+            .collect();
+        let d = dec.in_dim;
+        let scale_col = if conditioned {
+            (0..nh).map(|j| dec.w1[j * d + d - 1]).collect()
+        } else {
+            vec![0.0; nh]
+        };
+        Self {
+            gram,
+            u,
+            b2_sq,
+            canonical,
+            scale_col,
+            scales: if conditioned {
+                scales.to_vec()
+            } else {
+                vec![0.0]
+            },
+        }
+    }
+
+    fn text(&self, dec: &Decoder, t: &[f32]) -> (Vec<f32>, f32) {
+        let nh = dec.hidden_dim;
+        let mut w = vec![0.0f32; nh];
+        for (k, tk) in t.iter().enumerate().take(dec.out_dim) {
+            for (o, x) in w.iter_mut().zip(&dec.w2[k * nh..(k + 1) * nh]) {
+                *o += x * tk;
+            }
+        }
+        (w, dec.b2.iter().zip(t).map(|(a, b)| a * b).sum())
+    }
+}
+
+/// Per-row (pixel or Gaussian) text-independent quantities of a decoded feature.
+#[derive(Clone, Debug, Default)]
+struct RowCache {
+    /// `[M, H]` pre-activations `W1 L + b1` (without the scale input).
+    pre: Vec<f32>,
+    /// Per scale: `[M]` `1 / |f|`.
+    inv_norm: Vec<Vec<f32>>,
+    /// Per scale: `[M, 4]` canonical cosines.
+    canonical_cos: Vec<Vec<f32>>,
+}
+
+fn decoded_rows(dec: &Decoder, dc: &DecoderCache, latents: &[f32], d: usize) -> RowCache {
+    let nh = dec.hidden_dim;
+    let m = latents.len() / d.max(1);
+    let mut pre = vec![0.0f32; m * nh];
+    pre.par_chunks_mut(nh)
+        .zip(latents.par_chunks(d))
+        .for_each(|(a, l)| {
+            for (j, o) in a.iter_mut().enumerate() {
+                let row = &dec.w1[j * dec.in_dim..j * dec.in_dim + d];
+                *o = dec.b1[j] + row.iter().zip(l).map(|(w, x)| w * x).sum::<f32>();
+            }
+        });
+    let nc = dc.canonical.len();
+    let mut inv_norm = Vec::new();
+    let mut canonical_cos = Vec::new();
+    for &s in &dc.scales {
+        let per: Vec<(f32, Vec<f32>)> = pre
+            .par_chunks(nh)
+            .map_init(
+                || (vec![0.0f32; nh], vec![0.0f32; nh]),
+                |(h, y), a| {
+                    for j in 0..nh {
+                        h[j] = (a[j] + s * dc.scale_col[j]).max(0.0);
+                    }
+                    y.fill(0.0);
+                    for (j, hj) in h.iter().enumerate() {
+                        if *hj != 0.0 {
+                            for (yy, g) in y.iter_mut().zip(&dc.gram[j * nh..(j + 1) * nh]) {
+                                *yy += hj * g;
+                            }
+                        }
+                    }
+                    let quad: f32 = h.iter().zip(y.iter()).map(|(a, b)| a * b).sum();
+                    let lin: f32 = h.iter().zip(&dc.u).map(|(a, b)| a * b).sum();
+                    let inv = 1.0 / (quad + 2.0 * lin + dc.b2_sq).max(1e-12).sqrt();
+                    let cos = dc
+                        .canonical
+                        .iter()
+                        .map(|(w, b)| (h.iter().zip(w).map(|(a, b)| a * b).sum::<f32>() + b) * inv)
+                        .collect();
+                    (inv, cos)
+                },
+            )
+            .collect();
+        let mut inv = Vec::with_capacity(m);
+        let mut cc = Vec::with_capacity(m * nc);
+        for (i, c) in per {
+            inv.push(i);
+            cc.extend(c);
+        }
+        inv_norm.push(inv);
+        canonical_cos.push(cc);
+    }
+    RowCache {
+        pre,
+        inv_norm,
+        canonical_cos,
+    }
+}
+
+/// Relevance of every row at one scale.
+fn decoded_relevance(
+    rows: &RowCache,
+    dc: &DecoderCache,
+    scale: usize,
+    w: &[f32],
+    b: f32,
+    temperature: f32,
+) -> Vec<f32> {
+    let nh = w.len();
+    let s = dc.scales[scale];
+    let nc = dc.canonical.len();
+    let inv = &rows.inv_norm[scale];
+    let cc = &rows.canonical_cos[scale];
+    let col = &dc.scale_col;
+    rows.pre
+        .par_chunks(nh)
+        .enumerate()
+        .map(|(i, a)| {
+            let mut dot = b;
+            for j in 0..nh {
+                dot += (a[j] + s * col[j]).max(0.0) * w[j];
+            }
+            relevance(dot * inv[i], &cc[i * nc..(i + 1) * nc], temperature)
+        })
+        .collect()
+}
+
+/// The text-independent cache of one camera.
+#[derive(Clone, Debug)]
+pub struct ViewCache {
+    /// The camera.
+    pub camera: Camera,
+    rows: RowCache,
+    /// Direct (512-d) features: per pixel `1 / |L|` and canonical cosines.
+    direct: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+impl ViewCache {
+    /// Bytes held by the cache.
+    pub fn memory_bytes(&self) -> usize {
+        let r = &self.rows;
+        4 * (r.pre.len()
+            + r.inv_norm.iter().map(Vec::len).sum::<usize>()
+            + r.canonical_cos.iter().map(Vec::len).sum::<usize>())
+            + self
+                .direct
+                .as_ref()
+                .map_or(0, |(a, b)| 4 * (a.len() + b.len()))
+    }
+}
+
+/// What a query returns.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QueryOutput {
+    /// The relevance map of the camera.
+    pub map: RelevanceMap,
+    /// The 3D localisation from the Gaussians.
+    pub localisation: Localisation3d,
+    /// Seconds from text to map plus box (text encoding included).
+    pub seconds: f64,
+}
+
+/// A feature field ready to answer queries.
+pub struct QueryEngine<'a> {
+    ff: &'a FeatureField,
+    text: &'a dyn TextEncoder,
+    /// Settings.
+    pub config: QueryConfig,
+    canonical: Vec<Embedding>,
+    dc: Option<DecoderCache>,
+    gauss: RowCache,
+    /// Direct features per Gaussian: `1 / |l|` and canonical cosines.
+    gauss_direct: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+impl<'a> QueryEngine<'a> {
+    /// Precomputes the per-Gaussian cache of a feature field.
+    pub fn new(
+        ff: &'a FeatureField,
+        text: &'a dyn TextEncoder,
+        config: QueryConfig,
+    ) -> Result<Self> {
+        let canonical = canonical_embeddings(text)?;
+        let d = ff.field.latent_dim;
+        let (dc, gauss, gauss_direct) = match &ff.decoder {
+            Some(dec) => {
+                let conditioned = ff.variant == FeatureVariant::Lerf;
+                let dc = DecoderCache::new(dec, &canonical, &ff.scales, conditioned);
+                let rows = decoded_rows(dec, &dc, &ff.field.latents, d);
+                (Some(dc), rows, None)
+            }
+            None => {
+                let direct = direct_stats(&ff.field.latents, d, &canonical);
+                (None, RowCache::default(), Some(direct))
+            }
+        };
+        Ok(Self {
+            ff,
+            text,
+            config,
+            canonical,
+            dc,
+            gauss,
+            gauss_direct,
+        })
+    }
+
+    /// The feature field.
+    pub fn feature_field(&self) -> &FeatureField {
+        self.ff
+    }
+
+    /// Renders the camera's latents and builds its text-independent cache.
+    pub fn view_cache(&self, camera: &Camera) -> Result<ViewCache> {
+        let field = &self.ff.field;
+        let d = field.latent_dim;
+        let rast = CpuRasterizer::default();
+        let ch = ChannelSet::NONE.with(Channel::Latent);
+        match (&self.ff.decoder, &self.dc) {
+            (Some(dec), Some(dc)) => {
+                let (out, _) = rast.forward(field, camera, ch)?;
+                Ok(ViewCache {
+                    camera: *camera,
+                    rows: decoded_rows(dec, dc, &out.latent, d),
+                    direct: None,
+                })
+            }
+            _ => {
+                // 512-d latents: render in row bands so no full [P, 512] image is held.
+                let (w, h) = (camera.width, camera.height);
+                let band = (8192 / w.max(1)).max(1);
+                let mut inv = Vec::with_capacity(camera.pixel_count());
+                let mut cc = Vec::with_capacity(camera.pixel_count() * self.canonical.len());
+                let mut v0 = 0;
+                while v0 < h {
+                    let v1 = (v0 + band).min(h);
+                    let pixels: Vec<[u32; 2]> =
+                        (v0..v1).flat_map(|v| (0..w).map(move |u| [u, v])).collect();
+                    let (out, _) = rast.forward_sparse(field, camera, ch, &pixels)?;
+                    let (i, c) = direct_stats(&out.latent, d, &self.canonical);
+                    inv.extend(i);
+                    cc.extend(c);
+                    v0 = v1;
+                }
+                Ok(ViewCache {
+                    camera: *camera,
+                    rows: RowCache::default(),
+                    direct: Some((inv, cc)),
+                })
+            }
+        }
+    }
+
+    /// Encodes a text (an error only for empty text).
+    pub fn encode(&self, query: &str) -> Result<TextQuery> {
+        encode_query(self.text, query)
+    }
+
+    /// The relevance map of a cached camera.
+    pub fn relevance_map(&self, cache: &ViewCache, q: &TextQuery) -> Result<RelevanceMap> {
+        let t = self.config.temperature;
+        let (relevance, scale_index) = match (&self.ff.decoder, &self.dc) {
+            (Some(dec), Some(dc)) => {
+                let (w, b) = dc.text(dec, &q.embedding);
+                best_scale(dc.scales.len(), self.ff.variant, |s| {
+                    decoded_relevance(&cache.rows, dc, s, &w, b, t)
+                })
+            }
+            _ => {
+                let (inv, cc) =
+                    cache
+                        .direct
+                        .as_ref()
+                        .ok_or_else(|| GrasperError::InvalidInput {
+                            input: "view cache".into(),
+                            problem: "built for another feature field".into(),
+                        })?;
+                let dots = self.render_text_dots(&cache.camera, q)?;
+                let nc = self.canonical.len();
+                let r = dots
+                    .par_iter()
+                    .enumerate()
+                    .map(|(i, dt)| relevance(dt * inv[i], &cc[i * nc..(i + 1) * nc], t))
+                    .collect();
+                (r, None)
+            }
+        };
+        Ok(RelevanceMap {
+            width: cache.camera.width,
+            height: cache.camera.height,
+            relevance,
+            scale_index,
+        })
+    }
+
+    /// Renders `sum_i w_i (l_i . t)` per pixel (512-d features; linear in the latents).
+    fn render_text_dots(&self, camera: &Camera, q: &TextQuery) -> Result<Vec<f32>> {
+        let field = &self.ff.field;
+        let d = field.latent_dim;
+        let mut scalar = GaussianField {
+            latents: Vec::new(),
+            latent_dim: 1,
+            ..field.clone_geometry()
+        };
+        scalar.latents = field
+            .latents
+            .par_chunks(d)
+            .map(|l| l.iter().zip(&q.embedding).map(|(a, b)| a * b).sum())
+            .collect();
+        let (out, _) = CpuRasterizer::default().forward(
+            &scalar,
+            camera,
+            ChannelSet::NONE.with(Channel::Latent),
+        )?;
+        Ok(out.latent)
+    }
+
+    /// Relevance of every Gaussian (and the scale used, for LERF).
+    pub fn relevance_gaussians(&self, q: &TextQuery) -> (Vec<f32>, Option<usize>) {
+        let t = self.config.temperature;
+        match (&self.ff.decoder, &self.dc) {
+            (Some(dec), Some(dc)) => {
+                let (w, b) = dc.text(dec, &q.embedding);
+                best_scale(dc.scales.len(), self.ff.variant, |s| {
+                    decoded_relevance(&self.gauss, dc, s, &w, b, t)
+                })
+            }
+            _ => {
+                let (inv, cc) = self.gauss_direct.as_ref().expect("direct cache");
+                let d = self.ff.field.latent_dim;
+                let nc = self.canonical.len();
+                let r = self
+                    .ff
+                    .field
+                    .latents
+                    .par_chunks(d)
+                    .enumerate()
+                    .map(|(i, l)| {
+                        let dt: f32 = l.iter().zip(&q.embedding).map(|(a, b)| a * b).sum();
+                        relevance(dt * inv[i], &cc[i * nc..(i + 1) * nc], t)
+                    })
+                    .collect();
+                (r, None)
+            }
+        }
+    }
+
+    /// 3D localisation from the Gaussians: centres of those at or above the threshold (and
+    /// opaque enough), outliers removed, box and hull; empty with a reason when none passes.
+    pub fn localise(&self, q: &TextQuery) -> Localisation3d {
+        let (rel, _) = self.relevance_gaussians(q);
+        let field = &self.ff.field;
+        let min_logit = logit(self.config.min_opacity);
+        let mut best = 0.0f32;
+        let points: Vec<Vec3> = rel
+            .iter()
+            .enumerate()
+            .filter(|(i, r)| {
+                best = best.max(**r);
+                **r >= self.config.threshold && field.opacity_logits[*i] >= min_logit
+            })
+            .map(|(i, _)| Vec3::from_slice(&field.means[3 * i..3 * i + 3]))
+            .collect();
+        if points.is_empty() {
+            return Localisation3d::empty(format!(
+                "no Gaussian reaches relevance {} for {:?} (highest {best:.3})",
+                self.config.threshold, q.text
+            ));
+        }
+        localise_points(&points, &self.config)
+    }
+
+    /// Text to relevance map of a cached camera plus the 3D box, timed.
+    pub fn query(&self, cache: &ViewCache, text: &str) -> Result<QueryOutput> {
+        let started = Instant::now();
+        let q = self.encode(text)?;
+        let map = self.relevance_map(cache, &q)?;
+        let localisation = self.localise(&q);
+        Ok(QueryOutput {
+            map,
+            localisation,
+            seconds: started.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// LERF's scale rule: the scale whose highest relevance is largest (single-scale methods use
+/// their one scale).
+fn best_scale(
+    scales: usize,
+    variant: FeatureVariant,
+    mut at: impl FnMut(usize) -> Vec<f32>,
+) -> (Vec<f32>, Option<usize>) {
+    if variant != FeatureVariant::Lerf || scales <= 1 {
+        return (at(0), None);
+    }
+    let mut best: Option<(Vec<f32>, usize, f32)> = None;
+    for s in 0..scales {
+        let r = at(s);
+        let m = r.iter().copied().fold(0.0f32, f32::max);
+        if best.as_ref().is_none_or(|(_, _, bm)| m > *bm) {
+            best = Some((r, s, m));
+        }
+    }
+    let (r, s, _) = best.expect("at least one scale");
+    (r, Some(s))
+}
+
+fn logit(p: f32) -> f32 {
+    let p = p.clamp(1e-6, 1.0 - 1e-6);
+    (p / (1.0 - p)).ln()
+}
+
+/// `1 / |x|` and canonical cosines of rows of direct features.
+fn direct_stats(latents: &[f32], d: usize, canonical: &[Embedding]) -> (Vec<f32>, Vec<f32>) {
+    let per: Vec<(f32, Vec<f32>)> = latents
+        .par_chunks(d)
+        .map(|l| {
+            let inv = 1.0 / l.iter().map(|x| x * x).sum::<f32>().max(1e-12).sqrt();
+            let cos = canonical
+                .iter()
+                .map(|c| l.iter().zip(c).map(|(a, b)| a * b).sum::<f32>() * inv)
+                .collect();
+            (inv, cos)
+        })
+        .collect();
+    let mut inv = Vec::with_capacity(per.len());
+    let mut cc = Vec::with_capacity(per.len() * canonical.len());
+    for (i, c) in per {
+        inv.push(i);
+        cc.extend(c);
+    }
+    (inv, cc)
+}
+
+/// Geometry-only copy helper.
+trait CloneGeometry {
+    fn clone_geometry(&self) -> GaussianField;
+}
+
+impl CloneGeometry for GaussianField {
+    fn clone_geometry(&self) -> GaussianField {
+        GaussianField {
+            sh_degree: self.sh_degree,
+            latent_dim: 0,
+            means: self.means.clone(),
+            log_scales: self.log_scales.clone(),
+            rotations: self.rotations.clone(),
+            opacity_logits: self.opacity_logits.clone(),
+            sh: self.sh.clone(),
+            latents: Vec::new(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn cached_decoder_relevance_matches_a_full_decode() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for conditioned in [false, true] {
+            let d = 6;
+            let in_dim = d + usize::from(conditioned);
+            let dec = Decoder::new(in_dim, 16, 24, &mut rng);
+            let canonical: Vec<Embedding> = (0..4)
+                .map(|_| (0..24).map(|_| rng.random_range(-1.0..1.0)).collect())
+                .collect();
+            let canonical: Vec<Embedding> = canonical
+                .into_iter()
+                .map(|c: Vec<f32>| {
+                    let n = c.iter().map(|x| x * x).sum::<f32>().sqrt();
+                    c.iter().map(|x| x / n).collect()
+                })
+                .collect();
+            let scales = [0.1f32, 0.4];
+            let dc = DecoderCache::new(&dec, &canonical, &scales, conditioned);
+            let latents: Vec<f32> = (0..5 * d).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let rows = decoded_rows(&dec, &dc, &latents, d);
+            let t: Vec<f32> = {
+                let v: Vec<f32> = (0..24).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+                v.iter().map(|x| x / n).collect()
+            };
+            let (w, b) = dc.text(&dec, &t);
+            for (si, &s) in dc.scales.iter().enumerate() {
+                let fast = decoded_relevance(&rows, &dc, si, &w, b, 10.0);
+                for (i, l) in latents.chunks(d).enumerate() {
+                    let mut x = l.to_vec();
+                    if conditioned {
+                        x.push(s);
+                    }
+                    let (_, f) = dec.forward(&x);
+                    let cos = |a: &[f32], b: &[f32]| {
+                        let na = a.iter().map(|x| x * x).sum::<f32>().sqrt();
+                        a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>() / na
+                    };
+                    let cc: Vec<f32> = canonical.iter().map(|c| cos(&f, c)).collect();
+                    let slow = relevance(cos(&f, &t), &cc, 10.0);
+                    assert!(
+                        (fast[i] - slow).abs() < 1e-4,
+                        "row {i} scale {si}: cached {} vs full {slow}",
+                        fast[i]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn outliers_are_removed_and_empty_input_has_a_reason() {
+        let mut pts: Vec<Vec3> = (0..100)
+            .map(|i| {
+                Vec3::new(
+                    (i % 10) as f32 * 0.003,
+                    (i / 10) as f32 * 0.003,
+                    0.01 * (i % 3) as f32,
+                )
+            })
+            .collect();
+        pts.push(Vec3::new(1.0, 1.0, 1.0));
+        let loc = localise_points(&pts, &QueryConfig::default());
+        assert_eq!(loc.points_world.len(), 100);
+        let b = loc.aabb.expect("box");
+        assert!(b.max_world.x < 0.1, "the far outlier is dropped: {b:?}");
+        assert!(loc.hull.is_some());
+        let empty = localise_points(&[], &QueryConfig::default());
+        assert!(empty.empty_reason.is_some() && empty.aabb.is_none());
+    }
+}

@@ -1,0 +1,230 @@
+//! The method on the `smoke` preset scene with ideal 2D models (`Models2dConfig::ideal`) and
+//! the ideal sensor (`SensorConfig::ideal`): `ours` reaches mIoU >= 0.9 over every object
+//! queried by its canonical name on the eval views where it is visible; a query for an object
+//! absent from the scene gives no pixel and no Gaussian above 0.85 (an empty result with a
+//! reason); a synonym finds the same object as the canonical name.
+//!
+//! Reduced for test speed (documented, the claim is the issue's): capture at 320 x 240 instead
+//! of 640 x 480, geometry trained at 160 x 120 (`train_downsample` 2) with 150 iterations and
+//! 60k Gaussians, features with 150 iterations.
+
+use std::sync::OnceLock;
+
+use grasper::eval::{Method, MethodOutcome, Table1Config, Table1Scene, table1_scene};
+use grasper::features::{FeatureConfig, FeatureVariant, ViewSupervision, train_features};
+use grasper::frames::camera_of;
+use grasper::geometry::{GeometryConfig, train_geometry};
+use grasper::query::{QueryConfig, QueryEngine};
+use perception::{Models2dConfig, SceneContext, SimModels2d, Vocabulary};
+use scenes::camera::ViewRole;
+use scenes::catalogue::Catalogue;
+use scenes::frame::Frame;
+use scenes::presets::Preset;
+use scenes::scene::Scene;
+use scenes::sensor::SensorConfig;
+
+const SEED: u64 = 11;
+
+struct Fixture {
+    scene: Scene,
+    frames: Vec<Frame>,
+    models: SimModels2d,
+    config: Table1Config,
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let catalogue = Catalogue::standard();
+        let (scene, frames) = grasper::fixtures::capture_preset_scene(
+            Preset::Smoke,
+            0,
+            SEED,
+            (320, 240),
+            SensorConfig::ideal(),
+            &catalogue,
+        )
+        .expect("smoke scene");
+        let models = SimModels2d::new(
+            Vocabulary::from_catalogue(&catalogue),
+            &Models2dConfig::ideal(),
+            SEED,
+        )
+        .expect("models");
+        let config = Table1Config {
+            geometry: GeometryConfig {
+                iterations: 150,
+                train_downsample: 2,
+                target_gaussians: 60_000,
+                ..GeometryConfig::default()
+            },
+            features: FeatureConfig {
+                iterations: 150,
+                ..FeatureConfig::default()
+            },
+            ..Table1Config::default()
+        };
+        Fixture {
+            scene,
+            frames,
+            models,
+            config,
+        }
+    })
+}
+
+fn ours() -> &'static Table1Scene {
+    static T: OnceLock<Table1Scene> = OnceLock::new();
+    T.get_or_init(|| {
+        let f = fixture();
+        table1_scene(
+            &f.scene,
+            0,
+            &f.frames,
+            &f.models,
+            &[Method::Ours],
+            &f.config,
+            SEED,
+        )
+        .expect("table 1")
+    })
+}
+
+#[test]
+fn ours_reaches_miou_0_9_with_ideal_models() {
+    let t = ours();
+    let MethodOutcome::Done(r) = &t.methods[0] else {
+        panic!("ours failed: {:?}", t.methods[0]);
+    };
+    assert!(!r.queries.is_empty(), "no query was evaluated");
+    let miou = r.queries.iter().map(|q| f64::from(q.iou)).sum::<f64>() / r.queries.len() as f64;
+    let acc = r.queries.iter().filter(|q| q.hit).count() as f64 / r.queries.len() as f64;
+    for q in &r.queries {
+        println!(
+            "{} view {} iou {:.3} hit {} max {:.3} {:.1} ms",
+            q.query,
+            q.view_index,
+            q.iou,
+            q.hit,
+            q.max_relevance,
+            q.query_seconds * 1e3
+        );
+    }
+    println!(
+        "mIoU {miou:.3}, accuracy {acc:.3}, {} queries, geometry {:?}, train {:.1} s",
+        r.queries.len(),
+        t.geometry,
+        r.train_seconds
+    );
+    assert!(miou >= 0.9, "mIoU {miou:.3} < 0.9");
+}
+
+/// A field trained directly (not through Table I) for the query tests.
+fn field() -> &'static grasper::features::FeatureField {
+    static FF: OnceLock<grasper::features::FeatureField> = OnceLock::new();
+    FF.get_or_init(|| {
+        let f = fixture();
+        let scans: Vec<&Frame> = f
+            .frames
+            .iter()
+            .filter(|x| x.camera.role == ViewRole::Scan)
+            .collect();
+        let mut g = f.config.geometry.clone();
+        g.seed = SEED;
+        let geo = train_geometry(&scans, &g).expect("geometry");
+        let ctx = SceneContext::from_scene(0, &f.scene, f.models.text.vocabulary()).expect("ctx");
+        let outs = grasper::eval::perceive(&scans, &ctx, &f.models).expect("2d");
+        let sup: Vec<ViewSupervision<'_>> = scans
+            .iter()
+            .zip(&outs)
+            .map(|(fr, o)| ViewSupervision {
+                frame: fr,
+                features: &o.features,
+                patches: None,
+            })
+            .collect();
+        train_features(&geo.field, &sup, FeatureVariant::Ours, &f.config.features)
+            .expect("features")
+            .0
+    })
+}
+
+#[test]
+fn absent_object_gives_no_mask_and_an_empty_result_with_a_reason() {
+    let f = fixture();
+    let ff = field();
+    let engine = QueryEngine::new(ff, &f.models.text, QueryConfig::default()).expect("engine");
+    let present: Vec<&str> = f
+        .scene
+        .objects
+        .iter()
+        .map(|o| o.type_name.as_str())
+        .collect();
+    let absent = Catalogue::standard()
+        .types()
+        .iter()
+        .map(|t| t.name.clone())
+        .find(|n| !present.contains(&n.as_str()))
+        .expect("an absent type");
+    let eval = f
+        .frames
+        .iter()
+        .find(|x| x.camera.role == ViewRole::Eval)
+        .expect("eval view");
+    let cache = engine.view_cache(&camera_of(&eval.camera)).expect("cache");
+    let out = engine.query(&cache, &absent).expect("query");
+    let above = out.map.relevance.iter().filter(|r| **r >= 0.85).count();
+    assert_eq!(
+        above,
+        0,
+        "{absent}: {above} pixels above 0.85 (max {})",
+        out.map.max()
+    );
+    assert!(
+        out.localisation.empty_reason.is_some() && out.localisation.aabb.is_none(),
+        "{absent}: {:?}",
+        out.localisation
+    );
+    // Nonsense text is also an empty result, not an error.
+    let out = engine.query(&cache, "zxqv florbnik").expect("query");
+    assert!(out.localisation.empty_reason.is_some());
+}
+
+#[test]
+fn synonyms_find_the_same_object() {
+    let f = fixture();
+    let ff = field();
+    let engine = QueryEngine::new(ff, &f.models.text, QueryConfig::default()).expect("engine");
+    let vocab = f.models.text.vocabulary();
+    let mut checked = 0;
+    for o in &f.scene.objects {
+        let entry = &vocab.types()[vocab.index_of(&o.type_name).expect("type")];
+        let Some(syn) = entry.synonyms.first() else {
+            continue;
+        };
+        for eval in f.frames.iter().filter(|x| x.camera.role == ViewRole::Eval) {
+            let visible = eval
+                .instance
+                .iter()
+                .filter(|i| **i == o.instance_id)
+                .count();
+            if visible < 100 {
+                continue;
+            }
+            let cache = engine.view_cache(&camera_of(&eval.camera)).expect("cache");
+            let a = engine.query(&cache, &o.type_name).expect("name");
+            let b = engine.query(&cache, syn).expect("synonym");
+            let at = |m: &grasper::query::RelevanceMap| eval.instance[m.argmax().expect("pixel")];
+            assert_eq!(
+                at(&a.map),
+                at(&b.map),
+                "{} vs synonym {syn:?} in view {}",
+                o.type_name,
+                eval.camera.index
+            );
+            assert_eq!(at(&b.map), o.instance_id, "{syn:?} finds {}", o.type_name);
+            checked += 1;
+        }
+    }
+    assert!(checked > 0, "no object with a synonym is visible");
+}
