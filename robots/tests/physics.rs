@@ -1,0 +1,244 @@
+//! Physics: grasps of a 0.2 kg box executed in rapier, failure reasons, determinism,
+//! bad input, pick-and-place.
+
+use glam::{Mat3, Mat4, Vec2, Vec3};
+use grasp::Grasp;
+use robots::execute::{
+    ExecConfig, ExecError, FailureReason, PlaceTarget, execute_grasp, pick_and_place,
+};
+use scenes::{Catalogue, PlacedObject, Scene};
+
+/// The catalogue with the 5 cm "toy block" made 0.2 kg.
+fn catalogue() -> Catalogue {
+    let mut catalogue = Catalogue::standard();
+    let block = catalogue
+        .types
+        .iter_mut()
+        .find(|t| t.name == "toy block")
+        .unwrap();
+    block.mass_kg = 0.2;
+    catalogue
+}
+
+fn object(id: u16, type_name: &str, at: Vec3) -> PlacedObject {
+    PlacedObject {
+        instance_id: id,
+        type_name: type_name.into(),
+        world_from_object: Mat4::from_translation(at),
+    }
+}
+
+fn scene(objects: Vec<PlacedObject>) -> Scene {
+    Scene {
+        name: "box-test".into(),
+        seed: 0,
+        table: scenes::generate::standard_table(),
+        objects,
+    }
+}
+
+const BOX_AT: Vec3 = Vec3::new(0.45, 0.0, 0.0);
+
+/// A top-down grasp (approach -z, closing y) of the 5 cm block at `centre`.
+fn top_down(centre: Vec3) -> Grasp {
+    Grasp {
+        score: 1.0,
+        width_m: 0.05,
+        height_m: 0.022,
+        depth_m: 0.02,
+        rotation: Mat3::from_cols(Vec3::NEG_Z, Vec3::Y, Vec3::X),
+        translation: centre,
+        object_id: 1,
+    }
+}
+
+#[test]
+fn box_grasped_at_its_centre_is_held_for_3_s_with_under_5_mm_slip() {
+    let s = scene(vec![object(1, "toy block", BOX_AT)]);
+    let cfg = ExecConfig::default();
+    let o = execute_grasp(
+        &s,
+        &catalogue(),
+        1,
+        &top_down(BOX_AT + Vec3::Z * 0.025),
+        &cfg,
+    )
+    .unwrap();
+    println!("{o:?}");
+    assert!(o.success, "{o:?}");
+    assert_eq!(o.failure, None);
+    assert!(o.lift_height_m >= 0.10, "{o:?}");
+    assert!(o.slip_m < 0.005, "slip {} m", o.slip_m);
+    assert!(o.simulated_secs as f64 >= cfg.hold_secs, "{o:?}");
+    // The pads squeeze the 50 mm block: opening just under 50 mm (penetration ~1 mm).
+    assert!(
+        (o.final_opening_m - 0.05).abs() < 0.003,
+        "opening {}",
+        o.final_opening_m
+    );
+}
+
+#[test]
+fn box_grasped_at_its_edge_fails() {
+    // Grasp centre moved along the pad width (world x) so the pads catch only the outer 2 mm
+    // of the block: the block pivots out of the pads.
+    let s = scene(vec![object(1, "toy block", BOX_AT)]);
+    let edge = BOX_AT + Vec3::new(0.025 + 0.011 - 0.002, 0.0, 0.025);
+    let o = execute_grasp(&s, &catalogue(), 1, &top_down(edge), &ExecConfig::default()).unwrap();
+    println!("{o:?}");
+    assert!(!o.success, "{o:?}");
+    assert!(
+        matches!(
+            o.failure,
+            Some(FailureReason::Slipped | FailureReason::Missed)
+        ),
+        "{o:?}"
+    );
+}
+
+#[test]
+fn grasp_whose_approach_crosses_a_neighbour_fails_with_arm_collision() {
+    // A 12 cm can 7.5 cm beside the block: the open pads and the palm come down on it.
+    let s = scene(vec![
+        object(1, "toy block", BOX_AT),
+        object(2, "can", BOX_AT + Vec3::new(0.0, 0.075, 0.0)),
+    ]);
+    let o = execute_grasp(
+        &s,
+        &catalogue(),
+        1,
+        &top_down(BOX_AT + Vec3::Z * 0.025),
+        &ExecConfig::default(),
+    )
+    .unwrap();
+    println!("{o:?}");
+    assert_eq!(o.failure, Some(FailureReason::ArmCollision), "{o:?}");
+    assert!(o.detail.contains("Object(2)"), "{}", o.detail);
+    // Without the neighbour the same grasp succeeds.
+    let alone = scene(vec![object(1, "toy block", BOX_AT)]);
+    let o = execute_grasp(
+        &alone,
+        &catalogue(),
+        1,
+        &top_down(BOX_AT + Vec3::Z * 0.025),
+        &ExecConfig::default(),
+    )
+    .unwrap();
+    assert!(o.success, "{o:?}");
+}
+
+#[test]
+fn execution_is_deterministic() {
+    let s = scene(vec![
+        object(1, "toy block", BOX_AT),
+        object(2, "can", Vec3::new(0.45, -0.15, 0.0)),
+    ]);
+    let g = top_down(BOX_AT + Vec3::new(0.005, 0.004, 0.025));
+    let run = || {
+        let mut o = execute_grasp(&s, &catalogue(), 1, &g, &ExecConfig::default()).unwrap();
+        o.wall_secs = 0.0;
+        serde_json::to_vec(&o).unwrap()
+    };
+    let a = run();
+    let b = run();
+    assert_eq!(a, b);
+}
+
+#[test]
+fn unreachable_and_nan_grasps_are_recorded_failures() {
+    let s = scene(vec![object(1, "toy block", BOX_AT)]);
+    let cfg = ExecConfig::default();
+    let mut nan = top_down(BOX_AT);
+    nan.translation.x = f32::NAN;
+    let o = execute_grasp(&s, &catalogue(), 1, &nan, &cfg).unwrap();
+    assert_eq!(o.failure, Some(FailureReason::IkUnreachable), "{o:?}");
+    let mut bad_rotation = top_down(BOX_AT);
+    bad_rotation.rotation = Mat3::from_diagonal(Vec3::new(2.0, 1.0, 1.0));
+    let o = execute_grasp(&s, &catalogue(), 1, &bad_rotation, &cfg).unwrap();
+    assert_eq!(o.failure, Some(FailureReason::IkUnreachable), "{o:?}");
+    let far = top_down(Vec3::new(1.5, 0.0, 0.025));
+    let o = execute_grasp(&s, &catalogue(), 1, &far, &cfg).unwrap();
+    assert_eq!(o.failure, Some(FailureReason::IkUnreachable), "{o:?}");
+}
+
+#[test]
+fn bad_input_is_an_error_naming_it() {
+    let s = scene(vec![object(1, "toy block", BOX_AT)]);
+    let g = top_down(BOX_AT + Vec3::Z * 0.025);
+    let err = execute_grasp(&s, &catalogue(), 9, &g, &ExecConfig::default()).unwrap_err();
+    assert!(
+        matches!(err, ExecError::NoSuchTarget { instance_id: 9, .. }),
+        "{err}"
+    );
+    let cfg = ExecConfig {
+        grip_force_n: 500.0,
+        ..ExecConfig::default()
+    };
+    let err = execute_grasp(&s, &catalogue(), 1, &g, &cfg).unwrap_err();
+    assert!(err.to_string().contains("grip_force_n"), "{err}");
+    let odd = scene(vec![object(1, "no such thing", BOX_AT)]);
+    let err = execute_grasp(&odd, &catalogue(), 1, &g, &ExecConfig::default()).unwrap_err();
+    assert!(err.to_string().contains("no such thing"), "{err}");
+}
+
+#[test]
+fn failure_reasons_serialise_to_the_table2_keys() {
+    let names: Vec<String> = [
+        FailureReason::NoTargetFound,
+        FailureReason::NoProposal,
+        FailureReason::IkUnreachable,
+        FailureReason::ArmCollision,
+        FailureReason::Missed,
+        FailureReason::Slipped,
+        FailureReason::WrongObject,
+    ]
+    .iter()
+    .map(|r| serde_json::to_string(r).unwrap())
+    .collect();
+    assert_eq!(
+        names,
+        [
+            "\"no_target_found\"",
+            "\"no_proposal\"",
+            "\"ik_unreachable\"",
+            "\"arm_collision\"",
+            "\"missed\"",
+            "\"slipped\"",
+            "\"wrong_object\""
+        ]
+    );
+}
+
+#[test]
+fn pick_and_place_moves_the_box_to_the_place_position() {
+    let s = scene(vec![object(1, "toy block", BOX_AT)]);
+    let place = PlaceTarget {
+        xy_world: Vec2::new(0.40, 0.15),
+        release_height_m: 0.01,
+    };
+    let o = pick_and_place(
+        &s,
+        &catalogue(),
+        1,
+        &top_down(BOX_AT + Vec3::Z * 0.025),
+        &place,
+        &ExecConfig::default(),
+    )
+    .unwrap();
+    println!("{o:?}");
+    assert!(o.pick.success, "{o:?}");
+    assert!(o.placed, "{o:?}");
+    let p = o.world_from_object_final.w_axis;
+    assert!(
+        (Vec2::new(p.x, p.y) - place.xy_world).length() < 0.02,
+        "{p:?}"
+    );
+    assert!(p.z.abs() < 0.005, "block not on the table: {p:?}");
+    // The end-effector moved by about the block's horizontal offset (the release drop of
+    // 1 cm lets the block shift by up to ~1 cm).
+    let moved = o.world_from_ee_after.w_axis - o.world_from_ee_before.w_axis;
+    let block_moved = p - s.objects[0].world_from_object.w_axis;
+    let diff = (Vec2::new(moved.x, moved.y) - Vec2::new(block_moved.x, block_moved.y)).length();
+    println!("end-effector vs block displacement: {diff:.4} m");
+    assert!(diff < 0.02, "{diff}");
+}
