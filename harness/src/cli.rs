@@ -161,7 +161,7 @@ pub struct RunArgs {
     /// Only these scenes of the preset, by name (comma-separated) [default: all].
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub scenes: Option<Vec<String>>,
-    /// Scan views the reconstruction stages use, 1..=16 [default: 16].
+    /// Scan views the stages use (the first N of 16), 1..=16 [default: 16].
     #[arg(long, value_name = "N")]
     pub views: Option<u32>,
     /// Image size WIDTHxHEIGHT; the D455 640x480 intrinsics are scaled to it [default: 640x480].

@@ -28,7 +28,8 @@ pub struct BenchConfig {
     pub seed: u64,
     /// Scenes to run, by name, in preset order (default: empty = every scene of the preset).
     pub scenes: Vec<String>,
-    /// Scan views used by the reconstruction stages, 1..=16 (default: 16).
+    /// Scan views the stages use (the first N of the rig's 16; 2D statistics included),
+    /// 1..=16 (default: 16).
     pub views: u32,
     /// Image size of every view (default: 640x480).
     pub resolution: Resolution,

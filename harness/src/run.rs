@@ -28,6 +28,7 @@ use scenes::camera::{Intrinsics, ViewRole};
 use scenes::catalogue::Catalogue;
 use scenes::dataset::{WriteMode, write_scene};
 use scenes::frame::Frame;
+use scenes::rig::{EVAL_VIEWS, SCAN_VIEWS, UPDATE_VIEWS};
 use scenes::scene::Scene;
 use scenes::sensor::Sensor;
 use serde::{Deserialize, Serialize};
@@ -531,6 +532,7 @@ struct SceneCtx<'a> {
 
 fn capture(ctx: &SceneCtx<'_>, detail: &ProgressBar) -> anyhow::Result<Vec<Frame>> {
     detail.reset();
+    detail.set_length((SCAN_VIEWS + UPDATE_VIEWS + EVAL_VIEWS) as u64);
     detail.set_message(format!("capture {}", ctx.scene.name));
     let frames = capture_scene(
         ctx.scene,
@@ -559,6 +561,7 @@ fn perception_stage(
     let views = frames
         .iter()
         .filter(|f| f.camera.role == ViewRole::Scan)
+        .take(ctx.config.views as usize)
         .map(|f| ViewInput::new(f, &context))
         .collect::<Result<Vec<_>, _>>()?;
     let stats = ConfigStats::of_scene(&views, ctx.models, ctx.band_px)?;

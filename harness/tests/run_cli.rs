@@ -458,6 +458,11 @@ fn ablations_and_config_file_are_recorded_in_config_json() {
     );
     assert_eq!(c["ablations"]["depth-loss"], "ablated");
     assert_eq!(c["bootstrap"]["resamples"], 500);
+    let r = read_json(&out.join("results.json"));
+    assert_eq!(
+        r["perception"]["per_scene"][0]["views"], 4,
+        "--views reaches the stages"
+    );
     std::fs::write(&file, "seed = 9\n[sensor]\nbogus = 1\n").unwrap();
     let (code, _, err) = bench(&[
         "run",

@@ -20,7 +20,7 @@ pub struct Bar {
 }
 
 /// Size of every plot (px).
-pub const PLOT_SIZE_PX: (u32, u32) = (640, 360);
+pub const PLOT_SIZE_PX: (u32, u32) = (900, 380);
 
 fn plot_err(title: &str, e: impl std::fmt::Display) -> MetricsError {
     MetricsError::Plot {
@@ -59,13 +59,14 @@ pub fn bar_chart_svg(
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d((0..n).into_segmented(), 0.0..y_max)
+            .build_cartesian_2d((0..n - 1).into_segmented(), 0.0..y_max)
             .map_err(|e| plot_err(title, e))?;
         chart
             .configure_mesh()
             .disable_x_mesh()
             .y_desc(y_label)
             .x_labels(bars.len())
+            .x_label_style(("sans-serif", 11))
             .x_label_formatter(&|v| match v {
                 SegmentValue::CenterOf(i) => labels.get(*i as usize).cloned().unwrap_or_default(),
                 _ => String::new(),
@@ -129,13 +130,14 @@ pub fn stacked_failures_svg(
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d((0..n).into_segmented(), 0.0..y_max)
+            .build_cartesian_2d((0..n - 1).into_segmented(), 0.0..y_max)
             .map_err(|e| plot_err(title, e))?;
         chart
             .configure_mesh()
             .disable_x_mesh()
             .y_desc("failed trials")
             .x_labels(methods.len())
+            .x_label_style(("sans-serif", 11))
             .x_label_formatter(&|v| match v {
                 SegmentValue::CenterOf(i) => labels.get(*i as usize).cloned().unwrap_or_default(),
                 _ => String::new(),
