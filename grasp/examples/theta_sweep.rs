@@ -10,20 +10,30 @@
 //! That check is a proxy for execution (no arm, no dynamics): it says whether the chosen
 //! grasp line is frictionally sound on the real surface.
 //!
-//! Run: `cargo run --release -p grasp --example theta_sweep -- [N_SEEDS]` (default 6).
+//! It also writes `theta_sweep_fig5.png` (in the working directory, or the folder given as
+//! the second argument): one object of the first scene seen by an ideal camera, with the top
+//! five proposals coloured by score, rejected ones dashed and crossed, the chosen one thick,
+//! and the estimated contact normals in blue (the paper's Fig. 5).
+//!
+//! Run: `cargo run --release -p grasp --example theta_sweep -- [N_SEEDS] [OUT_DIR]` (default 10).
 
 #[path = "support/mod.rs"]
 mod support;
 
+use glam::Vec3;
 use grasp::analytic::grasp_force_closure_on_mesh;
+use grasp::draw::{Pinhole, draw_proposals, save_png};
 use grasp::filter::Fallback;
 use grasp::{FilterConfig, ProposalConfig, Selection, normal_filter, propose};
-use scenes::Catalogue;
 use scenes::catalogue::Graspability;
 use scenes::generate::SceneGenConfig;
 use scenes::presets::Preset;
+use scenes::sensor::{RenderScene, Sensor, SensorConfig};
+use scenes::{CameraView, Catalogue, Intrinsics, ViewRole};
 
-const THETAS_DEG: [f32; 9] = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 75.0, 90.0, 180.0];
+const THETAS_DEG: [f32; 12] = [
+    5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0, 75.0, 90.0, 180.0,
+];
 
 #[derive(Default, Clone, Copy)]
 struct Row {
@@ -37,7 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .nth(1)
         .map(|s| s.parse())
         .transpose()?
-        .unwrap_or(6);
+        .unwrap_or(10);
     let catalogue = Catalogue::standard();
     let gen_config = SceneGenConfig::default();
     let proposal_config = ProposalConfig::default();
@@ -47,6 +57,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut any_closes = 0usize;
     let mut no_proposal = 0usize;
     let mut objects_seen = 0usize;
+    let mut figure_done = false;
+    let out_dir = std::path::PathBuf::from(std::env::args().nth(2).unwrap_or_else(|| ".".into()));
     let start = std::time::Instant::now();
     for run_seed in 1000..1000 + n_seeds {
         let scenes = Preset::Quick.generate(run_seed, &gen_config, &catalogue)?;
@@ -81,6 +93,52 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 any_closes += closes.iter().any(|c| *c) as usize;
                 no_filter.objects += 1;
                 no_filter.chosen_closes += closes[0] as usize;
+                if !figure_done {
+                    let cfg = FilterConfig::default();
+                    let out = normal_filter(&props.grasps, &obj.object.points, &obj.object, &cfg)?;
+                    let target = 0.5 * (obj.object_box.min + obj.object_box.max);
+                    let eye = target + Vec3::new(-0.16, 0.09, 0.2);
+                    let view = CameraView {
+                        index: 0,
+                        role: ViewRole::Eval,
+                        intrinsics: Intrinsics::d455_640x480(),
+                        world_from_camera: scenes::rig::look_at(eye, target)?,
+                    };
+                    let frame = Sensor::new(SensorConfig::ideal())?.capture(
+                        &RenderScene::from_scene(scene, &catalogue)?,
+                        &view,
+                        0,
+                    )?;
+                    let (w, h) = (view.intrinsics.width, view.intrinsics.height);
+                    let mut image = image::RgbImage::from_fn(w, h, |x, y| {
+                        image::Rgb(frame.rgb[(y * w + x) as usize])
+                    });
+                    let camera = Pinhole {
+                        fx: view.intrinsics.fx,
+                        fy: view.intrinsics.fy,
+                        cx: view.intrinsics.cx,
+                        cy: view.intrinsics.cy,
+                        camera_from_world: view.camera_from_world(),
+                    };
+                    draw_proposals(
+                        &mut image,
+                        &camera,
+                        &props.grasps,
+                        Some(&out.verdicts),
+                        out.selection.index(),
+                        5,
+                        &proposal_config.gripper,
+                    );
+                    let path = out_dir.join("theta_sweep_fig5.png");
+                    save_png(&image, &path)?;
+                    println!(
+                        "wrote {} ({}, {:?})",
+                        path.display(),
+                        obj.type_name,
+                        out.selection
+                    );
+                    figure_done = true;
+                }
                 for (row, theta) in rows.iter_mut().zip(THETAS_DEG) {
                     let cfg = FilterConfig {
                         theta_thre_rad: theta.to_radians(),
@@ -128,7 +186,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             row.objects,
             pct(row.feasible_found, row.objects)
         );
-        if rate > best.1 + 1e-9 {
+        // Ties go to the larger threshold (fewer fallbacks).
+        if rate >= best.1 - 1e-9 {
             best = (i, rate);
         }
     }

@@ -237,3 +237,104 @@ pub fn save_png(image: &RgbImage, path: &Path) -> Result<(), DrawError> {
             source,
         })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::FilterVerdict;
+    use glam::Mat3;
+
+    /// A camera 0.5 m above the origin looking straight down (OpenCV: z forward = world -z,
+    /// x right = world x, y down = world -y).
+    fn down_camera() -> Pinhole {
+        let world_from_camera = Mat4::from_cols(
+            Vec3::X.extend(0.0),
+            (-Vec3::Y).extend(0.0),
+            (-Vec3::Z).extend(0.0),
+            Vec3::new(0.0, 0.0, 0.5).extend(1.0),
+        );
+        Pinhole {
+            fx: 400.0,
+            fy: 400.0,
+            cx: 160.0,
+            cy: 120.0,
+            camera_from_world: world_from_camera.inverse(),
+        }
+    }
+
+    fn grasp_at(x: f32, score: f32) -> Grasp {
+        let a = -Vec3::Z;
+        let y = Vec3::X;
+        Grasp {
+            score,
+            width_m: 0.05,
+            height_m: 0.022,
+            depth_m: 0.02,
+            rotation: Mat3::from_cols(a, y, a.cross(y)),
+            translation: Vec3::new(x, 0.0, 0.05),
+            object_id: 0,
+        }
+    }
+
+    #[test]
+    fn projection_follows_opencv_axes() {
+        let cam = down_camera();
+        let p = cam.project(Vec3::new(0.0, 0.0, 0.0)).unwrap();
+        assert!((p - Vec2::new(160.0, 120.0)).length() < 1e-3);
+        // World +x is image right; world +y is image up (smaller v).
+        let px = cam.project(Vec3::new(0.05, 0.0, 0.0)).unwrap();
+        assert!((px.x - 200.0).abs() < 1e-3 && (px.y - 120.0).abs() < 1e-3);
+        let py = cam.project(Vec3::new(0.0, 0.05, 0.0)).unwrap();
+        assert!(py.y < 120.0);
+        assert!(cam.project(Vec3::new(0.0, 0.0, 1.0)).is_none());
+    }
+
+    #[test]
+    fn proposals_are_drawn_coloured_marked_and_saved() {
+        let cam = down_camera();
+        let geometry = GripperGeometry::ROBOTIQ_2F85;
+        let grasps = [grasp_at(0.0, 0.9), grasp_at(-0.1, 0.1)];
+        let verdicts = [
+            FilterVerdict {
+                contacts: None,
+                angle_sum_rad: Some(0.1),
+                feasible: true,
+            },
+            FilterVerdict {
+                contacts: None,
+                angle_sum_rad: Some(2.0),
+                feasible: false,
+            },
+        ];
+        let mut image = RgbImage::new(320, 240);
+        draw_proposals(
+            &mut image,
+            &cam,
+            &grasps,
+            Some(&verdicts),
+            Some(0),
+            5,
+            &geometry,
+        );
+        // A point on the best grasp's +y finger (x = depth, the fingertip).
+        let tip = cam
+            .project(grasps[0].to_world(Vec3::new(0.02, 0.025, 0.0)))
+            .unwrap();
+        let px = image.get_pixel(tip.x.round() as u32, tip.y.round() as u32);
+        assert_eq!(*px, score_colour(1.0), "best grasp drawn green");
+        // The rejected grasp has a red cross at its centre.
+        let c = cam.project(grasps[1].translation).unwrap();
+        assert_eq!(
+            *image.get_pixel(c.x.round() as u32, c.y.round() as u32),
+            Rgb([255, 0, 0])
+        );
+        let drawn = image.pixels().filter(|p| p.0 != [0, 0, 0]).count();
+        assert!(drawn > 100, "{drawn} pixels drawn");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("fig5.png");
+        save_png(&image, &path).unwrap();
+        let back = image::open(&path).unwrap().to_rgb8();
+        assert_eq!(back, image);
+        assert!(save_png(&image, &dir.path().join("missing/dir/x.png")).is_err());
+    }
+}

@@ -55,8 +55,9 @@ pub enum Fallback {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct FilterConfig {
-    /// Largest feasible sum of the two contact angles (rad; default 60 degrees, picked by the
-    /// `theta_sweep` example on training seeds 1000-1019, see ARCHITECTURE.md).
+    /// Largest feasible sum of the two contact angles (rad; default 20 degrees, picked by the
+    /// `theta_sweep` example on training seeds 1000-1009: the threshold whose chosen grasps
+    /// were most often in force closure on the true meshes, ties to the larger one).
     pub theta_thre_rad: f32,
     /// Distance from the closing line within which object points count as on the line
     /// (m; default 0.003).
@@ -70,7 +71,7 @@ pub struct FilterConfig {
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {
-            theta_thre_rad: 60f32.to_radians(),
+            theta_thre_rad: 20f32.to_radians(),
             line_radius_m: 0.003,
             normal_radius_m: 0.005,
             fallback: Fallback::SmallestAngleSum,

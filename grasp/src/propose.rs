@@ -17,7 +17,8 @@
 //!    finger placements) and the opening is the extent plus `width_margin_m` per side. A
 //!    candidate is rejected when the opening exceeds the stroke, fewer than
 //!    `min_points_between` object points lie between the pads, or more than
-//!    `max_collision_points` scene or object points lie inside a finger or the palm.
+//!    `max_collision_points` points lie inside a finger or the palm (object points near the
+//!    pads, and the scene cloud, which must contain the object as Gaussian centres do).
 //! 4. Score in [0, 1] without normals: support (the pads' contact patches: the fraction of
 //!    the cells of a `support_grid` x `support_grid` grid on both pad faces where the object's
 //!    outermost point lies within `flush_tolerance_m` of the pad's first contact, so the
@@ -73,13 +74,14 @@ pub struct ProposalConfig {
     pub gripper: GripperGeometry,
     /// Voxel edge for the object cloud (m; default 0.003, GPD's 3 mm).
     pub object_voxel_m: f32,
-    /// Voxel edge for the scene cloud (m; default 0.005).
+    /// Voxel edge for the scene cloud (m; default 0.005: finer than the 8 mm fingers, so a
+    /// surface cannot slip between two voxel representatives).
     pub scene_voxel_m: f32,
     /// Margin added around the object box on every side (m; default 0.01).
     pub box_margin_m: f32,
     /// Object points needed after the box crop and voxelisation (default 20).
     pub min_object_points: usize,
-    /// Sampled surface points (default 64).
+    /// Sampled surface points (default 48).
     pub num_samples: usize,
     /// Approach directions per surface point (default 3).
     pub approaches_per_sample: usize,
@@ -128,7 +130,7 @@ impl Default for ProposalConfig {
             scene_voxel_m: 0.005,
             box_margin_m: 0.01,
             min_object_points: 20,
-            num_samples: 64,
+            num_samples: 48,
             approaches_per_sample: 3,
             rotations_per_approach: 8,
             centre_offsets_m: vec![0.01, 0.02],
@@ -365,7 +367,6 @@ struct Context<'a> {
     scene: &'a [Vec3],
     scene_index: PointIndex,
     slab_radius_m: f32,
-    scene_radius_m: f32,
 }
 
 fn evaluate(ctx: &Context<'_>, cand: &Candidate, object_id: i32) -> Evaluated {
@@ -403,50 +404,58 @@ fn evaluate(ctx: &Context<'_>, cand: &Candidate, object_id: i32) -> Evaluated {
     let volumes = g.volumes(width, cfg.depth_m);
     let region = g.closing_region(width, cfg.depth_m);
 
-    // Collisions of the gripper volumes with the scene cloud (early exit), then with the
-    // object cloud. Points in the closing region are what the pads grasp, not collisions.
-    let mut hits = 0usize;
-    let mut clearance = f32::INFINITY;
-    for i in ctx.scene_index.within_unsorted(centre, ctx.scene_radius_m) {
-        let q = rot_t * (ctx.scene[i] - centre);
-        if region.contains(q) {
-            continue;
-        }
-        let d = volumes.distance(q);
-        if d <= 0.0 {
-            hits += 1;
-            if hits > cfg.max_collision_points {
-                return Evaluated::Collision;
-            }
-        } else {
-            clearance = clearance.min(d);
-        }
-    }
     // Pad contact patches: per cell of a grid on each pad face, the object's outermost point
     // towards that pad; the cell supports the grasp when that point lies within
     // `flush_tolerance_m` of the pad's first contact (the side's extreme), i.e. the closed
-    // pad would touch there.
+    // pad would touch there. The closing region lies inside the slab, so `near` holds it.
     let cells = cfg.support_grid;
     let mut outer_lo = vec![f32::INFINITY; cells * cells];
     let mut outer_hi = vec![f32::NEG_INFINITY; cells * cells];
-    for i in ctx.object_index.within_unsorted(centre, ctx.scene_radius_m) {
-        let q = rot_t * (ctx.object[i] - centre);
-        if region.contains(q) {
-            let cx = ((q.x - region.min().x) / g.pad_length_m * cells as f32) as usize;
-            let cz = ((q.z + half_h) / g.pad_height_m * cells as f32) as usize;
-            let cell = cz.min(cells - 1) * cells + cx.min(cells - 1);
-            outer_lo[cell] = outer_lo[cell].min(q.y);
-            outer_hi[cell] = outer_hi[cell].max(q.y);
-            continue;
-        }
-        let d = volumes.distance(q);
-        if d <= 0.0 {
-            hits += 1;
-            if hits > cfg.max_collision_points {
-                return Evaluated::Collision;
+    let shift = Vec3::new(0.0, mid, 0.0);
+    for q in near
+        .iter()
+        .map(|q| *q - shift)
+        .filter(|q| region.contains(*q))
+    {
+        let cx = ((q.x - region.min().x) / g.pad_length_m * cells as f32) as usize;
+        let cz = ((q.z + half_h) / g.pad_height_m * cells as f32) as usize;
+        let cell = cz.min(cells - 1) * cells + cx.min(cells - 1);
+        outer_lo[cell] = outer_lo[cell].min(q.y);
+        outer_hi[cell] = outer_hi[cell].max(q.y);
+    }
+
+    // Collisions: first the object points near the pads (`near`, already in this frame),
+    // then the scene cloud, which contains the object too (as Gaussian centres do), from one
+    // sphere query per volume grown by the clearance horizon (early exit). A point is counted
+    // for the first volume that contains it; points in the closing region are what the pads
+    // grasp, not collisions.
+    let mut hits = near
+        .iter()
+        .map(|q| *q - shift)
+        .filter(|q| !region.contains(*q) && volumes.contains(*q))
+        .count();
+    if hits > cfg.max_collision_points {
+        return Evaluated::Collision;
+    }
+    let boxes = volumes.boxes();
+    let mut clearance = f32::INFINITY;
+    for (k, b) in boxes.iter().enumerate() {
+        let radius = b.half_extents_m.length() + cfg.clearance_full_m;
+        for i in ctx
+            .scene_index
+            .within_unsorted(cand.rotation * b.centre_grasp + centre, radius)
+        {
+            let q = rot_t * (ctx.scene[i] - centre);
+            if boxes[k].contains(q) {
+                if !boxes[..k].iter().any(|o| o.contains(q)) {
+                    hits += 1;
+                    if hits > cfg.max_collision_points {
+                        return Evaluated::Collision;
+                    }
+                }
+            } else if !region.contains(q) {
+                clearance = clearance.min(volumes.distance(q));
             }
-        } else {
-            clearance = clearance.min(d);
         }
     }
     let half_extent = 0.5 * (y_max - y_min);
@@ -564,8 +573,6 @@ pub fn propose(
         .into_iter()
         .map(|i| scene_points[i])
         .collect();
-    let g = &config.gripper;
-    let volumes = g.volumes(g.max_width_m, config.depth_m);
     let centroid = object_pts.iter().fold(Vec3::ZERO, |s, p| s + *p) / object_pts.len() as f32;
     let ctx = Context {
         config,
@@ -575,7 +582,6 @@ pub fn propose(
         scene: &scene_pts,
         scene_index: PointIndex::new(&scene_pts),
         slab_radius_m: slab_radius(config),
-        scene_radius_m: volumes.bounding_radius_m() + 1e-4,
     };
     let candidates = sample_candidates(&object_pts, config, seed);
     let evaluated: Vec<Evaluated> = candidates

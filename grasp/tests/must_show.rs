@@ -234,11 +234,20 @@ fn the_same_seed_gives_the_same_proposals_for_any_thread_count() {
     assert_eq!(bits(&a), bits(&b));
     assert_eq!(a.stats, b.stats);
     assert_ne!(bits(&a), bits(&run(2, 43)));
+    // The generator never reads normals: dropping or scrambling them changes nothing.
+    let mut scrambled = obj.clone();
+    scrambled.normals = Some(vec![Vec3::X; obj.len()]);
+    let mut bare = obj.clone();
+    bare.normals = None;
+    for o in [&scrambled, &bare] {
+        let p = propose(o, &scene, &aabb(o), 5, &cfg, 42).unwrap();
+        assert_eq!(bits(&p), bits(&a));
+    }
 }
 
 #[test]
 fn empty_tiny_and_bad_clouds_give_no_proposal_with_a_reason() {
-    let scene = table_points((0.2, 0.6), (-0.2, 0.2), 0.01);
+    let scene = table_points((0.2, 0.6), (-0.2, 0.2), 0.004);
     let cfg = ProposalConfig::default();
     let empty = PointCloud::default();
     let bx = grasp::Aabb {
@@ -274,7 +283,7 @@ fn empty_tiny_and_bad_clouds_give_no_proposal_with_a_reason() {
     );
     let mut small = cfg.clone();
     small.gripper.max_width_m = 0.02;
-    match propose(&wide, &scene, &aabb(&wide), 1, &small, 0) {
+    match propose(&wide, &scene_with(&[&wide]), &aabb(&wide), 1, &small, 0) {
         Err(ProposalError::NoValidCandidate(stats)) => assert!(stats.too_wide > 0, "{stats:?}"),
         other => panic!("expected NoValidCandidate, got {other:?}"),
     }
