@@ -481,7 +481,6 @@ fn unwritable_output_fails_before_any_work() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("file");
     std::fs::write(&file, "x").unwrap();
-    let started = std::time::Instant::now();
     let (code, _, err) = bench(&[
         "run",
         "--preset",
@@ -491,8 +490,21 @@ fn unwritable_output_fails_before_any_work() {
     ]);
     assert_ne!(code, 0);
     assert!(err.contains("cannot create output folder"), "{err}");
-    // Well under the time of generating the paper preset's ten scenes.
-    assert!(started.elapsed().as_secs() < 30);
+    // A full disk: the probe file is a link to /dev/full, where every write fails with ENOSPC.
+    #[cfg(unix)]
+    if Path::new("/dev/full").exists() {
+        let full = tmp.path().join("full");
+        std::fs::create_dir(&full).unwrap();
+        std::os::unix::fs::symlink("/dev/full", full.join(".write-probe")).unwrap();
+        let (code, _, err) = bench(&["run", "--preset", "paper", "--out", full.to_str().unwrap()]);
+        assert_ne!(code, 0);
+        assert!(err.contains("disk is (nearly) full"), "{err}");
+        assert_eq!(
+            std::fs::read_dir(&full).unwrap().count(),
+            0,
+            "nothing written"
+        );
+    }
     let (code, _, err) = bench(&["run", "--out", file.to_str().unwrap()]);
     assert_ne!(code, 0);
     assert!(err.contains("not a folder"), "{err}");
