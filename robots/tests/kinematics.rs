@@ -274,3 +274,92 @@ fn scan_views_as_wrist_camera_poses() {
         }
     }
 }
+
+#[test]
+fn collision_check_sees_the_table_and_objects() {
+    use robots::collision::{LinkSet, Obstacle, Obstacles, contacts};
+    use robots::execute::{ExecConfig, home_joints};
+    let model = RobotModel::ur5_2f85().unwrap();
+    let catalogue = scenes::Catalogue::standard();
+    let mut scene = scenes::Scene {
+        name: "one can".into(),
+        seed: 0,
+        table: scenes::generate::standard_table(),
+        objects: vec![scenes::PlacedObject {
+            instance_id: 1,
+            type_name: "can".into(),
+            world_from_object: glam::Mat4::from_translation(glam::Vec3::new(0.45, 0.0, 0.0)),
+        }],
+    };
+    let obstacles = Obstacles::from_scene(&scene, &catalogue);
+    let home = home_joints(&model, &ExecConfig::default()).unwrap();
+    assert!(
+        contacts(&model, &obstacles, &home, 0.0, LinkSet::All, 0.0, &|_| {
+            false
+        })
+        .is_empty()
+    );
+    // Tool pointing down with the pad centre 1 cm below the table top, beside the can.
+    let down = |x: f64, y: f64, z: f64| {
+        ik::pose_from_axes(
+            glam::DVec3::NEG_Z,
+            glam::DVec3::Y,
+            glam::DVec3::X,
+            glam::DVec3::new(x, y, z),
+        ) * model.flange_from_tcp().inverse()
+    };
+    let q = ik::inverse_nearest(&down(0.45, 0.25, -0.01), &home, 1e-6).unwrap();
+    let hits = contacts(
+        &model,
+        &obstacles,
+        &q,
+        0.0,
+        LinkSet::GripperOnly,
+        0.0,
+        &|_| false,
+    );
+    assert!(
+        hits.iter().any(|c| c.obstacle == Obstacle::Table),
+        "{hits:?}"
+    );
+    // Pads around the can top (palm above it): the open gripper (85 mm) clears the 66 mm can...
+    let q = ik::inverse_nearest(&down(0.45, 0.0, 0.095), &home, 1e-6).unwrap();
+    let open = contacts(
+        &model,
+        &obstacles,
+        &q,
+        0.0,
+        LinkSet::GripperOnly,
+        0.0,
+        &|_| false,
+    );
+    assert!(open.is_empty(), "{open:?}");
+    // ... a nearly closed one does not.
+    let closed = contacts(
+        &model,
+        &obstacles,
+        &q,
+        0.04,
+        LinkSet::GripperOnly,
+        0.0,
+        &|_| false,
+    );
+    assert!(
+        closed.iter().any(|c| c.obstacle == Obstacle::Object(1)),
+        "{closed:?}"
+    );
+    // Ignoring the can removes those contacts.
+    let ignored = contacts(
+        &model,
+        &obstacles,
+        &q,
+        0.04,
+        LinkSet::GripperOnly,
+        0.0,
+        &|o| o == Obstacle::Object(1),
+    );
+    assert!(ignored.is_empty(), "{ignored:?}");
+    scene.objects.clear();
+    let empty = Obstacles::from_scene(&scene, &catalogue);
+    assert!(contacts(&model, &empty, &q, 0.04, LinkSet::All, 0.0, &|_| false).is_empty());
+}

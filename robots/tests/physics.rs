@@ -242,3 +242,16 @@ fn pick_and_place_moves_the_box_to_the_place_position() {
     println!("end-effector vs block displacement: {diff:.4} m");
     assert!(diff < 0.02, "{diff}");
 }
+
+#[test]
+fn lifting_a_neighbour_instead_of_the_target_is_wrong_object() {
+    // The grasp is on block 2, the target is block 1.
+    let s = scene(vec![
+        object(1, "toy block", BOX_AT),
+        object(2, "toy block", BOX_AT + Vec3::new(0.0, 0.20, 0.0)),
+    ]);
+    let g = top_down(BOX_AT + Vec3::new(0.0, 0.20, 0.025));
+    let o = execute_grasp(&s, &catalogue(), 1, &g, &ExecConfig::default()).unwrap();
+    println!("{o:?}");
+    assert_eq!(o.failure, Some(FailureReason::WrongObject), "{o:?}");
+}
