@@ -16,8 +16,12 @@ fn bench_propose(c: &mut Criterion) {
     let scenes = Preset::Quick
         .generate(7, &SceneGenConfig::default(), &catalogue)
         .expect("scenes");
-    let (objects, scene_points) =
-        support::scene_clouds(&scenes[0], &catalogue, &support::CloudNoise::default(), 7);
+    // Table spacing 3.5 mm brings the scene cloud to ~100k points.
+    let noise = support::CloudNoise {
+        table_spacing_m: 0.0035,
+        ..support::CloudNoise::default()
+    };
+    let (objects, scene_points) = support::scene_clouds(&scenes[0], &catalogue, &noise, 7);
     // The graspable object with the most points.
     let obj = objects
         .iter()
@@ -37,6 +41,24 @@ fn bench_propose(c: &mut Criterion) {
     );
     let pcfg = ProposalConfig::default();
     let fcfg = FilterConfig::default();
+    // Process CPU time per call (all threads), which a loaded machine inflates less than
+    // wall time: /proc/self/stat utime + stime, in clock ticks of 10 ms.
+    if let Some(start) = cpu_ticks() {
+        let n = 10;
+        let wall = std::time::Instant::now();
+        for _ in 0..n {
+            let props = propose(&obj.object, &scene_points, &obj.object_box, 1, &pcfg, 3)
+                .expect("proposals");
+            normal_filter(&props.grasps, &obj.object.points, &obj.object, &fcfg).expect("filter");
+        }
+        if let Some(end) = cpu_ticks() {
+            eprintln!(
+                "propose+filter: {:.1} ms CPU per call (all threads), {:.1} ms wall per call",
+                (end - start) as f64 * 10.0 / n as f64,
+                wall.elapsed().as_secs_f64() * 1e3 / n as f64
+            );
+        }
+    }
     c.bench_function("propose+filter/one object", |b| {
         b.iter(|| {
             let props = propose(&obj.object, &scene_points, &obj.object_box, 1, &pcfg, 3)
@@ -51,6 +73,15 @@ fn bench_propose(c: &mut Criterion) {
             normal_filter(&props.grasps, &obj.object.points, &obj.object, &fcfg).expect("filter")
         })
     });
+}
+
+/// utime + stime of this process in clock ticks (Linux only).
+fn cpu_ticks() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the ")" that closes the command name; utime and stime are fields 14, 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    Some(fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?)
 }
 
 criterion_group! {

@@ -180,6 +180,9 @@ pub fn estimate_contacts(
     normals: &(impl NormalSource + ?Sized),
     config: &FilterConfig,
 ) -> Option<[ContactEstimate; 2]> {
+    if !grasp.to_row().iter().all(|v| v.is_finite()) {
+        return None;
+    }
     let y = grasp.closing();
     let reach = 0.5 * grasp.width_m + 0.01;
     let near: Vec<(usize, Vec3)> = index

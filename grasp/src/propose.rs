@@ -563,7 +563,7 @@ pub fn propose(
         .into_iter()
         .map(|i| cropped[i])
         .collect();
-    if object_pts.len() < config.min_object_points {
+    if object_pts.len() < config.min_object_points.max(1) {
         return Err(ProposalError::TooFewObjectPoints {
             got: object_pts.len(),
             need: config.min_object_points,
