@@ -19,6 +19,13 @@
 //!   which a held 0.2 kg box shows <= 0.01 mm slip in 3 s (default 30 Hz lets 40 N pads sink
 //!   centimetres into light objects).
 //!
+//! The free motion home -> pre-grasp is planned, timed and collision-checked (every link,
+//! target included) but not simulated: the simulation starts with the gripper at the
+//! pre-grasp pose. The approach is checked for the arm against everything, for the gripper
+//! against the table and the neighbours, and for the gripper against the target beyond
+//! `target_penetration_tolerance_m`. The lift and the hold are not checked kinematically (the
+//! gripper's contacts there are simulated; the arm moves up, away from the table).
+//!
 //! Phases: settle (pads open to the pre-grasp opening at the pre-grasp pose), approach along
 //! the grasp's approach axis (straight tool line), close (pad targets ramp at the closing
 //! speed), lift straight up, hold. Success: the target's centre of mass stays at least

@@ -24,12 +24,13 @@ pub const PAD_START_M: f64 = 0.12;
 pub const FINGERTIP_M: f64 = PAD_START_M + PAD_LENGTH_M;
 /// Distance from the flange to the centre of the pad faces (the URDF `tcp`) (m).
 pub const TCP_M: f64 = PAD_START_M + 0.5 * PAD_LENGTH_M;
-/// Palm box extent along the approach, from the flange (m).
-pub const PALM_DEPTH_M: f64 = 0.10;
-/// Palm box extent along the closing direction (m).
-pub const PALM_WIDTH_M: f64 = 0.11;
-/// Palm box extent along the gripper z axis (m).
-pub const PALM_HEIGHT_M: f64 = 0.07;
+/// Palm box extent along the approach, from the flange to the palm face (m): the fingers
+/// are 60 mm from the palm face to the tip, as `grasp::gripper::GripperGeometry::ROBOTIQ_2F85`.
+pub const PALM_DEPTH_M: f64 = FINGERTIP_M - 0.060;
+/// Palm box extent along the closing direction (m): 85 mm + two fingers, as `grasp::gripper`.
+pub const PALM_WIDTH_M: f64 = 0.101;
+/// Palm box extent along the gripper z axis (m): the housing diameter, as `grasp::gripper`.
+pub const PALM_HEIGHT_M: f64 = 0.075;
 /// Mass of the palm (housing, motor, linkage) (kg).
 pub const PALM_MASS_KG: f64 = 0.8;
 /// Mass of one finger with its pad (kg); palm + 2 fingers = the 925 g of the datasheet.

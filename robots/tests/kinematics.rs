@@ -144,6 +144,23 @@ fn gripper_constants_agree_with_the_urdf() {
             "travel {travel}: faces {yl} {yr}"
         );
     }
+    // Palm box.
+    let palm = &model.links[model.gripper_link].collisions[0];
+    match palm.shape {
+        robots::model::Shape::Box { half_extents_m } => {
+            let want = glam::DVec3::new(
+                gripper::PALM_DEPTH_M,
+                gripper::PALM_WIDTH_M,
+                gripper::PALM_HEIGHT_M,
+            );
+            assert!(
+                (half_extents_m * 2.0 - want).length() < 1e-12,
+                "{half_extents_m:?}"
+            );
+            assert!((palm.link_from_shape.w_axis.x - 0.5 * gripper::PALM_DEPTH_M).abs() < 1e-12);
+        }
+        other => panic!("palm is {other:?}"),
+    }
     let mass: f64 = ["robotiq_base", "left_pad", "right_pad"]
         .iter()
         .map(|n| model.links[model.link(n).unwrap()].mass_kg)

@@ -184,8 +184,8 @@
       <inertia ixx="0.0011" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.0015"/>
     </inertial>
     <collision name="palm">
-      <origin xyz="0.05 0 0" rpy="0 0 0"/>
-      <geometry><box size="0.10 0.11 0.07"/></geometry>
+      <origin xyz="0.04875 0 0" rpy="0 0 0"/>
+      <geometry><box size="0.0975 0.101 0.075"/></geometry>
     </collision>
   </link>
 
@@ -204,8 +204,8 @@
       <inertia ixx="0.00001" ixy="0" ixz="0" iyy="0.00001" iyz="0" izz="0.00001"/>
     </inertial>
     <collision name="left_finger">
-      <origin xyz="0.11 0.004 0" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.012 0.022"/></geometry>
+      <origin xyz="0.10875 0.004 0" rpy="0 0 0"/>
+      <geometry><box size="0.0225 0.012 0.022"/></geometry>
     </collision>
     <collision name="left_pad_face">
       <origin xyz="0.13875 0 0" rpy="0 0 0"/>
@@ -229,8 +229,8 @@
       <inertia ixx="0.00001" ixy="0" ixz="0" iyy="0.00001" iyz="0" izz="0.00001"/>
     </inertial>
     <collision name="right_finger">
-      <origin xyz="0.11 -0.004 0" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.012 0.022"/></geometry>
+      <origin xyz="0.10875 -0.004 0" rpy="0 0 0"/>
+      <geometry><box size="0.0225 0.012 0.022"/></geometry>
     </collision>
     <collision name="right_pad_face">
       <origin xyz="0.13875 0 0" rpy="0 0 0"/>
