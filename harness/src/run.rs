@@ -595,6 +595,10 @@ fn guarded(
         .stage_seconds
         .insert(name.to_owned(), t.elapsed().as_secs_f64());
     match outcome {
+        Ok(Ok(())) if fresh.non_finite().is_some() => {
+            let what = fresh.non_finite().unwrap_or_default();
+            result.fail(name, None, format!("non-finite value: {what}"));
+        }
         Ok(Ok(())) => {
             result.absorb(fresh);
             result.stages_completed.push(name.to_owned());

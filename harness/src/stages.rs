@@ -131,6 +131,45 @@ impl SceneResult {
         });
     }
 
+    /// The first non-finite number among the records, named by record kind and field.
+    pub fn non_finite(&self) -> Option<String> {
+        let bad = |x: f64| !x.is_finite();
+        let opt = |x: Option<f64>| x.is_some_and(bad);
+        for q in &self.query_records {
+            if bad(q.iou) || bad(q.query_seconds) {
+                return Some(format!(
+                    "query record ({}, {}, view {}): iou {} / query_seconds {}",
+                    q.method, q.query, q.view, q.iou, q.query_seconds
+                ));
+            }
+        }
+        for c in &self.method_costs {
+            if bad(c.train_seconds) {
+                return Some(format!(
+                    "method cost ({}): train_seconds {}",
+                    c.method, c.train_seconds
+                ));
+            }
+        }
+        for t in &self.trial_records {
+            if bad(t.lift_m) || bad(t.seconds) {
+                return Some(format!(
+                    "trial record ({}, {}, trial {}): lift_m {} / seconds {}",
+                    t.method, t.target_type, t.trial, t.lift_m, t.seconds
+                ));
+            }
+        }
+        for u in &self.update_records {
+            if bad(u.time_s) || opt(u.psnr_db) || opt(u.depth_error_m) || opt(u.moved_object_iou) {
+                return Some(format!(
+                    "update record ({}): a time or quality value is not finite",
+                    u.method
+                ));
+            }
+        }
+        None
+    }
+
     /// Appends everything of `other` (a stage's output) to this result.
     pub fn absorb(&mut self, other: SceneResult) {
         if other.perception.is_some() {

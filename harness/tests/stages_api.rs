@@ -85,6 +85,32 @@ impl SceneStage for Failing {
     }
 }
 
+/// Produces a NaN IoU: the stage is failed, its records discarded, the aggregate still built.
+struct NanStage;
+
+impl SceneStage for NanStage {
+    fn name(&self) -> &'static str {
+        "table1_nan"
+    }
+    fn table(&self) -> Option<TableId> {
+        Some(TableId::Table1)
+    }
+    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
+        out.query_records.push(QueryRecord {
+            scene: input.scene.name.clone(),
+            method: "lerf".into(),
+            query: "mug".into(),
+            target_type: "mug".into(),
+            target_instance: 1,
+            view: 0,
+            iou: f64::NAN,
+            hit: false,
+            query_seconds: 0.1,
+        });
+        Ok(())
+    }
+}
+
 struct Panicking;
 
 impl SceneStage for Panicking {
@@ -121,6 +147,7 @@ fn registered_stages_fill_tables_and_failures_are_recorded() {
     };
     let stages: Vec<Box<dyn SceneStage>> = vec![
         Box::new(OracleTable1),
+        Box::new(NanStage),
         Box::new(Failing),
         Box::new(Panicking),
     ];
@@ -150,6 +177,10 @@ fn registered_stages_fill_tables_and_failures_are_recorded() {
     assert_eq!(
         f,
         [
+            (
+                "table1_nan",
+                "non-finite value: query record (lerf, mug, view 0): iou NaN / query_seconds 0.1"
+            ),
             ("table2", "NaN in training"),
             ("table3", "panic: index out of bounds")
         ]
