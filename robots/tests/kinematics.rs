@@ -380,3 +380,38 @@ fn collision_check_sees_the_table_and_objects() {
     let empty = Obstacles::from_scene(&scene, &catalogue);
     assert!(contacts(&model, &empty, &q, 0.04, LinkSet::All, 0.0, &|_| false).is_empty());
 }
+
+#[test]
+fn planned_paths_respect_the_joint_speed_limit_and_stay_straight() {
+    use robots::execute::{ExecConfig, home_joints};
+    use robots::plan;
+    let model = RobotModel::ur5_2f85().unwrap();
+    let cfg = ExecConfig::default();
+    let home = home_joints(&model, &cfg).unwrap();
+    let start = plan::tcp_at(&model, &home);
+    let goal = glam::DMat4::from_translation(glam::DVec3::new(0.15, -0.10, -0.30)) * start;
+    for limit in [ik::JOINT_SPEED_LIMIT_RADPS, 0.2] {
+        let path = plan::straight_path(&model, &home, &goal, 0.10, limit, 0.01, "test").unwrap();
+        let top = path.max_joint_speed_radps();
+        assert!(top <= limit * (1.0 + 1e-9), "joint speed {top} > {limit}");
+        // Peak tool speed 0.10 m/s on a 0.37 m line: at least 1.5 * 0.37 / 0.10 s.
+        let length = (goal.w_axis - start.w_axis).truncate().length();
+        assert!(path.duration_secs() >= 1.5 * length / 0.10 - 1e-9);
+        let (p0, p1) = (start.w_axis.truncate(), goal.w_axis.truncate());
+        for (_, q) in &path.knots {
+            let p = plan::tcp_position(&model, q);
+            let along = (p - p0).dot((p1 - p0).normalize());
+            let off = ((p - p0) - (p1 - p0).normalize() * along).length();
+            assert!(off < 1e-6, "knot {p:?} is {off} m off the line");
+        }
+        let end = path.knots.last().unwrap().1;
+        assert!(ik::pose_error(&plan::tcp_at(&model, &end), &goal) < 1e-6);
+    }
+    let far = [home[0] + 2.0, home[1], home[2], home[3], home[4], home[5]];
+    let mv = plan::joint_move(&home, &far, 0.5, 16);
+    assert!(
+        mv.max_joint_speed_radps() <= 0.5 * (1.0 + 1e-9),
+        "{}",
+        mv.max_joint_speed_radps()
+    );
+}
