@@ -304,3 +304,111 @@ pub fn normal_filter(
         selection,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Mat3;
+
+    /// Two parallel walls at y = +-0.02 (normals +-y), 1 mm grid, x, z in [-0.01, 0.01].
+    fn walls() -> (Vec<Vec3>, Vec<Vec3>) {
+        let mut points = Vec::new();
+        let mut normals = Vec::new();
+        for side in [-1.0f32, 1.0] {
+            for i in -10..=10 {
+                for k in -10..=10 {
+                    points.push(Vec3::new(i as f32 * 0.001, side * 0.02, k as f32 * 0.001));
+                    normals.push(Vec3::Y * side);
+                }
+            }
+        }
+        (points, normals)
+    }
+
+    fn grasp(closing: Vec3, centre: Vec3, score: f32) -> Grasp {
+        let x = Vec3::Z.cross(closing).normalize();
+        let y = closing.normalize();
+        Grasp {
+            score,
+            width_m: 0.05,
+            height_m: 0.022,
+            depth_m: 0.02,
+            rotation: Mat3::from_cols(x, y, x.cross(y)),
+            translation: centre,
+            object_id: 0,
+        }
+    }
+
+    #[test]
+    fn angles_follow_the_closing_line() {
+        let (points, normals) = walls();
+        let t = 10f32.to_radians();
+        let square = grasp(Vec3::Y, Vec3::ZERO, 0.5);
+        let tilted = grasp(Vec3::new(t.sin(), t.cos(), 0.0), Vec3::ZERO, 0.9);
+        let cfg = FilterConfig::default();
+        let out = normal_filter(&[square, tilted], &points, normals.as_slice(), &cfg).unwrap();
+        let s = out.verdicts[0].angle_sum_rad.unwrap();
+        let u = out.verdicts[1].angle_sum_rad.unwrap();
+        assert!(s < 1e-4, "{s}");
+        assert!((u - 2.0 * t).abs() < 0.02, "{} vs {}", u.to_degrees(), 20.0);
+        let [a, b] = out.verdicts[0].contacts.unwrap();
+        assert!((a.point.y + 0.02).abs() < 1e-6 && (b.point.y - 0.02).abs() < 1e-6);
+        assert!(
+            a.normal.dot(-Vec3::Y) > 0.99,
+            "oriented away from the centre"
+        );
+        // 20 degrees is at the default threshold (within the 1 mm grid's error): with 15 it fails,
+        // and the square one, lower-scored, is chosen.
+        let strict = FilterConfig {
+            theta_thre_rad: 15f32.to_radians(),
+            ..cfg.clone()
+        };
+        let out = normal_filter(&[square, tilted], &points, normals.as_slice(), &strict).unwrap();
+        assert_eq!(out.selection, Selection::Feasible { index: 0 });
+    }
+
+    #[test]
+    fn fallbacks_when_nothing_is_feasible() {
+        let (points, normals) = walls();
+        let t = 40f32.to_radians();
+        let g1 = grasp(Vec3::new(t.sin(), t.cos(), 0.0), Vec3::ZERO, 0.9);
+        let t2 = 30f32.to_radians();
+        let g2 = grasp(Vec3::new(t2.sin(), t2.cos(), 0.0), Vec3::ZERO, 0.2);
+        // The closing line misses the walls entirely.
+        let miss = grasp(Vec3::Y, Vec3::new(0.0, 0.0, 0.5), 1.0);
+        let props = [g1, g2, miss];
+        let run = |fallback| {
+            let cfg = FilterConfig {
+                fallback,
+                ..FilterConfig::default()
+            };
+            normal_filter(&props, &points, normals.as_slice(), &cfg).unwrap()
+        };
+        let out = run(Fallback::SmallestAngleSum);
+        assert!(out.verdicts[2].contacts.is_none() && !out.verdicts[2].feasible);
+        assert_eq!(
+            out.selection,
+            Selection::Fallback {
+                index: 1,
+                rule: Fallback::SmallestAngleSum
+            }
+        );
+        assert_eq!(run(Fallback::BestScore).selection.index(), Some(2));
+        assert!(matches!(
+            run(Fallback::NoGrasp).selection,
+            Selection::NoGrasp { .. }
+        ));
+        // Without normals nothing has contacts.
+        let none: [Vec3; 0] = [];
+        let out = normal_filter(&props, &points, &none[..], &FilterConfig::default()).unwrap();
+        assert!(out.verdicts.iter().all(|v| v.contacts.is_none()));
+        let bad = FilterConfig {
+            theta_thre_rad: f32::NAN,
+            ..FilterConfig::default()
+        };
+        assert!(normal_filter(&props, &points, normals.as_slice(), &bad).is_err());
+        let empty =
+            normal_filter(&[], &points, normals.as_slice(), &FilterConfig::default()).unwrap();
+        assert!(matches!(empty.selection, Selection::NoGrasp { .. }));
+    }
+}

@@ -22,10 +22,11 @@
 //! 4. Score in [0, 1] without normals: support (the pads' contact patches: the fraction of
 //!    the cells of a `support_grid` x `support_grid` grid on both pad faces where the object's
 //!    outermost point lies within `flush_tolerance_m` of the pad's first contact, so the
-//!    closed pad touches there; read from point positions only), centring (object centroid's distance from the
-//!    closing line, `exp(-(d / centring_scale_m)^2)`), clearance (smallest distance of any other
-//!    point to the gripper volumes, saturating at `clearance_full_m`) and approach preference
-//!    (cosine of the approach with straight down, floored at 0), weighted by `weights`.
+//!    closed pad touches there; read from point positions only), centring (the object
+//!    centroid's distance d from the closing line, `exp(-(d / centring_scale_m)^2)`), clearance
+//!    (smallest distance of any other point to the gripper volumes, saturating at
+//!    `clearance_full_m`) and approach preference (cosine of the approach with straight down,
+//!    floored at 0), weighted by `weights`.
 //! 5. Grasp NMS (GraspNet: 3 cm and 30 degrees; the 2-finger half-turn symmetry counts as the
 //!    same orientation), top `top_k` by score.
 
