@@ -10,8 +10,8 @@
 //! That check is a proxy for execution (no arm, no dynamics): it says whether the chosen
 //! grasp line is frictionally sound on the real surface.
 //!
-//! It also writes `theta_sweep_fig5.png` (in the working directory, or the folder given as
-//! the second argument): one object of the first scene seen by an ideal camera, with the top
+//! It also writes `theta_sweep_fig5.png` (into `out/`, ignored by git, or the folder given
+//! as the second argument): one object of the first scene seen by an ideal camera, with the top
 //! five proposals coloured by score, rejected ones dashed and crossed, the chosen one thick,
 //! and the estimated contact normals in blue (the paper's Fig. 5).
 //!
@@ -58,7 +58,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut no_proposal = 0usize;
     let mut objects_seen = 0usize;
     let mut figure_done = false;
-    let out_dir = std::path::PathBuf::from(std::env::args().nth(2).unwrap_or_else(|| ".".into()));
+    let out_dir = std::path::PathBuf::from(std::env::args().nth(2).unwrap_or_else(|| "out".into()));
+    std::fs::create_dir_all(&out_dir)?;
     let start = std::time::Instant::now();
     for run_seed in 1000..1000 + n_seeds {
         let scenes = Preset::Quick.generate(run_seed, &gen_config, &catalogue)?;
