@@ -389,7 +389,7 @@ fn planned_paths_respect_the_joint_speed_limit_and_stay_straight() {
     let cfg = ExecConfig::default();
     let home = home_joints(&model, &cfg).unwrap();
     let start = plan::tcp_at(&model, &home);
-    let goal = glam::DMat4::from_translation(glam::DVec3::new(0.15, -0.10, -0.30)) * start;
+    let goal = DMat4::from_translation(glam::DVec3::new(0.15, -0.10, -0.30)) * start;
     for limit in [ik::JOINT_SPEED_LIMIT_RADPS, 0.2] {
         let path = plan::straight_path(&model, &home, &goal, 0.10, limit, 0.01, "test").unwrap();
         let top = path.max_joint_speed_radps();
