@@ -652,6 +652,8 @@ fn run_scene(
                 scene: ctx.scene,
                 frames: &frames,
                 catalogue: ctx.catalogue,
+                sensor: ctx.sensor,
+                intrinsics: ctx.intrinsics,
                 models: ctx.models,
                 vocabulary: ctx.vocabulary,
                 config: ctx.config,

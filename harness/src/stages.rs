@@ -20,10 +20,11 @@ use indicatif::ProgressBar;
 use metrics::{MethodCost, QueryRecord, SceneFailure, TrialRecord, UpdateRecord};
 use perception::stats::ConfigStats;
 use perception::{SimModels2d, Vocabulary};
-use scenes::camera::ViewRole;
+use scenes::camera::{Intrinsics, ViewRole};
 use scenes::catalogue::Catalogue;
 use scenes::frame::Frame;
 use scenes::scene::Scene;
+use scenes::sensor::Sensor;
 use serde::{Deserialize, Serialize};
 
 use crate::config::BenchConfig;
@@ -217,6 +218,11 @@ pub struct SceneInput<'a> {
     pub frames: &'a [Frame],
     /// The object catalogue.
     pub catalogue: &'a Catalogue,
+    /// The run's sensor (for fresh captures, e.g. per grasp trial or after a scene update;
+    /// see [`crate::scenes_cmd::capture_scene`]).
+    pub sensor: &'a Sensor,
+    /// Intrinsics of every view at the run's resolution.
+    pub intrinsics: Intrinsics,
     /// The simulated 2D models of the run.
     pub models: &'a SimModels2d,
     /// The vocabulary of object names.
