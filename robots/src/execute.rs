@@ -1130,6 +1130,72 @@ pub fn execute_grasp_with(
     Ok(finish(&sim, true, None, lowest, slip))
 }
 
+/// Plans a grasp without simulating it: `None` when it is reachable within the joint limits
+/// and its path is collision-free (the checks of [`execute_grasp`]), otherwise the failure it
+/// would be recorded with (`IkUnreachable` or `ArmCollision`) and its detail. Takes about a
+/// millisecond.
+pub fn check_grasp(
+    model: &RobotModel,
+    scene: &Scene,
+    catalogue: &Catalogue,
+    target_instance: u16,
+    grasp: &Grasp,
+    cfg: &ExecConfig,
+) -> Result<Option<(FailureReason, String)>, ExecError> {
+    cfg.validate()?;
+    if scene.object(target_instance).is_none() {
+        return Err(ExecError::NoSuchTarget {
+            scene: scene.name.clone(),
+            instance_id: target_instance,
+        });
+    }
+    let obstacles = Obstacles::from_scene(scene, catalogue);
+    Ok(
+        match plan_grasp(model, &obstacles, target_instance, grasp, cfg) {
+            Ok(_) => None,
+            Err(PlanFailure::Unreachable(d)) => Some((FailureReason::IkUnreachable, d)),
+            Err(PlanFailure::Collision(d)) => Some((FailureReason::ArmCollision, d)),
+        },
+    )
+}
+
+/// Executes the first grasp of `grasps` (in the given order, e.g. by descending score) that
+/// passes [`check_grasp`], as a robot system that filters proposals by motion planning
+/// would. Returns its index and outcome; when none passes, `None` and the outcome of the
+/// first grasp (its planning failure). An empty list is a `NoProposal` failure.
+pub fn execute_first_feasible(
+    model: &RobotModel,
+    scene: &Scene,
+    catalogue: &Catalogue,
+    target_instance: u16,
+    grasps: &[Grasp],
+    cfg: &ExecConfig,
+) -> Result<(Option<usize>, TrialOutcome), ExecError> {
+    let start = Instant::now();
+    for (i, g) in grasps.iter().enumerate() {
+        if check_grasp(model, scene, catalogue, target_instance, g, cfg)?.is_none() {
+            let mut out = execute_grasp_with(model, scene, catalogue, target_instance, g, cfg)?;
+            out.wall_secs = start.elapsed().as_secs_f64();
+            return Ok((Some(i), out));
+        }
+    }
+    match grasps.first() {
+        Some(g) => {
+            let mut out = execute_grasp_with(model, scene, catalogue, target_instance, g, cfg)?;
+            out.wall_secs = start.elapsed().as_secs_f64();
+            Ok((None, out))
+        }
+        None => Ok((
+            None,
+            fail_outcome(
+                FailureReason::NoProposal,
+                "no grasp proposals".into(),
+                start,
+            ),
+        )),
+    }
+}
+
 /// Where to put a picked object.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlaceTarget {

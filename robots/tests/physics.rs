@@ -255,3 +255,31 @@ fn lifting_a_neighbour_instead_of_the_target_is_wrong_object() {
     println!("{o:?}");
     assert_eq!(o.failure, Some(FailureReason::WrongObject), "{o:?}");
 }
+
+#[test]
+fn first_feasible_grasp_skips_unplannable_proposals() {
+    use robots::execute::{check_grasp, execute_first_feasible};
+    use robots::model::RobotModel;
+    let model = RobotModel::ur5_2f85().unwrap();
+    let s = scene(vec![object(1, "toy block", BOX_AT)]);
+    let cfg = ExecConfig::default();
+    let far = top_down(Vec3::new(1.5, 0.0, 0.025));
+    let good = top_down(BOX_AT + Vec3::Z * 0.025);
+    let why = check_grasp(&model, &s, &catalogue(), 1, &far, &cfg).unwrap();
+    assert_eq!(why.map(|w| w.0), Some(FailureReason::IkUnreachable));
+    assert_eq!(
+        check_grasp(&model, &s, &catalogue(), 1, &good, &cfg).unwrap(),
+        None
+    );
+    let (index, o) =
+        execute_first_feasible(&model, &s, &catalogue(), 1, &[far, good], &cfg).unwrap();
+    assert_eq!(index, Some(1));
+    assert!(o.success, "{o:?}");
+    let (index, o) = execute_first_feasible(&model, &s, &catalogue(), 1, &[far], &cfg).unwrap();
+    assert_eq!(
+        (index, o.failure),
+        (None, Some(FailureReason::IkUnreachable))
+    );
+    let (_, o) = execute_first_feasible(&model, &s, &catalogue(), 1, &[], &cfg).unwrap();
+    assert_eq!(o.failure, Some(FailureReason::NoProposal));
+}
