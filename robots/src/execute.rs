@@ -87,6 +87,9 @@ pub struct TrialOutcome {
     pub slip_m: f32,
     /// Opening between the pad faces at the end (m).
     pub final_opening_m: f32,
+    /// Inward travel of the left and right pad from fully open at the end (m); equal when
+    /// the coupling holds.
+    pub final_pad_travel_m: [f32; 2],
     /// Arm joints at the grasp pose (rad), when reachable.
     pub grasp_joints_rad: Option<[f64; 6]>,
     /// Duration of the planned trajectory, free motion from home included (s).
@@ -877,6 +880,7 @@ fn fail_outcome(reason: FailureReason, detail: String, start: Instant) -> TrialO
         lift_height_m: 0.0,
         slip_m: 0.0,
         final_opening_m: 0.0,
+        final_pad_travel_m: [0.0; 2],
         grasp_joints_rad: None,
         planned_secs: 0.0,
         simulated_secs: 0.0,
@@ -1056,6 +1060,7 @@ pub fn execute_grasp_with(
                 lift_height_m: h as f32,
                 slip_m: slip as f32,
                 final_opening_m: sim.opening_m() as f32,
+                final_pad_travel_m: sim.pad_travel().map(|t| t as f32),
                 grasp_joints_rad: Some(q_grasp),
                 planned_secs,
                 simulated_secs: sim.secs() as f32,
@@ -1287,6 +1292,7 @@ pub fn pick_and_place(
             lift_height_m: h as f32,
             slip_m: 0.0,
             final_opening_m: sim.opening_m() as f32,
+            final_pad_travel_m: sim.pad_travel().map(|t| t as f32),
             grasp_joints_rad: Some(q_grasp),
             planned_secs,
             simulated_secs: sim.secs() as f32,

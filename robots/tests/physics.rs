@@ -283,3 +283,17 @@ fn first_feasible_grasp_skips_unplannable_proposals() {
     let (_, o) = execute_first_feasible(&model, &s, &catalogue(), 1, &[], &cfg).unwrap();
     assert_eq!(o.failure, Some(FailureReason::NoProposal));
 }
+
+#[test]
+fn coupled_pads_centre_an_off_centre_box() {
+    // The grasp centre is 8 mm beside the block's centre along the closing axis: the coupled
+    // pads push the block to the middle and end with equal travel.
+    let s = scene(vec![object(1, "toy block", BOX_AT)]);
+    let g = top_down(BOX_AT + Vec3::new(0.0, 0.008, 0.025));
+    let o = execute_grasp(&s, &catalogue(), 1, &g, &ExecConfig::default()).unwrap();
+    println!("{o:?}");
+    assert!(o.success, "{o:?}");
+    let [l, r] = o.final_pad_travel_m;
+    assert!((l - r).abs() < 0.001, "pad travels {l} {r}");
+    assert!((o.final_opening_m - 0.05).abs() < 0.003, "{o:?}");
+}
