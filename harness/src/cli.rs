@@ -21,7 +21,7 @@ use crate::stages::table_stages;
 /// ggbench: a simulation-backed benchmark of GaussianGrasper.
 ///
 /// Without a subcommand, same as `bench run --preset paper`, written to
-/// results/run-<unix seconds>/.
+/// `results/run-<unix seconds>/`.
 #[derive(Debug, Parser)]
 #[command(name = "bench", version, about)]
 pub struct Cli {
