@@ -3,6 +3,10 @@
 //! - [`model`]: the URDF (`urdf/ur5_2f85.urdf`) loaded with urdf-rs, validated, forward kinematics.
 //! - [`ik`]: the DH table, reference DH forward kinematics and the closed-form inverse.
 //! - [`gripper`]: the 2F-85 geometry and actuation limits.
+//! - [`collision`]: parry checks of the arm and gripper against the table and the objects.
+//! - [`plan`]: grasp -> tool poses, straight tool paths by IK, timing within the speed limits.
+//! - [`execute`]: [`execute::execute_grasp`] and [`execute::pick_and_place`] in rapier, outcomes.
+//! - [`reach`]: reachability of camera views as wrist-camera poses.
 
 pub mod collision;
 pub mod execute;
@@ -11,3 +15,9 @@ pub mod ik;
 pub mod model;
 pub mod plan;
 pub mod reach;
+
+pub use execute::{
+    ExecConfig, ExecError, FailureReason, PlaceOutcome, PlaceTarget, TrialOutcome, check_grasp,
+    execute_first_feasible, execute_grasp, execute_grasp_with, pick_and_place,
+};
+pub use model::RobotModel;
