@@ -75,16 +75,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
                 objects_seen += 1;
                 let seed = run_seed * 10_000 + si as u64 * 100 + obj.instance_id as u64;
-                let Ok(props) = propose(
+                let props = match propose(
                     &obj.object,
                     &scene_points,
                     &obj.object_box,
                     obj.instance_id as i32,
                     &proposal_config,
                     seed,
-                ) else {
-                    no_proposal += 1;
-                    continue;
+                ) {
+                    Ok(p) => p,
+                    Err(e) => {
+                        println!(
+                            "no proposal: seed {run_seed} scene {si} {}: {e}",
+                            obj.type_name
+                        );
+                        no_proposal += 1;
+                        continue;
+                    }
                 };
                 let closes: Vec<bool> = props
                     .grasps

@@ -2,6 +2,7 @@
 
 use glam::Vec3;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::slice::ParallelSliceMut;
 use serde::{Deserialize, Serialize};
 
 /// A point cloud in the world frame. `colours` and `normals`, when present, have one entry
@@ -102,7 +103,8 @@ pub fn voxel_downsample(points: &[Vec3], voxel_m: f32) -> Vec<usize> {
             ([k.x as i32, k.y as i32, k.z as i32], i)
         })
         .collect();
-    keyed.sort_unstable();
+    // (key, index) pairs are unique, so the parallel unstable sort is deterministic.
+    keyed.par_sort_unstable();
     let mut out = Vec::new();
     let mut start = 0;
     while start < keyed.len() {

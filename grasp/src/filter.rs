@@ -14,6 +14,7 @@
 //! Gaussians whose centres form the cloud; the filter reads only the normals it is given.
 
 use glam::Vec3;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -55,7 +56,7 @@ pub enum Fallback {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct FilterConfig {
-    /// Largest feasible sum of the two contact angles (rad; default 20 degrees, picked by the
+    /// Largest feasible sum of the two contact angles (rad; default 30 degrees, picked by the
     /// `theta_sweep` example on training seeds 1000-1009: the threshold whose chosen grasps
     /// were most often in force closure on the true meshes, ties to the larger one).
     pub theta_thre_rad: f32,
@@ -71,7 +72,7 @@ pub struct FilterConfig {
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {
-            theta_thre_rad: 20f32.to_radians(),
+            theta_thre_rad: 30f32.to_radians(),
             line_radius_m: 0.003,
             normal_radius_m: 0.005,
             fallback: Fallback::SmallestAngleSum,
@@ -231,11 +232,12 @@ pub fn estimate_contacts(
 }
 
 /// Runs the filter over `proposals` (sorted best first or not: the best score wins) with the
-/// object cloud `points` and its `normals`.
+/// object cloud `points` and its `normals`. Proposals are checked in parallel (rayon); the
+/// verdicts keep the proposal order, so the outcome does not depend on the thread count.
 pub fn normal_filter(
     proposals: &[Grasp],
     points: &[Vec3],
-    normals: &(impl NormalSource + ?Sized),
+    normals: &(impl NormalSource + Sync + ?Sized),
     config: &FilterConfig,
 ) -> Result<FilterOutcome, FilterError> {
     config.validate()?;
@@ -244,7 +246,7 @@ pub fn normal_filter(
     }
     let index = PointIndex::new(points);
     let verdicts: Vec<FilterVerdict> = proposals
-        .iter()
+        .par_iter()
         .map(|g| {
             let contacts = estimate_contacts(g, points, &index, normals, config);
             let angle_sum_rad = contacts.map(|[a, b]| a.angle_rad + b.angle_rad);
@@ -357,8 +359,7 @@ mod tests {
             a.normal.dot(-Vec3::Y) > 0.99,
             "oriented away from the centre"
         );
-        // 20 degrees is at the default threshold (within the 1 mm grid's error): with 15 it fails,
-        // and the square one, lower-scored, is chosen.
+        // Both pass the default 30 degrees; at 15 only the square, lower-scored one does.
         let strict = FilterConfig {
             theta_thre_rad: 15f32.to_radians(),
             ..cfg.clone()

@@ -14,7 +14,10 @@
 //!    the parallel evaluation (rayon, order-preserving) gives the same bytes for any thread count.
 //! 3. Per candidate: object points in the pad slab give the extent along the closing axis;
 //!    the centre moves to the middle of that extent (as GPD keeps the middle of the free
-//!    finger placements) and the opening is the extent plus `width_margin_m` per side. A
+//!    finger placements) and, along the approach, to the middle of the held part with the
+//!    fingertips kept in place (so the row's depth is the tip's distance past the centre and
+//!    the closing line runs through the object); the opening is the extent plus
+//!    `width_margin_m` per side. A
 //!    candidate is rejected when the opening exceeds the stroke, fewer than
 //!    `min_points_between` object points lie between the pads, or more than
 //!    `max_collision_points` points lie inside a finger or the palm (object points near the
@@ -24,7 +27,7 @@
 //!    outermost point lies within `flush_tolerance_m` of the pad's first contact, so the
 //!    closed pad touches there; read from point positions only), centring (the object
 //!    centroid's distance d from the closing line, `exp(-(d / centring_scale_m)^2)`), clearance
-//!    (smallest distance of any other point to the gripper volumes, saturating at
+//!    (smallest distance of any scene point outside the closing region to the fingers, saturating at
 //!    `clearance_full_m`) and approach preference (cosine of the approach with straight down,
 //!    floored at 0), weighted by `weights`.
 //! 5. Grasp NMS (GraspNet: 3 cm and 30 degrees; the 2-finger half-turn symmetry counts as the
@@ -96,7 +99,9 @@ pub struct ProposalConfig {
     pub tilt_sigma_rad: f32,
     /// Largest tilt from straight down (rad; default pi/2, the hemisphere).
     pub max_tilt_rad: f32,
-    /// GraspNet depth: fingertips past the grasp centre along the approach (m; default 0.02).
+    /// Fingertips past the sampled centre along the approach (m; default 0.02). After
+    /// recentring on the held part, each grasp's `depth_m` is the tip's distance past its own
+    /// centre, between 0 and the pad length.
     pub depth_m: f32,
     /// Clearance added on each side of the object's extent to get the opening (m; default 0.005).
     pub width_margin_m: f32,
@@ -134,7 +139,7 @@ impl Default for ProposalConfig {
             num_samples: 48,
             approaches_per_sample: 3,
             rotations_per_approach: 8,
-            centre_offsets_m: vec![0.01, 0.02],
+            centre_offsets_m: vec![-0.01, 0.005, 0.02],
             lateral_jitter_m: 0.004,
             tilt_sigma_rad: 0.6,
             max_tilt_rad: FRAC_PI_2,
@@ -388,9 +393,12 @@ fn evaluate(ctx: &Context<'_>, cand: &Candidate, object_id: i32) -> Evaluated {
         q.x >= slab_x.0 && q.x <= slab_x.1 && q.z.abs() <= half_h && q.y.abs() <= reach_y
     };
     let (mut y_min, mut y_max, mut count) = (f32::INFINITY, f32::NEG_INFINITY, 0usize);
+    let (mut x_min, mut x_max) = (f32::INFINITY, f32::NEG_INFINITY);
     for q in near.iter().filter(|q| in_slab(q)) {
         y_min = y_min.min(q.y);
         y_max = y_max.max(q.y);
+        x_min = x_min.min(q.x);
+        x_max = x_max.max(q.x);
         count += 1;
     }
     if count < cfg.min_points_between {
@@ -400,10 +408,16 @@ fn evaluate(ctx: &Context<'_>, cand: &Candidate, object_id: i32) -> Evaluated {
     if width > g.max_width_m {
         return Evaluated::TooWide;
     }
+    // Recentre on the object between the pads: along the closing axis to the middle of the
+    // extent, along the approach to the middle of the held part, keeping the fingertips in
+    // place (the GraspNet depth becomes the tip's distance past the new centre).
     let mid = 0.5 * (y_min + y_max);
-    let centre = cand.centre + cand.rotation.y_axis * mid;
-    let volumes = g.volumes(width, cfg.depth_m);
-    let region = g.closing_region(width, cfg.depth_m);
+    let x_mid = 0.5 * (x_min + x_max);
+    let shift = Vec3::new(x_mid, mid, 0.0);
+    let depth = cfg.depth_m - x_mid;
+    let centre = cand.centre + cand.rotation * shift;
+    let volumes = g.volumes(width, depth);
+    let region = g.closing_region(width, depth);
 
     // Pad contact patches: per cell of a grid on each pad face, the object's outermost point
     // towards that pad; the cell supports the grasp when that point lies within
@@ -412,7 +426,6 @@ fn evaluate(ctx: &Context<'_>, cand: &Candidate, object_id: i32) -> Evaluated {
     let cells = cfg.support_grid;
     let mut outer_lo = vec![f32::INFINITY; cells * cells];
     let mut outer_hi = vec![f32::NEG_INFINITY; cells * cells];
-    let shift = Vec3::new(0.0, mid, 0.0);
     for q in near
         .iter()
         .map(|q| *q - shift)
@@ -441,7 +454,10 @@ fn evaluate(ctx: &Context<'_>, cand: &Candidate, object_id: i32) -> Evaluated {
     let boxes = volumes.boxes();
     let mut clearance = f32::INFINITY;
     for (k, b) in boxes.iter().enumerate() {
-        let radius = b.half_extents_m.length() + cfg.clearance_full_m;
+        // Clearance is measured for the fingers (boxes 0 and 1); the palm is only tested
+        // for collisions, so its sphere needs no clearance horizon.
+        let horizon = if k < 2 { cfg.clearance_full_m } else { 0.0 };
+        let radius = b.half_extents_m.length() + horizon;
         for i in ctx
             .scene_index
             .within_unsorted(cand.rotation * b.centre_grasp + centre, radius)
@@ -454,8 +470,8 @@ fn evaluate(ctx: &Context<'_>, cand: &Candidate, object_id: i32) -> Evaluated {
                         return Evaluated::Collision;
                     }
                 }
-            } else if !region.contains(q) {
-                clearance = clearance.min(volumes.distance(q));
+            } else if k < 2 && !region.contains(q) {
+                clearance = clearance.min(boxes[0].distance(q).min(boxes[1].distance(q)));
             }
         }
     }
@@ -483,7 +499,7 @@ fn evaluate(ctx: &Context<'_>, cand: &Candidate, object_id: i32) -> Evaluated {
         score,
         width_m: width,
         height_m: g.pad_height_m,
-        depth_m: cfg.depth_m,
+        depth_m: depth,
         rotation: cand.rotation,
         translation: centre,
         object_id,
