@@ -1,5 +1,5 @@
 //! Pictures of proposals (the paper's Fig. 5): gripper outlines coloured by score, rejected
-//! proposals dashed with a cross at the centre, the chosen one thick, and contact normals.
+//! proposals dashed with a magenta cross at the centre, the chosen one thick, and contact normals.
 
 use std::path::Path;
 
@@ -151,7 +151,7 @@ pub fn draw_grasp(
 }
 
 /// Draws the top `top_n` proposals (best first; colour by score relative to the drawn
-/// range), marks rejected ones (verdict infeasible: dashed, with a cross at the centre), the
+/// range), marks rejected ones (verdict infeasible: dashed, with a magenta cross at the centre), the
 /// chosen one thick, and the contact normals (blue, 2 cm) of the drawn proposals.
 pub fn draw_proposals(
     image: &mut RgbImage,
@@ -197,7 +197,7 @@ pub fn draw_proposals(
         };
         draw_grasp(image, camera, g, geometry, score_colour(t), stroke);
         if rejected && let Some(c) = camera.project(g.translation) {
-            let red = Rgb([255, 0, 0]);
+            let magenta = Rgb([255, 0, 255]);
             draw_segment(
                 image,
                 c - Vec2::splat(4.0),
@@ -322,11 +322,11 @@ mod tests {
             .unwrap();
         let px = image.get_pixel(tip.x.round() as u32, tip.y.round() as u32);
         assert_eq!(*px, score_colour(1.0), "best grasp drawn green");
-        // The rejected grasp has a red cross at its centre.
+        // The rejected grasp has a magenta cross at its centre.
         let c = cam.project(grasps[1].translation).unwrap();
         assert_eq!(
             *image.get_pixel(c.x.round() as u32, c.y.round() as u32),
-            Rgb([255, 0, 0])
+            Rgb([255, 0, 255])
         );
         let drawn = image.pixels().filter(|p| p.0 != [0, 0, 0]).count();
         assert!(drawn > 100, "{drawn} pixels drawn");
