@@ -202,14 +202,14 @@ pub fn draw_proposals(
                 image,
                 c - Vec2::splat(4.0),
                 c + Vec2::splat(4.0),
-                red,
+                magenta,
                 Stroke::Solid,
             );
             draw_segment(
                 image,
                 c + Vec2::new(-4.0, 4.0),
                 c + Vec2::new(4.0, -4.0),
-                red,
+                magenta,
                 Stroke::Solid,
             );
         }
