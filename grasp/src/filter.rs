@@ -56,7 +56,7 @@ pub enum Fallback {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct FilterConfig {
-    /// Largest feasible sum of the two contact angles (rad; default 30 degrees, picked by the
+    /// Largest feasible sum of the two contact angles (rad; default 25 degrees, picked by the
     /// `theta_sweep` example on training seeds 1000-1009: the threshold whose chosen grasps
     /// were most often in force closure on the true meshes, ties to the larger one).
     pub theta_thre_rad: f32,
@@ -72,7 +72,7 @@ pub struct FilterConfig {
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {
-            theta_thre_rad: 30f32.to_radians(),
+            theta_thre_rad: 25f32.to_radians(),
             line_radius_m: 0.003,
             normal_radius_m: 0.005,
             fallback: Fallback::SmallestAngleSum,
@@ -359,7 +359,7 @@ mod tests {
             a.normal.dot(-Vec3::Y) > 0.99,
             "oriented away from the centre"
         );
-        // Both pass the default 30 degrees; at 15 only the square, lower-scored one does.
+        // Both pass the default 25 degrees; at 15 only the square, lower-scored one does.
         let strict = FilterConfig {
             theta_thre_rad: 15f32.to_radians(),
             ..cfg.clone()

@@ -76,7 +76,7 @@ impl Default for ScoreWeights {
 pub struct ProposalConfig {
     /// Gripper geometry (default: Robotiq 2F-85).
     pub gripper: GripperGeometry,
-    /// Voxel edge for the object cloud (m; default 0.003, GPD's 3 mm).
+    /// Voxel edge for the object cloud (m; default 0.004).
     pub object_voxel_m: f32,
     /// Voxel edge for the scene cloud (m; default 0.005: finer than the 8 mm fingers, so a
     /// surface cannot slip between two voxel representatives).
@@ -132,7 +132,7 @@ impl Default for ProposalConfig {
     fn default() -> Self {
         Self {
             gripper: GripperGeometry::ROBOTIQ_2F85,
-            object_voxel_m: 0.003,
+            object_voxel_m: 0.004,
             scene_voxel_m: 0.005,
             box_margin_m: 0.01,
             min_object_points: 20,

@@ -147,18 +147,26 @@ fn a_gripper_that_would_hit_a_neighbour_is_rejected() {
         0,
         "y-closing top-down grasps must collide"
     );
-    // Independent check: no kept proposal has neighbour points inside its volumes.
+    // Independent check on the raw (2 mm) neighbour points: no kept proposal reaches deeper
+    // into the neighbour than the 5 mm scene voxel (a voxel's representative may miss a
+    // thinner sliver; the generator sees only the voxelised scene).
     let geometry = GripperGeometry::ROBOTIQ_2F85;
+    let voxel = cfg.scene_voxel_m;
     for g in &crowded.grasps {
         let v = geometry.volumes(g.width_m, g.depth_m);
-        let inside = neighbour
+        let depth = neighbour
             .points
             .iter()
-            .filter(|p| v.contains(g.to_grasp_frame(**p)))
-            .count();
+            .map(|p| g.to_grasp_frame(*p))
+            .flat_map(|q| {
+                v.boxes()
+                    .map(|b| (b.half_extents_m - (q - b.centre_grasp).abs()).min_element())
+            })
+            .fold(0.0f32, f32::max);
         assert!(
-            inside <= cfg.max_collision_points * 4,
-            "{inside} neighbour points in {g:?}"
+            depth <= voxel,
+            "{:.1} mm into the neighbour: {g:?}",
+            depth * 1e3
         );
     }
 }
