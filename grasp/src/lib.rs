@@ -9,7 +9,7 @@
 //! - [`gripper`]: 2F-85 collision volumes in the grasp frame.
 //! - [`io`]: GraspGroup `.npy` and text files (17 floats per row).
 //! - [`cloud`]: point clouds, boxes, voxel downsampling.
-//! - [`propose`]: the proposal generator (GPD-like sampling, collision and fit checks,
+//! - [`mod@propose`]: the proposal generator (GPD-like sampling, collision and fit checks,
 //!   normal-free scoring, grasp NMS).
 //! - [`filter`]: contact estimation and the normal-guided filter.
 //! - [`analytic`]: two-contact force closure with friction and contacts on a true mesh.
