@@ -2,7 +2,7 @@
 //! seconds, peak memory).
 //!
 //! `cargo run --release -p grasper --example table1_scene -- PRESET SCENE WIDTH HEIGHT
-//!  GEOMETRY_ITERS DOWNSAMPLE GAUSSIANS FEATURE_ITERS IDEAL(0|1) [METHODS,...]`
+//!  GEOMETRY_ITERS DOWNSAMPLE GAUSSIANS FEATURE_ITERS IDEAL(0|1) [METHODS,...] [NEGATIVE_WEIGHT] [INIT_SCALE] [MAX_DEPTH_M]`
 
 use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
 use grasper::features::FeatureConfig;
@@ -46,10 +46,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             iterations: get(4, "200").parse()?,
             train_downsample: get(5, "4").parse()?,
             target_gaussians: get(6, "100000").parse()?,
+            init_scale_factor: get(11, "1").parse()?,
+            max_depth_m: get(12, "3").parse()?,
             ..GeometryConfig::default()
         },
         features: FeatureConfig {
             iterations: get(7, "300").parse()?,
+            negative: match get(10, "0").parse::<f32>()? {
+                w if w > 0.0 => grasper::features::NegativeTerm::PushApart {
+                    weight: w,
+                    pairs: 512,
+                },
+                _ => grasper::features::NegativeTerm::Off,
+            },
             ..FeatureConfig::default()
         },
         ..Table1Config::default()

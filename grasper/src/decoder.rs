@@ -78,15 +78,9 @@ impl Decoder {
 
     /// Output `w2 h + b2` of one hidden activation (`[hidden]` -> `[out]`).
     pub fn output(&self, h: &[f32], out: &mut [f32]) {
-        out.copy_from_slice(&self.b2);
-        for (j, hj) in h.iter().enumerate() {
-            if *hj == 0.0 {
-                continue;
-            }
-            // w2 is [out, hidden]: column j is strided.
-            for (k, o) in out.iter_mut().enumerate() {
-                *o += self.w2[k * self.hidden_dim + j] * hj;
-            }
+        for (k, o) in out.iter_mut().enumerate() {
+            let row = &self.w2[k * self.hidden_dim..(k + 1) * self.hidden_dim];
+            *o = self.b2[k] + row.iter().zip(h).map(|(w, v)| w * v).sum::<f32>();
         }
     }
 
@@ -120,9 +114,17 @@ impl Decoder {
         grad_a.par_chunks_mut(nh).enumerate().for_each(|(s, ga)| {
             let gf = &grad_f[s * no..(s + 1) * no];
             let hs = &h[s * nh..(s + 1) * nh];
-            for (j, g) in ga.iter_mut().enumerate() {
-                if hs[j] > 0.0 {
-                    *g = (0..no).map(|k| self.w2[k * nh + j] * gf[k]).sum();
+            // Rows of w2 are contiguous: accumulate gf[k] * w2[k, :] in output order.
+            for (k, g) in gf.iter().enumerate() {
+                if *g != 0.0 {
+                    for (a, w) in ga.iter_mut().zip(&self.w2[k * nh..(k + 1) * nh]) {
+                        *a += g * w;
+                    }
+                }
+            }
+            for (a, hv) in ga.iter_mut().zip(hs) {
+                if *hv <= 0.0 {
+                    *a = 0.0;
                 }
             }
         });

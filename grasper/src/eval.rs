@@ -126,6 +126,12 @@ pub struct QueryRecord {
     pub iou: f32,
     /// Whether the highest-relevance pixel lies on the target.
     pub hit: bool,
+    /// Pixels of the predicted mask.
+    pub predicted_px: u32,
+    /// Pixels of the ground-truth mask.
+    pub target_px: u32,
+    /// Pixels in both.
+    pub intersection_px: u32,
     /// Highest relevance in the view.
     pub max_relevance: f32,
     /// Seconds from text to relevance map plus 3D box.
@@ -187,27 +193,52 @@ pub struct Table1Scene {
     pub methods: Vec<MethodOutcome>,
 }
 
-/// IoU of a predicted mask with the instance's ground-truth mask.
-pub fn mask_iou(pred: &[bool], instance: &[u16], target: u16) -> f32 {
-    let (mut inter, mut uni) = (0usize, 0usize);
-    for (p, id) in pred.iter().zip(instance) {
-        let g = *id == target;
-        inter += usize::from(*p && g);
-        uni += usize::from(*p || g);
+/// Pixel counts of a predicted mask against the instance's ground-truth mask.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct MaskCounts {
+    /// Predicted pixels.
+    pub predicted: u32,
+    /// Ground-truth pixels.
+    pub target: u32,
+    /// Pixels in both.
+    pub intersection: u32,
+}
+
+impl MaskCounts {
+    /// Counts `pred` against the pixels of `instance` equal to `target`.
+    pub fn new(pred: &[bool], instance: &[u16], target: u16) -> Self {
+        let mut c = Self::default();
+        for (p, id) in pred.iter().zip(instance) {
+            let g = *id == target;
+            c.predicted += u32::from(*p);
+            c.target += u32::from(g);
+            c.intersection += u32::from(*p && g);
+        }
+        c
     }
-    if uni == 0 {
-        0.0
-    } else {
-        inter as f32 / uni as f32
+
+    /// Intersection over union (0 when both are empty).
+    pub fn iou(&self) -> f32 {
+        let union = self.predicted + self.target - self.intersection;
+        if union == 0 {
+            0.0
+        } else {
+            self.intersection as f32 / union as f32
+        }
     }
 }
 
-fn score(map: &RelevanceMap, frame: &Frame, target: u16, threshold: f32) -> (f32, bool) {
-    let iou = mask_iou(&map.mask(threshold), &frame.instance, target);
+/// IoU of a predicted mask with the instance's ground-truth mask.
+pub fn mask_iou(pred: &[bool], instance: &[u16], target: u16) -> f32 {
+    MaskCounts::new(pred, instance, target).iou()
+}
+
+fn score(map: &RelevanceMap, frame: &Frame, target: u16, threshold: f32) -> (MaskCounts, bool) {
+    let counts = MaskCounts::new(&map.mask(threshold), &frame.instance, target);
     let hit = map
         .argmax()
         .is_some_and(|i| frame.instance.get(i) == Some(&target));
-    (iou, hit)
+    (counts, hit)
 }
 
 /// The 2D pass (SAM + CLIP feature maps and LSeg features) over `frames`.
@@ -366,13 +397,16 @@ pub fn table1_scene(
                         let pts = back_project_measured(frame, &map.mask(thr));
                         let loc = localise_points(&pts, &config.query);
                         let seconds = started.elapsed().as_secs_f64();
-                        let (iou, hit) = score(&map, frame, *id, thr);
+                        let (counts, hit) = score(&map, frame, *id, thr);
                         queries.push(QueryRecord {
                             query: name.clone(),
                             target_instance: *id,
                             view_index: frame.camera.index,
-                            iou,
+                            iou: counts.iou(),
                             hit,
+                            predicted_px: counts.predicted,
+                            target_px: counts.target,
+                            intersection_px: counts.intersection,
                             max_relevance: map.max(),
                             query_seconds: seconds,
                             empty_reason: loc.empty_reason,
@@ -426,13 +460,16 @@ fn run_field_method(
         cache_bytes = cache_bytes.max(cache.memory_bytes());
         for (name, id, _) in wanted {
             let out = engine.query(&cache, name)?;
-            let (iou, hit) = score(&out.map, frame, *id, thr);
+            let (counts, hit) = score(&out.map, frame, *id, thr);
             queries.push(QueryRecord {
                 query: name.clone(),
                 target_instance: *id,
                 view_index: frame.camera.index,
-                iou,
+                iou: counts.iou(),
                 hit,
+                predicted_px: counts.predicted,
+                target_px: counts.target,
+                intersection_px: counts.intersection,
                 max_relevance: out.map.max(),
                 query_seconds: out.seconds,
                 empty_reason: out.localisation.empty_reason,

@@ -44,7 +44,7 @@ use splat::{
 
 use crate::decoder::{Decoder, DecoderAdam, cosine_loss};
 use crate::error::{GrasperError, Result};
-use crate::frames::camera_of;
+use crate::frames::camera_downsampled;
 use crate::geometry::field_bytes;
 
 /// Which feature method trains the latents.
@@ -116,7 +116,8 @@ pub enum NegativeTerm {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct FeatureConfig {
-    /// Iterations, one scan view each (default: 300).
+    /// Iterations, one scan view each (default: 100, for the ~30 s CPU budget of geometry plus
+    /// features; the official code trains jointly for 30k).
     pub iterations: u32,
     /// Latent dimension D of the decoded variants (default: 32, official).
     pub latent_dim: usize,
@@ -141,6 +142,12 @@ pub struct FeatureConfig {
     pub latent_lr: [f32; 2],
     /// Decoder learning rate, start and end (default: 1e-3 -> 5e-5, official).
     pub decoder_lr: [f32; 2],
+    /// Latents are rendered with the camera's resolution divided by this integer factor; a
+    /// pixel sampled in the full-resolution masks is rendered at the low-resolution pixel that
+    /// contains it (default: 1; measured on the paper preset: 4 is slower, not faster, because
+    /// a sparse sample's cost grows with the Gaussians in its 16 x 16 tile, more at low
+    /// resolution).
+    pub render_downsample: u32,
     /// Seed of the pixel sampling and the decoder initialisation (default: 0).
     pub seed: u64,
 }
@@ -148,7 +155,7 @@ pub struct FeatureConfig {
 impl Default for FeatureConfig {
     fn default() -> Self {
         Self {
-            iterations: 300,
+            iterations: 100,
             latent_dim: 32,
             hidden_dim: 128,
             distill_pixels: 1000,
@@ -159,6 +166,7 @@ impl Default for FeatureConfig {
             distill_weight: 1.0,
             latent_lr: [2.5e-2, 2.5e-3],
             decoder_lr: [1e-3, 5e-5],
+            render_downsample: 1,
             seed: 0,
         }
     }
@@ -175,6 +183,9 @@ impl FeatureConfig {
                 "latent_dim",
                 "latent and hidden dimensions must be positive".into(),
             );
+        }
+        if self.render_downsample == 0 {
+            return bad("render_downsample", "must be at least 1".into());
         }
         if self.distill_pixels == 0 {
             return bad("distill_pixels", "must be positive".into());
@@ -427,7 +438,11 @@ pub fn train_features(
         &field,
     );
     let dec_lr = LrSchedule::exponential(config.decoder_lr[0], config.decoder_lr[1], iters);
-    let cameras: Vec<Camera> = views.iter().map(|v| camera_of(&v.frame.camera)).collect();
+    let rd = config.render_downsample;
+    let cameras: Vec<Camera> = views
+        .iter()
+        .map(|v| camera_downsampled(&v.frame.camera, rd))
+        .collect();
     let lists: Vec<Vec<Vec<u32>>> = views.iter().map(|v| owned_pixels(v.features)).collect();
     let list_bytes: usize = lists
         .iter()
@@ -464,8 +479,8 @@ pub fn train_features(
             };
             for i in 0..distill_k {
                 s.pixels.push([
-                    rng.random_range(0..cam.width),
-                    rng.random_range(0..cam.height),
+                    rng.random_range(0..view.frame.width()),
+                    rng.random_range(0..view.frame.height()),
                 ]);
                 s.lerf.push((i, rng.random_range(0..scales.len())));
             }
@@ -473,7 +488,7 @@ pub fn train_features(
         } else {
             sample_efd(
                 &lists[vi],
-                cam.width,
+                view.frame.width(),
                 distill_k,
                 pairs_n,
                 config.pair_sampling,
@@ -484,7 +499,12 @@ pub fn train_features(
         if samples.pixels.is_empty() {
             continue;
         }
-        let (out, state) = rast.forward_sparse(&field, cam, channels, &samples.pixels)?;
+        let low: Vec<[u32; 2]> = samples
+            .pixels
+            .iter()
+            .map(|[u, v]| [(u / rd).min(cam.width - 1), (v / rd).min(cam.height - 1)])
+            .collect();
+        let (out, state) = rast.forward_sparse(&field, cam, channels, &low)?;
         let s_count = out.pixel_count;
         let mut grad = RenderOutput::zeros(s_count, channels, dim);
         let lat = |i: usize| &out.latent[i * dim..(i + 1) * dim];

@@ -37,7 +37,7 @@ pub enum Accumulation {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct GeometryConfig {
-    /// Training iterations, one scan view each (default: 200; the official code runs 30 000 on
+    /// Training iterations, one scan view each (default: 150; the official code runs 30 000 on
     /// a GPU; see the README table of quality against iterations).
     pub iterations: u32,
     /// Frames are box-downsampled by this integer factor for training (default: 4, i.e.
@@ -50,6 +50,9 @@ pub struct GeometryConfig {
     /// Depth beyond this is not used to initialise or supervise (m) (default: 3.0, so the floor
     /// around the table is initialised too; official 1.2).
     pub max_depth_m: f32,
+    /// Multiplies the initial scales (the mean distance to the 3 nearest neighbours, official)
+    /// (default: 1).
+    pub init_scale_factor: f32,
     /// SH degree (default: 1; the official code grows to degree 3 over 3000 steps).
     pub sh_degree: u32,
     /// Weight of the colour loss (default: 1, official).
@@ -78,11 +81,12 @@ pub struct GeometryConfig {
 impl Default for GeometryConfig {
     fn default() -> Self {
         Self {
-            iterations: 200,
+            iterations: 150,
             train_downsample: 4,
             target_gaussians: 100_000,
             initial_opacity: 0.4,
             max_depth_m: 3.0,
+            init_scale_factor: 1.0,
             sh_degree: 1,
             colour_weight: 1.0,
             depth_weight: 3.0,
@@ -121,6 +125,7 @@ impl GeometryConfig {
             ("normal_weight", self.normal_weight),
             ("max_depth_m", self.max_depth_m),
             ("lr_scale", self.lr_scale),
+            ("init_scale_factor", self.init_scale_factor),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, format!("{v} is not finite and >= 0"));
@@ -243,6 +248,12 @@ pub fn train_geometry(scans: &[&Frame], config: &GeometryConfig) -> Result<Geome
         ..InitConfig::default()
     };
     let mut field = from_rgbd(&rgbd, &init)?;
+    if config.init_scale_factor != 1.0 {
+        let ln = config.init_scale_factor.max(1e-6).ln();
+        for s in &mut field.log_scales {
+            *s += ln;
+        }
+    }
     drop(rgbd);
     let iterations = config.iterations;
     let mut adam_cfg = match config.accumulation {
