@@ -2,7 +2,7 @@
 //! seconds, peak memory).
 //!
 //! `cargo run --release -p grasper --example table1_scene -- PRESET SCENE WIDTH HEIGHT
-//!  GEOMETRY_ITERS DOWNSAMPLE GAUSSIANS FEATURE_ITERS IDEAL(0|1) [METHODS,...] [NEGATIVE_WEIGHT] [INIT_SCALE] [MAX_DEPTH_M]`
+//!  GEOMETRY_ITERS DOWNSAMPLE GAUSSIANS FEATURE_ITERS IDEAL(0|1) [METHODS,...] [NEGATIVE_WEIGHT] [INIT_SCALE] [MAX_DEPTH_M] [DECODER_LR]`
 
 use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
 use grasper::features::FeatureConfig;
@@ -58,6 +58,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     pairs: 512,
                 },
                 _ => grasper::features::NegativeTerm::Off,
+            },
+            decoder_lr: {
+                let lr: f32 = get(13, "1e-2").parse()?;
+                [lr, lr / 20.0]
             },
             ..FeatureConfig::default()
         },

@@ -140,7 +140,9 @@ pub struct FeatureConfig {
     /// 2.5e-3; official 5e-4 -> 1e-4 over 30k steps with 10-step accumulation, far too slow for
     /// a few hundred CPU iterations).
     pub latent_lr: [f32; 2],
-    /// Decoder learning rate, start and end (default: 1e-3 -> 5e-5, official).
+    /// Decoder learning rate, start and end (default: 1e-2 -> 5e-4; official 1e-3 -> 5e-5 over
+    /// 30k steps. Measured on the smoke scene with the default 2D models and 100 iterations:
+    /// 1e-3 leaves every relevance below 0.85 (mIoU 0.000), 1e-2 gives mIoU 0.612).
     pub decoder_lr: [f32; 2],
     /// Latents are rendered with the camera's resolution divided by this integer factor; a
     /// pixel sampled in the full-resolution masks is rendered at the low-resolution pixel that
@@ -165,7 +167,7 @@ impl Default for FeatureConfig {
             contrastive_weight: 1.0,
             distill_weight: 1.0,
             latent_lr: [2.5e-2, 2.5e-3],
-            decoder_lr: [1e-3, 5e-5],
+            decoder_lr: [1e-2, 5e-4],
             render_downsample: 1,
             seed: 0,
         }
