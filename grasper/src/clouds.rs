@@ -2,7 +2,8 @@
 //!
 //! For a query on a field (`ours`, its ablations, `lerf`), the object cloud is the >= 0.85
 //! relevance mask of every Scan view back-projected with the RENDERED depth (the expected
-//! depth divided by the accumulated alpha, pixels with alpha >= 0.5 only), with the rendered
+//! depth divided by the accumulated alpha, pixels with alpha >= 0.9 only, the mask eroded by
+//! [`CLOUD_ERODE_PX`]), with the rendered
 //! normals (renormalised) and colours, plus its box and convex hull; the scene cloud is the
 //! Gaussian centres. For `lseg`, the LSeg mask of each Scan view back-projected with the
 //! MEASURED depth (no normals: a per-view method has none of its own).
@@ -16,6 +17,10 @@ use splat::{Camera, Channel, ChannelSet, CpuRasterizer, Rasterizer};
 use crate::baselines::{back_project_measured, lseg_relevance};
 use crate::error::Result;
 use crate::query::{Localisation3d, QueryConfig, QueryEngine, TextQuery, localise_points};
+
+/// The mask is eroded by this many pixels before back-projection: the short-trained geometry
+/// blurs silhouettes, so the mask's outer 1-3 px ring is halo on the neighbouring surface.
+pub const CLOUD_ERODE_PX: u32 = 2;
 
 /// An object cloud and its scene context.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -50,11 +55,13 @@ pub fn field_object_cloud(
         let (out, _) = rast.forward(field, cam, ch)?;
         let world_from_camera = cam.world_from_camera();
         let w = cam.width as usize;
-        for (p, r) in map.relevance.iter().enumerate() {
+        let thr = engine.config.threshold;
+        let mask = perception::Mask::from_fn(cam.width, cam.height, |p| {
+            map.relevance[p] >= thr && out.alpha[p] >= 0.9
+        })
+        .erode(CLOUD_ERODE_PX);
+        for p in mask.indices() {
             let a = out.alpha[p];
-            if *r < engine.config.threshold || a < 0.5 {
-                continue;
-            }
             let z = out.depth[p] / a;
             let (u, v) = ((p % w) as f32 + 0.5, (p / w) as f32 + 0.5);
             let c = Vec4::new((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z, 1.0);

@@ -364,17 +364,17 @@ pub fn table1_scene(
             }
             None => {
                 let mut queries = Vec::new();
-                let mut bytes = 0usize;
-                for (vi, out) in eval_2d.iter().enumerate() {
-                    bytes += match method {
+                // Bytes of the evaluated views' 2D features (what these methods hold).
+                let bytes: usize = eval_2d
+                    .iter()
+                    .map(|out| match method {
                         Method::Lseg => out.dense.memory_bytes(),
                         _ => {
                             4 * (out.features.embeddings.len() * perception::EMBED_DIM
                                 + out.features.segmentation.mask_of_pixel.len())
                         }
-                    };
-                    let _ = vi;
-                }
+                    })
+                    .sum();
                 for (name, id, views) in &targets {
                     for &vi in views {
                         let frame = evals[vi];

@@ -179,7 +179,8 @@ impl Localisation3d {
 }
 
 /// Radius outlier removal on a voxel grid (see [`QueryConfig::outlier_min_neighbours`]), then
-/// box and hull. Deterministic: points keep their input order.
+/// the largest 26-connected cluster of occupied voxels, then box and hull. Deterministic:
+/// points keep their input order.
 pub fn localise_points(points: &[Vec3], config: &QueryConfig) -> Localisation3d {
     if points.is_empty() {
         return Localisation3d::empty("no point above the relevance threshold".into());
@@ -215,6 +216,9 @@ pub fn localise_points(points: &[Vec3], config: &QueryConfig) -> Localisation3d 
             points.len()
         ));
     }
+    // Keep the largest 26-connected component of occupied voxels (a DBSCAN-like cluster
+    // step): flying pixels at silhouettes and stray Gaussians form separate clusters.
+    let kept = largest_cluster(&kept, &key);
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
     for p in &kept {
         lo = lo.min(*p);
@@ -242,6 +246,59 @@ pub fn localise_points(points: &[Vec3], config: &QueryConfig) -> Localisation3d 
         hull,
         empty_reason: None,
     }
+}
+
+/// The points of the largest 26-connected component of occupied voxels (ties: the component
+/// found first in point order).
+fn largest_cluster(points: &[Vec3], key: &dyn Fn(Vec3) -> (i32, i32, i32)) -> Vec<Vec3> {
+    let mut voxel_ids: HashMap<(i32, i32, i32), usize> = HashMap::new();
+    let mut voxels: Vec<(i32, i32, i32)> = Vec::new();
+    let point_voxel: Vec<usize> = points
+        .iter()
+        .map(|p| {
+            let k = key(*p);
+            *voxel_ids.entry(k).or_insert_with(|| {
+                voxels.push(k);
+                voxels.len() - 1
+            })
+        })
+        .collect();
+    let mut component = vec![usize::MAX; voxels.len()];
+    let mut sizes: Vec<usize> = Vec::new();
+    for start in 0..voxels.len() {
+        if component[start] != usize::MAX {
+            continue;
+        }
+        let c = sizes.len();
+        sizes.push(0);
+        component[start] = c;
+        let mut stack = vec![start];
+        while let Some(v) = stack.pop() {
+            let (x, y, z) = voxels[v];
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        if let Some(&n) = voxel_ids.get(&(x + dx, y + dy, z + dz))
+                            && component[n] == usize::MAX
+                        {
+                            component[n] = c;
+                            stack.push(n);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    for v in &point_voxel {
+        sizes[component[*v]] += 1;
+    }
+    let best = (0..sizes.len()).fold(0, |b, c| if sizes[c] > sizes[b] { c } else { b });
+    points
+        .iter()
+        .zip(&point_voxel)
+        .filter(|(_, v)| component[**v] == best)
+        .map(|(p, _)| *p)
+        .collect()
 }
 
 /// Text-independent decoder quantities.

@@ -243,3 +243,35 @@ fn synonyms_find_the_same_object() {
     }
     assert!(checked > 0, "no object with a synonym is visible");
 }
+
+#[test]
+fn object_cloud_lies_on_the_queried_object() {
+    let f = fixture();
+    let ff = field();
+    let engine = QueryEngine::new(ff, &f.models.text, QueryConfig::default()).expect("engine");
+    let cams: Vec<splat::Camera> = f
+        .frames
+        .iter()
+        .filter(|x| x.camera.role == ViewRole::Scan)
+        .map(|x| camera_of(&x.camera))
+        .collect();
+    let o = &f.scene.objects[0];
+    let q = engine.encode(&o.type_name).expect("text");
+    let cloud = grasper::clouds::field_object_cloud(&engine, &cams, &q).expect("cloud");
+    assert!(
+        !cloud.points_world.is_empty(),
+        "{}: empty cloud",
+        o.type_name
+    );
+    assert_eq!(cloud.points_world.len(), cloud.normals_world.len());
+    assert_eq!(cloud.scene_points_world.len(), ff.field.len());
+    let b = cloud.localisation.aabb.expect("box");
+    let centre = (b.min_world + b.max_world) * 0.5;
+    let base = o.world_from_object.w_axis.truncate();
+    let d = (centre.truncate() - base.truncate()).length();
+    assert!(
+        d < 0.05,
+        "{}: box centre {centre:?} is {d:.3} m from the object at {base:?}",
+        o.type_name
+    );
+}
