@@ -12,11 +12,13 @@ use glam::{Vec3, Vec4};
 use perception::{DenseFeatures, Embedding};
 use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
-use splat::{Camera, Channel, ChannelSet, CpuRasterizer, Rasterizer};
+use splat::{Camera, Channel, ChannelSet, CpuRasterizer, Rasterizer, RenderOutput};
 
 use crate::baselines::{back_project_measured, lseg_relevance};
 use crate::error::Result;
-use crate::query::{Localisation3d, QueryConfig, QueryEngine, TextQuery, localise_points};
+use crate::query::{
+    Localisation3d, QueryConfig, QueryEngine, TextQuery, ViewCache, localise_points,
+};
 
 /// The mask is eroded by this many pixels before back-projection: the short-trained geometry
 /// blurs silhouettes, so the mask's outer 1-3 px ring is halo on the neighbouring surface.
@@ -38,21 +40,66 @@ pub struct ObjectCloud {
     pub scene_points_world: Vec<Vec3>,
 }
 
+/// The text-independent part of an object cloud for one scan camera: the query cache of the
+/// camera and its rendered colour, depth, normals and alpha. Build these once per field and
+/// camera ([`cloud_views`]) and reuse them for every query.
+pub struct CloudView {
+    camera: Camera,
+    cache: ViewCache,
+    render: RenderOutput,
+}
+
+impl CloudView {
+    /// Bytes held (query cache plus renders).
+    pub fn memory_bytes(&self) -> usize {
+        self.cache.memory_bytes()
+            + 4 * (self.render.rgb.len()
+                + self.render.depth.len()
+                + self.render.normal.len()
+                + self.render.alpha.len())
+    }
+}
+
+/// The [`CloudView`]s of a field for the given cameras.
+pub fn cloud_views(engine: &QueryEngine<'_>, cameras: &[Camera]) -> Result<Vec<CloudView>> {
+    let field = &engine.feature_field().field;
+    let rast = CpuRasterizer::default();
+    let ch = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
+    cameras
+        .iter()
+        .map(|cam| {
+            let cache = engine.view_cache(cam)?;
+            let (render, _) = rast.forward(field, cam, ch)?;
+            Ok(CloudView {
+                camera: *cam,
+                cache,
+                render,
+            })
+        })
+        .collect()
+}
+
 /// The object cloud of a query on a feature field, from the scan cameras.
 pub fn field_object_cloud(
     engine: &QueryEngine<'_>,
     scan_cameras: &[Camera],
     q: &TextQuery,
 ) -> Result<ObjectCloud> {
+    let views = cloud_views(engine, scan_cameras)?;
+    field_object_cloud_cached(engine, &views, q)
+}
+
+/// [`field_object_cloud`] from precomputed [`CloudView`]s of the same engine.
+pub fn field_object_cloud_cached(
+    engine: &QueryEngine<'_>,
+    views: &[CloudView],
+    q: &TextQuery,
+) -> Result<ObjectCloud> {
     let field = &engine.feature_field().field;
-    let rast = CpuRasterizer::default();
-    let ch = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
     let (mut points, mut normals, mut colours) = (Vec::new(), Vec::new(), Vec::new());
-    for cam in scan_cameras {
-        let cache = engine.view_cache(cam)?;
-        let map = engine.relevance_map(&cache, q)?;
-        drop(cache);
-        let (out, _) = rast.forward(field, cam, ch)?;
+    for view in views {
+        let (cam, out) = (&view.camera, &view.render);
+        let map = engine.relevance_map(&view.cache, q)?;
         let world_from_camera = cam.world_from_camera();
         let w = cam.width as usize;
         let thr = engine.config.threshold;

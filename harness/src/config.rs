@@ -45,6 +45,17 @@ pub struct BenchConfig {
     pub models_2d: Models2dConfig,
     /// Bootstrap of the tables' CIs (default: B = 2000, 95%, seed 0).
     pub bootstrap: BootstrapConfig,
+    /// Reconstruction, feature distillation and query (default: `grasper`'s documented
+    /// defaults; the ablations are applied on top, see `crate::table1::grasper_config`).
+    pub grasper: grasper::eval::Table1Config,
+    /// Grasp proposals (default: `grasp`'s documented defaults).
+    pub proposals: grasp::ProposalConfig,
+    /// The normal-guided filter (default: theta_thre 25 degrees, see `grasp`).
+    pub filter: grasp::FilterConfig,
+    /// Grasp execution on the simulated UR5 (default: `robots`' documented settings).
+    pub execution: robots::ExecConfig,
+    /// Grasp trials per graspable object in Table II (default: 3, the paper).
+    pub grasp_trials: u32,
 }
 
 impl Default for BenchConfig {
@@ -64,6 +75,11 @@ impl Default for BenchConfig {
             sensor: SensorConfig::d455(),
             models_2d: Models2dConfig::default(),
             bootstrap: BootstrapConfig::default(),
+            grasper: grasper::eval::Table1Config::default(),
+            proposals: grasp::ProposalConfig::default(),
+            filter: grasp::FilterConfig::default(),
+            execution: robots::ExecConfig::default(),
+            grasp_trials: 3,
         }
     }
 }
@@ -199,6 +215,16 @@ pub struct ConfigFile {
     pub models_2d: Option<Models2dConfig>,
     /// Bootstrap settings (`resamples`, `confidence`, `seed`).
     pub bootstrap: Option<BootstrapConfig>,
+    /// Reconstruction / features / query settings (any fields of `grasper::eval::Table1Config`).
+    pub grasper: Option<grasper::eval::Table1Config>,
+    /// Grasp-proposal settings (any fields of `grasp::ProposalConfig`).
+    pub proposals: Option<grasp::ProposalConfig>,
+    /// Normal-filter settings (any fields of `grasp::FilterConfig`).
+    pub filter: Option<grasp::FilterConfig>,
+    /// Execution settings (any fields of `robots::ExecConfig`).
+    pub execution: Option<robots::ExecConfig>,
+    /// Grasp trials per object (Table II).
+    pub grasp_trials: Option<u32>,
 }
 
 /// The first key of `input` (dotted path) that `known` lacks.
@@ -291,6 +317,21 @@ impl ConfigFile {
         }
         if let Some(v) = self.bootstrap {
             c.bootstrap = v;
+        }
+        if let Some(v) = &self.grasper {
+            c.grasper = v.clone();
+        }
+        if let Some(v) = &self.proposals {
+            c.proposals = v.clone();
+        }
+        if let Some(v) = &self.filter {
+            c.filter = v.clone();
+        }
+        if let Some(v) = &self.execution {
+            c.execution = v.clone();
+        }
+        if let Some(v) = self.grasp_trials {
+            c.grasp_trials = v;
         }
         Ok(())
     }

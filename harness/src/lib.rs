@@ -12,3 +12,5 @@ pub mod report;
 pub mod run;
 pub mod scenes_cmd;
 pub mod stages;
+pub mod table1;
+pub mod table2;

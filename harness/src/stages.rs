@@ -300,7 +300,10 @@ pub trait SceneStage: Send + Sync {
 /// `Box::new(crate::table1::Table1Stage)` etc. here. A table with no stage here is reported
 /// "not built".
 pub fn table_stages() -> Vec<Box<dyn SceneStage>> {
-    Vec::new()
+    vec![
+        Box::new(crate::table1::Table1Stage),
+        Box::new(crate::table2::Table2Stage),
+    ]
 }
 
 /// Tables that have a registered stage.

@@ -1,0 +1,125 @@
+//! The Table I stage: open-vocabulary localisation of every object of a scene, queried by its
+//! canonical name, on the held-out eval views (see `grasper::eval`).
+//!
+//! Methods: `ours`, `lerf`, `lseg`, `sam-clip`, `ours-no-contrastive`,
+//! `ours-no-distill-module` (whichever `--methods` keeps). The field methods share one
+//! geometry per capture (`grasper` trains features on the frozen geometry). Ablations change
+//! the configuration of `ours` before it runs: `depth-loss` and `normal-loss` switch off the
+//! reconstruction's depth or normal term (for every field method, since the geometry is
+//! shared), `contrastive` the contrastive term of `ours`. The trained fields of `ours` and
+//! `lerf` are left in the stash under [`FIELDS_KEY`] for the grasping stage.
+
+use anyhow::Context as _;
+use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
+use metrics::{MethodCost, QueryRecord};
+
+use crate::config::BenchConfig;
+use crate::registry::{Ablation, TableId};
+use crate::stages::{SceneInput, SceneResult, SceneStage};
+
+/// Stash key under which Table I leaves nothing yet (reserved for shared fields).
+pub const FIELDS_KEY: &str = "table1.fields";
+
+/// The Table I stage.
+pub struct Table1Stage;
+
+/// The grasper configuration of a run: `config.grasper` with the ablations applied.
+pub fn grasper_config(config: &BenchConfig) -> Table1Config {
+    let mut c = config.grasper.clone();
+    if config.is_ablated(Ablation::DepthLoss) {
+        c.geometry.depth_weight = 0.0;
+    }
+    if config.is_ablated(Ablation::NormalLoss) {
+        c.geometry.normal_weight = 0.0;
+    }
+    if config.is_ablated(Ablation::Contrastive) {
+        c.features.contrastive_weight = 0.0;
+    }
+    c
+}
+
+/// The Table I methods of the run, in row order.
+pub fn table1_methods(input: &SceneInput<'_>) -> anyhow::Result<Vec<Method>> {
+    input
+        .methods(TableId::Table1)
+        .into_iter()
+        .map(|id| Method::from_id(id).with_context(|| format!("unknown Table I method {id}")))
+        .collect()
+}
+
+impl SceneStage for Table1Stage {
+    fn name(&self) -> &'static str {
+        "table1"
+    }
+
+    fn table(&self) -> Option<TableId> {
+        Some(TableId::Table1)
+    }
+
+    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
+        let methods = table1_methods(input)?;
+        if methods.is_empty() {
+            return Ok(());
+        }
+        let config = grasper_config(input.config);
+        let frames: Vec<scenes::frame::Frame> = input
+            .scan()
+            .into_iter()
+            .chain(input.eval())
+            .cloned()
+            .collect();
+        input.progress.set_length(methods.len() as u64);
+        input
+            .progress
+            .set_message(format!("table1 {}", input.scene.name));
+        let result = table1_scene(
+            input.scene,
+            u64::from(input.index),
+            &frames,
+            input.models,
+            &methods,
+            &config,
+            input.seed,
+        )
+        .with_context(|| format!("Table I on scene {}", input.scene.name))?;
+        let scene = &input.scene.name;
+        for outcome in result.methods {
+            input.progress.inc(1);
+            match outcome {
+                MethodOutcome::Done(r) => {
+                    let method = r.method.id();
+                    out.method_costs.push(MethodCost {
+                        scene: scene.clone(),
+                        method: method.to_owned(),
+                        train_seconds: r.train_seconds,
+                        peak_memory_bytes: r.peak_memory_bytes as u64,
+                        gaussians: r.gaussians as u64,
+                    });
+                    for q in r.queries {
+                        let target_type = input
+                            .scene
+                            .objects
+                            .iter()
+                            .find(|o| o.instance_id == q.target_instance)
+                            .map_or_else(|| q.query.clone(), |o| o.type_name.clone());
+                        out.query_records.push(QueryRecord {
+                            scene: scene.clone(),
+                            method: method.to_owned(),
+                            query: q.query,
+                            target_type,
+                            target_instance: q.target_instance,
+                            view: q.view_index,
+                            iou: f64::from(q.iou),
+                            hit: q.hit,
+                            query_seconds: q.query_seconds,
+                        });
+                    }
+                }
+                MethodOutcome::Failed { method, reason } => {
+                    out.fail("table1", Some(method.id()), reason);
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,366 @@
+//! The Table II stage: language-guided grasping on the simulated UR5 (paper protocol).
+//!
+//! Every graspable object of the scene is queried by its canonical name and grasped
+//! `grasp_trials` times (default 3). Each trial works on a fresh capture of the scene: trial 0
+//! on the run's capture and 2D models, trial t > 0 on the same scan cameras re-rendered with
+//! new sensor noise and new 2D-model noise (seeds derived from the run seed, the scene and t).
+//! The object stays in its original place: every trial executes on the scene as generated.
+//!
+//! Per trial and capture, the field methods train once (geometry, then `ours` and `lerf`
+//! features on it, as Table I does). Per object and method:
+//!
+//! - `lseg+depth`: the LSeg-like mask of every scan view back-projected with the measured depth;
+//! - `lerf+grasp`: the LERF-style field's >= 0.85 mask of every scan view with rendered depth;
+//! - `ours-no-normal-filter` and `ours`: the EFD field's mask with rendered depth and normals.
+//!
+//! Then the same proposal generator (`grasp::propose`, restricted to the object's box, the scene
+//! cloud for collisions) for every method. `ours` orders the proposals by the normal-guided
+//! filter (feasible ones by score, then the infeasible ones by their angle sum); the others by
+//! score. The robot executes the first proposal of that order that plans (IK within limits, no
+//! collision of arm or gripper), the same rule for every method
+//! (`robots::execute_first_feasible`). Outcome reasons: `success` or one of the failure reasons
+//! of `robots::FailureReason`; `no_target_found` when the query leaves no object point.
+//! `--ablate normal-filter` runs `ours` without the filter.
+
+use anyhow::Context as _;
+use grasp::{Aabb, PointCloud, Selection, normal_filter, propose};
+use grasper::clouds::{
+    CloudView, ObjectCloud, cloud_views, field_object_cloud_cached, lseg_object_cloud,
+};
+use grasper::eval::perceive;
+use grasper::features::{FeatureVariant, ViewSupervision, train_features};
+use grasper::frames::camera_downsampled;
+use grasper::geometry::train_geometry;
+use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
+use metrics::TrialRecord;
+use perception::{PatchFeatures, SceneContext, SimModels2d, ViewInput};
+use robots::{FailureReason, RobotModel, execute_first_feasible};
+use scenes::catalogue::Graspability;
+use scenes::frame::Frame;
+use scenes::rng::derive_seed;
+use scenes::sensor::RenderScene;
+
+use crate::registry::{Ablation, TableId};
+use crate::stages::{SceneInput, SceneResult, SceneStage};
+use crate::table1::grasper_config;
+
+/// The Table II stage.
+pub struct Table2Stage;
+
+/// Object clouds of the field methods are rendered at the scan resolution divided by this.
+const CLOUD_DOWNSAMPLE: u32 = 2;
+
+/// The serde name of a failure reason (`ik_unreachable`, ...).
+fn reason_name(r: FailureReason) -> String {
+    serde_json::to_value(r)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_else(|| format!("{r:?}"))
+}
+
+/// How a method picks among its proposals.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Ordering {
+    /// By proposal score.
+    Score,
+    /// The normal-guided filter first.
+    NormalFilter,
+}
+
+/// What one grasp attempt gives: (success, reason, lift height m).
+struct Attempt {
+    success: bool,
+    reason: String,
+    lift_m: f64,
+}
+
+impl Attempt {
+    fn failed(reason: FailureReason) -> Self {
+        Self {
+            success: false,
+            reason: reason_name(reason),
+            lift_m: 0.0,
+        }
+    }
+}
+
+/// Proposals on `cloud`, ordered by `ordering`, executed on the scene.
+fn attempt(
+    input: &SceneInput<'_>,
+    model: &RobotModel,
+    cloud: &ObjectCloud,
+    target: u16,
+    ordering: Ordering,
+    seed: u64,
+) -> anyhow::Result<Attempt> {
+    let Some(aabb) = cloud.localisation.aabb else {
+        return Ok(Attempt::failed(FailureReason::NoTargetFound));
+    };
+    let normals = (cloud.normals_world.len() == cloud.points_world.len()
+        && !cloud.normals_world.is_empty())
+    .then(|| cloud.normals_world.clone());
+    let pc = PointCloud {
+        points: cloud.points_world.clone(),
+        colours: None,
+        normals,
+    };
+    let object_box = Aabb {
+        min: aabb.min_world,
+        max: aabb.max_world,
+    };
+    let proposals = match propose(
+        &pc,
+        &cloud.scene_points_world,
+        &object_box,
+        i32::from(target),
+        &input.config.proposals,
+        seed,
+    ) {
+        Ok(p) => p.grasps,
+        Err(_) => return Ok(Attempt::failed(FailureReason::NoProposal)),
+    };
+    let ordered = match (ordering, &pc.normals) {
+        (Ordering::NormalFilter, Some(_)) => {
+            let f = normal_filter(&proposals, &pc.points, &pc, &input.config.filter)
+                .context("normal filter")?;
+            let mut feasible: Vec<usize> = (0..proposals.len())
+                .filter(|&i| f.verdicts[i].feasible)
+                .collect();
+            // Proposals are best first, so feasible ones keep the score order.
+            let mut rest: Vec<usize> = (0..proposals.len())
+                .filter(|&i| !f.verdicts[i].feasible)
+                .collect();
+            rest.sort_by(|&a, &b| {
+                let key = |i: usize| f.verdicts[i].angle_sum_rad.unwrap_or(f32::INFINITY);
+                key(a).total_cmp(&key(b))
+            });
+            if let Selection::NoGrasp { .. } = f.selection {
+                feasible.clear();
+            }
+            feasible.extend(rest);
+            feasible.into_iter().map(|i| proposals[i]).collect()
+        }
+        _ => proposals,
+    };
+    let (_, outcome) = execute_first_feasible(
+        model,
+        input.scene,
+        input.catalogue,
+        target,
+        &ordered,
+        &input.config.execution,
+    )
+    .context("grasp execution")?;
+    Ok(Attempt {
+        success: outcome.success,
+        reason: outcome
+            .failure
+            .map_or_else(|| "success".to_owned(), reason_name),
+        lift_m: f64::from(outcome.lift_height_m),
+    })
+}
+
+/// The scan frames of trial `trial`: the run's capture for 0, a re-render with new noise else.
+fn trial_scans(input: &SceneInput<'_>, trial: u32) -> anyhow::Result<Vec<Frame>> {
+    let scans = input.scan();
+    if trial == 0 {
+        return Ok(scans.into_iter().cloned().collect());
+    }
+    let render = RenderScene::from_scene(input.scene, input.catalogue)
+        .with_context(|| format!("scene {}", input.scene.name))?;
+    let seed = derive_seed(
+        input.seed,
+        "table2-capture",
+        &[u64::from(input.index), u64::from(trial)],
+    );
+    use rayon::prelude::*;
+    scans
+        .par_iter()
+        .map(|f| input.sensor.capture(&render, &f.camera, seed))
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("re-capturing scene {} for trial {trial}", input.scene.name))
+}
+
+impl SceneStage for Table2Stage {
+    fn name(&self) -> &'static str {
+        "table2"
+    }
+
+    fn table(&self) -> Option<TableId> {
+        Some(TableId::Table2)
+    }
+
+    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
+        let methods: Vec<&str> = input.methods(TableId::Table2);
+        if methods.is_empty() {
+            return Ok(());
+        }
+        let scene = input.scene;
+        let targets: Vec<(u16, String)> = scene
+            .objects
+            .iter()
+            .filter(|o| {
+                input
+                    .catalogue
+                    .get(&o.type_name)
+                    .is_some_and(|t| t.graspability == Graspability::Graspable)
+            })
+            .map(|o| (o.instance_id, o.type_name.clone()))
+            .collect();
+        if targets.is_empty() {
+            return Ok(());
+        }
+        let config = grasper_config(input.config);
+        let model = RobotModel::ur5_2f85().context("loading the UR5 + 2F-85 description")?;
+        let need_ours = methods
+            .iter()
+            .any(|m| *m == "ours" || *m == "ours-no-normal-filter");
+        let need_lerf = methods.contains(&"lerf+grasp");
+        let filter_on = !input.config.is_ablated(Ablation::NormalFilter);
+        let trials = input.config.grasp_trials;
+        input
+            .progress
+            .set_length(u64::from(trials) * (targets.len() * methods.len()) as u64);
+        for trial in 0..trials {
+            input
+                .progress
+                .set_message(format!("table2 {} trial {}", scene.name, trial + 1));
+            let scans_owned = trial_scans(input, trial)?;
+            let scans: Vec<&Frame> = scans_owned.iter().collect();
+            let trial_models;
+            let models: &SimModels2d = if trial == 0 {
+                input.models
+            } else {
+                trial_models = SimModels2d::new(
+                    input.vocabulary.clone(),
+                    &input.config.models_2d,
+                    derive_seed(input.seed, "table2-models", &[u64::from(trial)]),
+                )
+                .context("2D models of a grasp trial")?;
+                &trial_models
+            };
+            let ctx = SceneContext::from_scene(u64::from(input.index), scene, input.vocabulary)?;
+            let outs2d = perceive(&scans, &ctx, models)?;
+            let canonical = canonical_embeddings(&models.text)?;
+            let patches: Vec<PatchFeatures> = if need_lerf {
+                scans
+                    .iter()
+                    .map(|f| ViewInput::new(f, &ctx).map(|v| models.patch.prepare(&v)))
+                    .collect::<perception::Result<_>>()?
+            } else {
+                Vec::new()
+            };
+            let trial_seed = derive_seed(
+                input.seed,
+                "table2-fields",
+                &[u64::from(input.index), u64::from(trial)],
+            );
+            let (ours_ff, lerf_ff) = if need_ours || need_lerf {
+                let mut g = config.geometry.clone();
+                g.seed = trial_seed;
+                let geo = train_geometry(&scans, &g).context("geometry of a grasp trial")?;
+                let sup: Vec<ViewSupervision<'_>> = scans
+                    .iter()
+                    .enumerate()
+                    .map(|(i, f)| ViewSupervision {
+                        frame: f,
+                        features: &outs2d[i].features,
+                        patches: patches.get(i),
+                    })
+                    .collect();
+                let mut fc = config.features.clone();
+                fc.seed = trial_seed;
+                let ours = if need_ours {
+                    Some(train_features(&geo.field, &sup, FeatureVariant::Ours, &fc)?.0)
+                } else {
+                    None
+                };
+                let lerf = if need_lerf {
+                    Some(train_features(&geo.field, &sup, FeatureVariant::Lerf, &fc)?.0)
+                } else {
+                    None
+                };
+                (ours, lerf)
+            } else {
+                (None, None)
+            };
+            let ours_engine = ours_ff
+                .as_ref()
+                .map(|ff| QueryEngine::new(ff, &models.text, config.query.clone()))
+                .transpose()?;
+            let lerf_engine = lerf_ff
+                .as_ref()
+                .map(|ff| QueryEngine::new(ff, &models.text, config.query.clone()))
+                .transpose()?;
+            // Object clouds are rendered at half resolution (the proposals voxelise at 4 mm).
+            let cameras: Vec<splat::Camera> = scans
+                .iter()
+                .map(|f| camera_downsampled(&f.camera, CLOUD_DOWNSAMPLE))
+                .collect();
+            let ours_views: Option<Vec<CloudView>> = ours_engine
+                .as_ref()
+                .map(|e| cloud_views(e, &cameras))
+                .transpose()?;
+            let lerf_views: Option<Vec<CloudView>> = lerf_engine
+                .as_ref()
+                .map(|e| cloud_views(e, &cameras))
+                .transpose()?;
+            let dense_pairs: Vec<(&Frame, &perception::DenseFeatures)> = scans
+                .iter()
+                .zip(&outs2d)
+                .map(|(f, o)| (*f, &o.dense))
+                .collect();
+            for (target, type_name) in &targets {
+                let q = encode_query(&models.text, type_name)?;
+                let ours_cloud = match (&ours_engine, &ours_views) {
+                    (Some(e), Some(v)) => Some(field_object_cloud_cached(e, v, &q)?),
+                    _ => None,
+                };
+                for method in &methods {
+                    let seed = derive_seed(
+                        input.seed,
+                        "table2-proposals",
+                        &[u64::from(input.index), u64::from(trial), u64::from(*target)],
+                    );
+                    let started = std::time::Instant::now();
+                    let a = match *method {
+                        "lseg+depth" => {
+                            let cloud =
+                                lseg_object_cloud(&dense_pairs, &q, &canonical, &config.query);
+                            attempt(input, &model, &cloud, *target, Ordering::Score, seed)?
+                        }
+                        "lerf+grasp" => {
+                            let engine = lerf_engine.as_ref().context("lerf field")?;
+                            let views = lerf_views.as_ref().context("lerf views")?;
+                            let cloud = field_object_cloud_cached(engine, views, &q)?;
+                            attempt(input, &model, &cloud, *target, Ordering::Score, seed)?
+                        }
+                        "ours-no-normal-filter" | "ours" => {
+                            let cloud = ours_cloud.as_ref().context("ours field")?;
+                            let ordering = if *method == "ours" && filter_on {
+                                Ordering::NormalFilter
+                            } else {
+                                Ordering::Score
+                            };
+                            attempt(input, &model, cloud, *target, ordering, seed)?
+                        }
+                        other => anyhow::bail!("unknown Table II method {other}"),
+                    };
+                    out.trial_records.push(TrialRecord {
+                        scene: scene.name.clone(),
+                        method: (*method).to_owned(),
+                        target_type: type_name.clone(),
+                        target_instance: *target,
+                        trial,
+                        success: a.success,
+                        reason: a.reason,
+                        lift_m: a.lift_m,
+                        seconds: started.elapsed().as_secs_f64(),
+                    });
+                    input.progress.inc(1);
+                }
+            }
+        }
+        Ok(())
+    }
+}
