@@ -21,7 +21,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::baselines::{back_project_measured, lseg_relevance, sam_clip_relevance};
 use crate::error::{GrasperError, Result};
-use crate::features::{FeatureConfig, FeatureVariant, ViewSupervision, train_features};
+use crate::features::{
+    FeatureConfig, FeatureField, FeatureVariant, ViewSupervision, train_features,
+};
 use crate::frames::camera_of;
 use crate::geometry::{GeometryConfig, GeometryStats, train_geometry};
 use crate::query::{
@@ -265,6 +267,21 @@ pub fn table1_scene(
     config: &Table1Config,
     seed: u64,
 ) -> Result<Table1Scene> {
+    table1_scene_with_fields(scene, scene_index, frames, models, methods, config, seed)
+        .map(|(t, _)| t)
+}
+
+/// [`table1_scene`], also returning the trained feature fields of the field methods that ran
+/// (in method order), so that later stages (grasping) can reuse them.
+pub fn table1_scene_with_fields(
+    scene: &Scene,
+    scene_index: u64,
+    frames: &[Frame],
+    models: &SimModels2d,
+    methods: &[Method],
+    config: &Table1Config,
+    seed: u64,
+) -> Result<(Table1Scene, Vec<FeatureField>)> {
     let scans: Vec<&Frame> = frames
         .iter()
         .filter(|f| f.camera.role == ViewRole::Scan)
@@ -328,6 +345,7 @@ pub fn table1_scene(
         None
     };
     let mut outcomes = Vec::new();
+    let mut fields = Vec::new();
     for &method in methods {
         let outcome = match method.feature_variant() {
             Some(variant) => {
@@ -353,7 +371,10 @@ pub fn table1_scene(
                             method, variant, &geo.field, &geo.stats, &sup, &fc, config, models,
                             &evals, &targets,
                         ) {
-                            Ok(r) => MethodOutcome::Done(r),
+                            Ok((r, ff)) => {
+                                fields.push(ff);
+                                MethodOutcome::Done(r)
+                            }
                             Err(e) => MethodOutcome::Failed {
                                 method,
                                 reason: e.to_string(),
@@ -425,11 +446,14 @@ pub fn table1_scene(
         };
         outcomes.push(outcome);
     }
-    Ok(Table1Scene {
-        scene: scene.name.clone(),
-        geometry: geometry.and_then(|g| g.ok().map(|g| g.stats)),
-        methods: outcomes,
-    })
+    Ok((
+        Table1Scene {
+            scene: scene.name.clone(),
+            geometry: geometry.and_then(|g| g.ok().map(|g| g.stats)),
+            methods: outcomes,
+        },
+        fields,
+    ))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -444,7 +468,7 @@ fn run_field_method(
     models: &SimModels2d,
     evals: &[&Frame],
     targets: &[(String, u16, Vec<usize>)],
-) -> Result<MethodRecord> {
+) -> Result<(MethodRecord, FeatureField)> {
     let (ff, fstats) = train_features(geometry, sup, variant, fc)?;
     let engine = QueryEngine::new(&ff, &models.text, config.query.clone())?;
     let thr = config.query.threshold;
@@ -476,7 +500,7 @@ fn run_field_method(
             });
         }
     }
-    Ok(MethodRecord {
+    let record = MethodRecord {
         method,
         train_seconds: geo_stats.seconds + fstats.seconds,
         feature_seconds: fstats.seconds,
@@ -486,5 +510,6 @@ fn run_field_method(
             .max(cache_bytes),
         gaussians: ff.field.len(),
         queries,
-    })
+    };
+    Ok((record, ff))
 }

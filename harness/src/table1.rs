@@ -10,14 +10,15 @@
 //! `lerf` are left in the stash under [`FIELDS_KEY`] for the grasping stage.
 
 use anyhow::Context as _;
-use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
+use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene_with_fields};
+use grasper::features::FeatureField;
 use metrics::{MethodCost, QueryRecord};
 
 use crate::config::BenchConfig;
 use crate::registry::{Ablation, TableId};
 use crate::stages::{SceneInput, SceneResult, SceneStage};
 
-/// Stash key under which Table I leaves nothing yet (reserved for shared fields).
+/// Stash key under which Table I leaves its trained feature fields (`Vec<FeatureField>`).
 pub const FIELDS_KEY: &str = "table1.fields";
 
 /// The Table I stage.
@@ -72,7 +73,7 @@ impl SceneStage for Table1Stage {
         input
             .progress
             .set_message(format!("table1 {}", input.scene.name));
-        let result = table1_scene(
+        let (result, fields) = table1_scene_with_fields(
             input.scene,
             u64::from(input.index),
             &frames,
@@ -82,6 +83,7 @@ impl SceneStage for Table1Stage {
             input.seed,
         )
         .with_context(|| format!("Table I on scene {}", input.scene.name))?;
+        input.stash.insert::<Vec<FeatureField>>(FIELDS_KEY, fields);
         let scene = &input.scene.name;
         for outcome in result.methods {
             input.progress.inc(1);

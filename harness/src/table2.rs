@@ -28,7 +28,7 @@ use grasper::clouds::{
     CloudView, ObjectCloud, cloud_views, field_object_cloud_cached, lseg_object_cloud,
 };
 use grasper::eval::perceive;
-use grasper::features::{FeatureVariant, ViewSupervision, train_features};
+use grasper::features::{FeatureField, FeatureVariant, ViewSupervision, train_features};
 use grasper::frames::camera_downsampled;
 use grasper::geometry::train_geometry;
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
@@ -42,7 +42,7 @@ use scenes::sensor::RenderScene;
 
 use crate::registry::{Ablation, TableId};
 use crate::stages::{SceneInput, SceneResult, SceneStage};
-use crate::table1::grasper_config;
+use crate::table1::{FIELDS_KEY, grasper_config};
 
 /// The Table II stage.
 pub struct Table2Stage;
@@ -255,9 +255,32 @@ impl SceneStage for Table2Stage {
                 "table2-fields",
                 &[u64::from(input.index), u64::from(trial)],
             );
-            let (ours_ff, lerf_ff) = if need_ours || need_lerf {
+            // Trial 0 trains with the run seed, exactly as Table I does, and reuses Table I's
+            // fields when that stage ran: the results do not depend on `--tables`.
+            let field_seed = if trial == 0 { input.seed } else { trial_seed };
+            let stashed = if trial == 0 {
+                input.stash.get::<Vec<FeatureField>>(FIELDS_KEY)
+            } else {
+                None
+            };
+            let from_stash = |v: FeatureVariant| {
+                stashed
+                    .as_ref()
+                    .and_then(|f| f.iter().find(|ff| ff.variant == v).cloned())
+            };
+            let mut ours_ff = if need_ours {
+                from_stash(FeatureVariant::Ours)
+            } else {
+                None
+            };
+            let mut lerf_ff = if need_lerf {
+                from_stash(FeatureVariant::Lerf)
+            } else {
+                None
+            };
+            if (need_ours && ours_ff.is_none()) || (need_lerf && lerf_ff.is_none()) {
                 let mut g = config.geometry.clone();
-                g.seed = trial_seed;
+                g.seed = field_seed;
                 let geo = train_geometry(&scans, &g).context("geometry of a grasp trial")?;
                 let sup: Vec<ViewSupervision<'_>> = scans
                     .iter()
@@ -269,21 +292,14 @@ impl SceneStage for Table2Stage {
                     })
                     .collect();
                 let mut fc = config.features.clone();
-                fc.seed = trial_seed;
-                let ours = if need_ours {
-                    Some(train_features(&geo.field, &sup, FeatureVariant::Ours, &fc)?.0)
-                } else {
-                    None
-                };
-                let lerf = if need_lerf {
-                    Some(train_features(&geo.field, &sup, FeatureVariant::Lerf, &fc)?.0)
-                } else {
-                    None
-                };
-                (ours, lerf)
-            } else {
-                (None, None)
-            };
+                fc.seed = field_seed;
+                if need_ours && ours_ff.is_none() {
+                    ours_ff = Some(train_features(&geo.field, &sup, FeatureVariant::Ours, &fc)?.0);
+                }
+                if need_lerf && lerf_ff.is_none() {
+                    lerf_ff = Some(train_features(&geo.field, &sup, FeatureVariant::Lerf, &fc)?.0);
+                }
+            }
             let ours_engine = ours_ff
                 .as_ref()
                 .map(|ff| QueryEngine::new(ff, &models.text, config.query.clone()))
