@@ -12,6 +12,22 @@ use serde_json::{Value, json};
 /// Image size of the test runs (keeps each scene well under a second).
 const RES: &str = "160x120";
 
+/// A small training budget for the test runs (`--config`): the stages run for real, on few
+/// iterations and one grasp trial per object, so that every run takes seconds.
+const FAST_TOML: &str = "grasp_trials = 1\n[grasper.geometry]\niterations = 8\n\
+                         [grasper.features]\niterations = 4\n";
+
+/// Tables and methods of the infrastructure tests (resume, shards): Table I with one field
+/// method and the two per-view baselines.
+const LIGHT: [&str; 4] = ["--tables", "1", "--methods", "ours,lseg,sam-clip"];
+
+/// Writes [`FAST_TOML`] beside `out` and returns its path.
+fn fast_config(out: &Path) -> PathBuf {
+    let path = out.with_extension("fast.toml");
+    std::fs::write(&path, FAST_TOML).unwrap();
+    path
+}
+
 fn bench(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
         .args(args)
@@ -34,6 +50,10 @@ fn run_ok(preset: &str, out: &Path, extra: &[&str]) -> String {
         "--seed",
         "5",
     ];
+    let config = fast_config(out);
+    if !extra.contains(&"--config") {
+        args.extend(["--config", config.to_str().unwrap()]);
+    }
     args.extend(["--out", out.to_str().unwrap()]);
     args.extend(extra);
     let (code, _, err) = bench(&args);
@@ -50,9 +70,8 @@ fn read_json(path: &Path) -> Value {
 fn redact_times(v: &mut Value) {
     match v {
         Value::Object(m) => {
-            for k in ["timings", "seconds", "stage_seconds"] {
-                m.remove(k);
-            }
+            // Wall times: every `*seconds` field, `time_per_query_s` and `timings`.
+            m.retain(|k, _| !(k == "timings" || k.ends_with("seconds") || k == "time_per_query_s"));
             m.values_mut().for_each(redact_times);
         }
         Value::Array(a) => a.iter_mut().for_each(redact_times),
@@ -104,9 +123,37 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
     let r = read_json(&a.join("results.json"));
     assert_eq!(r["schema"], "ggbench-results/v1");
     assert_eq!(r["config_hash"], config["config_hash"]);
-    assert_eq!(r["stages_not_built"], json!(["table1", "table2", "table3"]));
-    for t in ["table1", "table2", "table3"] {
-        assert_eq!(r[t], json!([]), "{t}");
+    assert_eq!(r["stages_not_built"], json!(["table3"]));
+    assert_eq!(r["table3"], json!([]));
+    let t1: Vec<&str> = r["table1"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| row["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        t1,
+        [
+            "ours",
+            "lerf",
+            "lseg",
+            "sam-clip",
+            "ours-no-contrastive",
+            "ours-no-distill-module"
+        ]
+    );
+    let t2: Vec<&str> = r["table2"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| row["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        t2,
+        ["lseg+depth", "lerf+grasp", "ours-no-normal-filter", "ours"]
+    );
+    for row in r["table2"].as_array().unwrap() {
+        assert!(row["trials"].as_u64().unwrap() > 0, "{row}");
     }
     let per_scene = r["perception"]["per_scene"].as_array().unwrap();
     assert_eq!(per_scene.len(), 1);
@@ -115,11 +162,17 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
     let scene = r["scenes"][0].as_str().unwrap();
     let per = read_json(&a.join("per_scene").join(format!("{scene}.json")));
     assert_eq!(per["scene"], scene);
-    assert_eq!(per["stages_completed"], json!(["perception_2d"]));
+    assert_eq!(
+        per["stages_completed"],
+        json!(["perception_2d", "table1", "table2"])
+    );
+    assert!(!per["query_records"].as_array().unwrap().is_empty());
+    assert!(!per["trial_records"].as_array().unwrap().is_empty());
 
     let tables = std::fs::read_to_string(a.join("tables.md")).unwrap();
     assert!(tables.contains(&format!("| {scene} | 16 |")), "{tables}");
-    assert!(tables.contains("Table 1 is not built"), "{tables}");
+    assert!(tables.contains("Table 3 is not built"), "{tables}");
+    assert!(tables.contains("| ours |"), "{tables}");
     let html = std::fs::read_to_string(a.join("report.html")).unwrap();
     assert!(html.starts_with("<!DOCTYPE html>") && html.trim_end().ends_with("</html>"));
     assert!(
@@ -160,7 +213,7 @@ fn wait_for_first_scene(dir: &Path, child: &mut std::process::Child) {
 fn resume_after_kill_and_after_a_lost_scene_equals_an_uninterrupted_run() {
     let tmp = tempfile::tempdir().unwrap();
     let full = tmp.path().join("full");
-    run_ok("quick", &full, &[]);
+    run_ok("quick", &full, &LIGHT);
     let expected = results(&full);
     assert_eq!(expected["scenes"].as_array().unwrap().len(), 3);
 
@@ -175,8 +228,14 @@ fn resume_after_kill_and_after_a_lost_scene_equals_an_uninterrupted_run() {
             RES,
             "--seed",
             "5",
-            "--out",
+            "--tables",
+            "1",
+            "--methods",
+            "ours,lseg,sam-clip",
+            "--config",
         ])
+        .arg(fast_config(&killed))
+        .arg("--out")
         .arg(&killed)
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -184,17 +243,17 @@ fn resume_after_kill_and_after_a_lost_scene_equals_an_uninterrupted_run() {
     wait_for_first_scene(&killed, &mut child);
     let _ = child.kill();
     child.wait().unwrap();
-    let err = run_ok("quick", &killed, &[]);
+    let err = run_ok("quick", &killed, &LIGHT);
     assert!(err.contains("resumed"), "{err}");
     assert_eq!(results(&killed), expected, "resumed after kill");
 
     // A lost per-scene file is recomputed, the others are not.
     let lost = tmp.path().join("lost");
-    run_ok("quick", &lost, &[]);
+    run_ok("quick", &lost, &LIGHT);
     let scene = expected["scenes"][1].as_str().unwrap();
     std::fs::remove_file(lost.join("per_scene").join(format!("{scene}.json"))).unwrap();
     std::fs::remove_file(lost.join("results.json")).unwrap();
-    let err = run_ok("quick", &lost, &[]);
+    let err = run_ok("quick", &lost, &LIGHT);
     assert!(err.contains("1 scenes computed, 2 resumed"), "{err}");
     assert_eq!(results(&lost), expected, "resumed after a lost scene");
 
@@ -226,11 +285,11 @@ fn resume_after_kill_and_after_a_lost_scene_equals_an_uninterrupted_run() {
 fn shards_merged_equal_a_single_run() {
     let tmp = tempfile::tempdir().unwrap();
     let single = tmp.path().join("single");
-    run_ok("quick", &single, &[]);
+    run_ok("quick", &single, &LIGHT);
     let s1 = tmp.path().join("s1");
     let s2 = tmp.path().join("s2");
-    run_ok("quick", &s1, &["--shard", "1/2"]);
-    run_ok("quick", &s2, &["--shard", "2/2"]);
+    run_ok("quick", &s1, &[&LIGHT[..], &["--shard", "1/2"]].concat());
+    run_ok("quick", &s2, &[&LIGHT[..], &["--shard", "2/2"]].concat());
     assert_eq!(results(&s1)["scenes"].as_array().unwrap().len(), 2);
     assert_eq!(results(&s2)["scenes"].as_array().unwrap().len(), 1);
     let merged = tmp.path().join("merged");
@@ -254,7 +313,11 @@ fn shards_merged_equal_a_single_run() {
     assert_ne!(code, 0);
     assert!(err.contains("lack scenes"), "{err}");
     let other = tmp.path().join("other");
-    run_ok("quick", &other, &["--shard", "2/2", "--views", "4"]);
+    run_ok(
+        "quick",
+        &other,
+        &[&LIGHT[..], &["--shard", "2/2", "--views", "4"]].concat(),
+    );
     let (code, _, err) = bench(&[
         "merge",
         tmp.path().join("m3").to_str().unwrap(),
@@ -435,7 +498,8 @@ fn ablations_and_config_file_are_recorded_in_config_json() {
     let file = tmp.path().join("c.toml");
     std::fs::write(
         &file,
-        "seed = 9\nviews = 4\nablate = [\"depth-loss\"]\n[bootstrap]\nresamples = 500\n",
+        "seed = 9\nviews = 4\nablate = [\"depth-loss\"]\ntables = [1]\n\
+         methods = [\"lseg\", \"sam-clip\"]\n[bootstrap]\nresamples = 500\n",
     )
     .unwrap();
     let out = tmp.path().join("file");
