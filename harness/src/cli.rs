@@ -60,6 +60,26 @@ pub enum Command {
         #[arg(value_name = "DIR")]
         dir: PathBuf,
     },
+    /// Build one Gaussian field from a captured scene folder (`bench scenes` output) and write
+    /// it as a 3DGS PLY (with `f_latent_*` properties when features are trained).
+    ///
+    /// Geometry from the 16 scan views (depth init, colour + depth + normal losses), then the
+    /// chosen features on the frozen geometry, supervised by the simulated 2D models. A folder
+    /// with a missing view or mismatched image sizes is refused, naming it.
+    Reconstruct {
+        /// Captured scene folder (with cameras.json).
+        #[arg(long, value_name = "DIR")]
+        dataset: PathBuf,
+        /// Output PLY file (written atomically).
+        #[arg(long, value_name = "FIELD.ply")]
+        out: PathBuf,
+        /// Features to train: ours (EFD, 32-d latents), lerf, or none (geometry only).
+        #[arg(long, default_value = "ours", value_parser = ["ours", "lerf", "none"])]
+        features: String,
+        /// Seed of the 2D models and the training.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Print the registry: methods per table, ablations and presets, with descriptions.
     List,
     /// Compare a results.json against a baseline: per metric baseline, now, difference,
@@ -361,6 +381,12 @@ pub fn run(cli: &Cli) -> anyhow::Result<()> {
             print!("{}", crate::registry::list_text());
             Ok(())
         }
+        Some(Command::Reconstruct {
+            dataset,
+            out,
+            features,
+            seed,
+        }) => reconstruct_command(dataset, out, features, *seed),
         Some(Command::Compare { baseline, results }) => compare_command(baseline, results),
         Some(Command::Merge { out, shards }) => {
             let r = merge(out, shards)?;
@@ -423,6 +449,39 @@ fn scenes(opts: &ScenesOptions) -> anyhow::Result<()> {
         "wrote {} scenes to {} in {:.1} s",
         names.len(),
         opts.out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// `bench reconstruct`: one field from a captured folder, written as PLY.
+fn reconstruct_command(
+    dataset: &Path,
+    out: &Path,
+    features: &str,
+    seed: u64,
+) -> anyhow::Result<()> {
+    use grasper::features::FeatureVariant;
+    let config = grasper::dataset::ReconstructConfig {
+        variant: match features {
+            "ours" => Some(FeatureVariant::Ours),
+            "lerf" => Some(FeatureVariant::Lerf),
+            _ => None,
+        },
+        seed,
+        ..grasper::dataset::ReconstructConfig::default()
+    };
+    let started = std::time::Instant::now();
+    let field = grasper::dataset::reconstruct_dataset(dataset, &config)
+        .with_context(|| format!("reconstructing {}", dataset.display()))?;
+    let bytes = splat::ply::to_bytes(&field)
+        .with_context(|| format!("encoding the field for {}", out.display()))?;
+    crate::scenes_cmd::write_atomic(out, &bytes)?;
+    eprintln!(
+        "wrote {} ({} Gaussians, latent dimension {}) in {:.1} s",
+        out.display(),
+        field.len(),
+        field.latent_dim,
         started.elapsed().as_secs_f64()
     );
     Ok(())
