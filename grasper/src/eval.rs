@@ -142,6 +142,35 @@ pub struct QueryRecord {
     pub empty_reason: Option<String>,
 }
 
+impl QueryRecord {
+    /// The record of relevance map `map` for `query` on `frame`, scored against the
+    /// ground-truth pixels of instance `target` at threshold `threshold`.
+    pub fn scored(
+        query: &str,
+        target: u16,
+        frame: &Frame,
+        map: &RelevanceMap,
+        threshold: f32,
+        query_seconds: f64,
+        empty_reason: Option<String>,
+    ) -> Self {
+        let (counts, hit) = score(map, frame, target, threshold);
+        Self {
+            query: query.to_owned(),
+            target_instance: target,
+            view_index: frame.camera.index,
+            iou: counts.iou(),
+            hit,
+            predicted_px: counts.predicted,
+            target_px: counts.target,
+            intersection_px: counts.intersection,
+            max_relevance: map.max(),
+            query_seconds,
+            empty_reason,
+        }
+    }
+}
+
 /// A method's results on a scene.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MethodRecord {
@@ -256,6 +285,18 @@ pub fn perceive(
     Ok(run_views(&inputs, &models.sam, &models.clip, &models.lseg)?)
 }
 
+/// The multi-scale patch features (LERF supervision) of `frames`.
+pub fn patch_features(
+    frames: &[&Frame],
+    ctx: &SceneContext,
+    models: &SimModels2d,
+) -> Result<Vec<PatchFeatures>> {
+    Ok(frames
+        .iter()
+        .map(|f| ViewInput::new(f, ctx).map(|v| models.patch.prepare(&v)))
+        .collect::<perception::Result<_>>()?)
+}
+
 /// Runs Table I on one scene. `frames` holds every captured view (Scan and Eval are used);
 /// `scene_index` seeds the 2D models' streams (as in `perception::SceneContext`).
 pub fn table1_scene(
@@ -330,10 +371,7 @@ pub fn table1_scene_with_fields(
         Vec::new()
     };
     let patches: Vec<PatchFeatures> = if methods.contains(&Method::Lerf) {
-        scans
-            .iter()
-            .map(|f| ViewInput::new(f, &ctx).map(|v| models.patch.prepare(&v)))
-            .collect::<perception::Result<_>>()?
+        patch_features(&scans, &ctx, models)?
     } else {
         Vec::new()
     };
@@ -344,6 +382,7 @@ pub fn table1_scene_with_fields(
     } else {
         None
     };
+    let sup = ViewSupervision::of_views(&scans, &scan_2d, &patches);
     let mut outcomes = Vec::new();
     let mut fields = Vec::new();
     for &method in methods {
@@ -356,15 +395,6 @@ pub fn table1_scene_with_fields(
                         reason: format!("geometry: {reason}"),
                     },
                     Ok(geo) => {
-                        let sup: Vec<ViewSupervision<'_>> = scans
-                            .iter()
-                            .enumerate()
-                            .map(|(i, f)| ViewSupervision {
-                                frame: f,
-                                features: &scan_2d[i].features,
-                                patches: patches.get(i),
-                            })
-                            .collect();
                         let mut fc = config.features.clone();
                         fc.seed = seed;
                         match run_field_method(
@@ -418,20 +448,15 @@ pub fn table1_scene_with_fields(
                         let pts = back_project_measured(frame, &map.mask(thr));
                         let loc = localise_points(&pts, &config.query);
                         let seconds = started.elapsed().as_secs_f64();
-                        let (counts, hit) = score(&map, frame, *id, thr);
-                        queries.push(QueryRecord {
-                            query: name.clone(),
-                            target_instance: *id,
-                            view_index: frame.camera.index,
-                            iou: counts.iou(),
-                            hit,
-                            predicted_px: counts.predicted,
-                            target_px: counts.target,
-                            intersection_px: counts.intersection,
-                            max_relevance: map.max(),
-                            query_seconds: seconds,
-                            empty_reason: loc.empty_reason,
-                        });
+                        queries.push(QueryRecord::scored(
+                            name,
+                            *id,
+                            frame,
+                            &map,
+                            thr,
+                            seconds,
+                            loc.empty_reason,
+                        ));
                     }
                 }
                 MethodOutcome::Done(MethodRecord {
@@ -484,20 +509,15 @@ fn run_field_method(
         cache_bytes = cache_bytes.max(cache.memory_bytes());
         for (name, id, _) in wanted {
             let out = engine.query(&cache, name)?;
-            let (counts, hit) = score(&out.map, frame, *id, thr);
-            queries.push(QueryRecord {
-                query: name.clone(),
-                target_instance: *id,
-                view_index: frame.camera.index,
-                iou: counts.iou(),
-                hit,
-                predicted_px: counts.predicted,
-                target_px: counts.target,
-                intersection_px: counts.intersection,
-                max_relevance: out.map.max(),
-                query_seconds: out.seconds,
-                empty_reason: out.localisation.empty_reason,
-            });
+            queries.push(QueryRecord::scored(
+                name,
+                *id,
+                frame,
+                &out.map,
+                thr,
+                out.seconds,
+                out.localisation.empty_reason,
+            ));
         }
     }
     let record = MethodRecord {

@@ -32,7 +32,7 @@
 
 use std::time::Instant;
 
-use perception::{FeatureMap, NO_MASK, PatchFeatures};
+use perception::{FeatureMap, NO_MASK, PatchFeatures, ViewOutput2d};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use scenes::frame::Frame;
@@ -249,6 +249,27 @@ pub struct ViewSupervision<'a> {
     pub features: &'a FeatureMap,
     /// Multi-scale patch features of the frame (LERF; `None` for the others).
     pub patches: Option<&'a PatchFeatures>,
+}
+
+impl<'a> ViewSupervision<'a> {
+    /// The supervision of every scan view: frame `i` with the feature map of `outputs[i]` and
+    /// the patch features `patches[i]` when given (LERF).
+    pub fn of_views(
+        frames: &[&'a Frame],
+        outputs: &'a [ViewOutput2d],
+        patches: &'a [PatchFeatures],
+    ) -> Vec<Self> {
+        frames
+            .iter()
+            .zip(outputs)
+            .enumerate()
+            .map(|(i, (frame, out))| Self {
+                frame,
+                features: &out.features,
+                patches: patches.get(i),
+            })
+            .collect()
+    }
 }
 
 /// One sampled training pixel and its role.

@@ -27,13 +27,13 @@ use grasp::{Aabb, PointCloud, Selection, normal_filter, propose};
 use grasper::clouds::{
     CloudView, ObjectCloud, cloud_views, field_object_cloud_cached, lseg_object_cloud,
 };
-use grasper::eval::perceive;
+use grasper::eval::{patch_features, perceive};
 use grasper::features::{FeatureField, FeatureVariant, ViewSupervision, train_features};
 use grasper::frames::camera_downsampled;
 use grasper::geometry::train_geometry;
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use metrics::TrialRecord;
-use perception::{PatchFeatures, SceneContext, SimModels2d, ViewInput};
+use perception::{PatchFeatures, SceneContext, SimModels2d};
 use robots::{FailureReason, RobotModel, execute_first_feasible};
 use scenes::catalogue::Graspability;
 use scenes::frame::Frame;
@@ -243,10 +243,7 @@ impl SceneStage for Table2Stage {
             let outs2d = perceive(&scans, &ctx, models)?;
             let canonical = canonical_embeddings(&models.text)?;
             let patches: Vec<PatchFeatures> = if need_lerf {
-                scans
-                    .iter()
-                    .map(|f| ViewInput::new(f, &ctx).map(|v| models.patch.prepare(&v)))
-                    .collect::<perception::Result<_>>()?
+                patch_features(&scans, &ctx, models)?
             } else {
                 Vec::new()
             };
@@ -282,15 +279,7 @@ impl SceneStage for Table2Stage {
                 let mut g = config.geometry.clone();
                 g.seed = field_seed;
                 let geo = train_geometry(&scans, &g).context("geometry of a grasp trial")?;
-                let sup: Vec<ViewSupervision<'_>> = scans
-                    .iter()
-                    .enumerate()
-                    .map(|(i, f)| ViewSupervision {
-                        frame: f,
-                        features: &outs2d[i].features,
-                        patches: patches.get(i),
-                    })
-                    .collect();
+                let sup = ViewSupervision::of_views(&scans, &outs2d, &patches);
                 let mut fc = config.features.clone();
                 fc.seed = field_seed;
                 if need_ours && ours_ff.is_none() {

@@ -1330,6 +1330,16 @@ pub fn pick_and_place(
         let m = sim.body_pose(sim.objects[target].1).as_mat4();
         scenes::physics::lowest_point_z_m(&hulls, m)
     };
+    // A carry or lower path that cannot be planned: the object stays where the lift left it.
+    let unplannable = |sim: &Sim, d: String| {
+        let mut out = unplaced(mk_pick(
+            sim,
+            Some((FailureReason::IkUnreachable, d)),
+            lift_height_m,
+        ));
+        out.world_from_object_final = sim.body_pose(sim.objects[target].1).as_mat4();
+        out
+    };
     let carry = match plan::straight_path(
         &model,
         &q_lifted,
@@ -1341,13 +1351,7 @@ pub fn pick_and_place(
     ) {
         Ok(p) => p,
         Err(PlanFailure::Unreachable(d)) | Err(PlanFailure::Collision(d)) => {
-            let mut out = unplaced(mk_pick(
-                &sim,
-                Some((FailureReason::IkUnreachable, d)),
-                lift_height_m,
-            ));
-            out.world_from_object_final = sim.body_pose(sim.objects[target].1).as_mat4();
-            return Ok(out);
+            return Ok(unplannable(&sim, d));
         }
     };
     let q_carried = sim.run_path(&model, &carry, |_| true);
@@ -1366,13 +1370,7 @@ pub fn pick_and_place(
     ) {
         Ok(p) => p,
         Err(PlanFailure::Unreachable(d)) | Err(PlanFailure::Collision(d)) => {
-            let mut out = unplaced(mk_pick(
-                &sim,
-                Some((FailureReason::IkUnreachable, d)),
-                lift_height_m,
-            ));
-            out.world_from_object_final = sim.body_pose(sim.objects[target].1).as_mat4();
-            return Ok(out);
+            return Ok(unplannable(&sim, d));
         }
     };
     let q_release = sim.run_path(&model, &lower, |_| true);
