@@ -56,6 +56,23 @@ pub struct BenchConfig {
     pub execution: robots::ExecConfig,
     /// Grasp trials per graspable object in Table II (default: 3, the paper).
     pub grasp_trials: u32,
+    /// What differs between the grasp trials of one object (default: `proposal-seed`).
+    pub trial_variation: TrialVariation,
+}
+
+/// What differs between the Table II grasp trials of one object.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrialVariation {
+    /// Every trial uses the run's capture and the fields trained on it (Table I's); the grasp
+    /// proposals are sampled with a new seed per trial (default). The paper's three real
+    /// attempts differ by the detector's sampling and the robot's execution; the simulation has
+    /// no execution noise, so the sampling is what varies.
+    #[default]
+    ProposalSeed,
+    /// Trial t > 0 re-captures the scene with new sensor noise and new 2D-model noise and
+    /// retrains the field methods on it (about 3x the stage's time on the field methods).
+    Recapture,
 }
 
 impl Default for BenchConfig {
@@ -80,6 +97,7 @@ impl Default for BenchConfig {
             filter: grasp::FilterConfig::default(),
             execution: robots::ExecConfig::default(),
             grasp_trials: 3,
+            trial_variation: TrialVariation::default(),
         }
     }
 }
@@ -225,6 +243,8 @@ pub struct ConfigFile {
     pub execution: Option<robots::ExecConfig>,
     /// Grasp trials per object (Table II).
     pub grasp_trials: Option<u32>,
+    /// What differs between grasp trials (`proposal-seed` or `recapture`).
+    pub trial_variation: Option<TrialVariation>,
 }
 
 /// The first key of `input` (dotted path) that `known` lacks.
@@ -332,6 +352,9 @@ impl ConfigFile {
         }
         if let Some(v) = self.grasp_trials {
             c.grasp_trials = v;
+        }
+        if let Some(v) = self.trial_variation {
+            c.trial_variation = v;
         }
         Ok(())
     }

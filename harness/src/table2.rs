@@ -1,13 +1,15 @@
 //! The Table II stage: language-guided grasping on the simulated UR5 (paper protocol).
 //!
 //! Every graspable object of the scene is queried by its canonical name and grasped
-//! `grasp_trials` times (default 3). Each trial works on a fresh capture of the scene: trial 0
-//! on the run's capture and 2D models, trial t > 0 on the same scan cameras re-rendered with
-//! new sensor noise and new 2D-model noise (seeds derived from the run seed, the scene and t).
-//! The object stays in its original place: every trial executes on the scene as generated.
+//! `grasp_trials` times (default 3). The object stays in its original place: every trial
+//! executes on the scene as generated. What differs between trials is `trial_variation`:
+//! by default (`proposal-seed`) every trial uses the run's capture, 2D models and fields (Table
+//! I's, when that stage ran) and samples the grasp proposals with a seed derived from the run
+//! seed, the scene, the trial and the object; with `recapture`, trial t > 0 re-renders the same
+//! scan cameras with new sensor noise and new 2D-model noise and retrains the field methods.
 //!
-//! Per trial and capture, the field methods train once (geometry, then `ours` and `lerf`
-//! features on it, as Table I does). Per object and method:
+//! Per capture, the field methods train once (geometry, then `ours` and `lerf` features on it,
+//! as Table I does). Per object and method:
 //!
 //! - `lseg+depth`: the LSeg-like mask of every scan view back-projected with the measured depth;
 //! - `lerf+grasp`: the LERF-style field's >= 0.85 mask of every scan view with rendered depth;
@@ -40,6 +42,7 @@ use scenes::frame::Frame;
 use scenes::rng::derive_seed;
 use scenes::sensor::RenderScene;
 
+use crate::config::TrialVariation;
 use crate::registry::{Ablation, TableId};
 use crate::stages::{SceneInput, SceneResult, SceneStage};
 use crate::table1::{FIELDS_KEY, grasper_config};
@@ -163,7 +166,7 @@ fn attempt(
 /// The scan frames of trial `trial`: the run's capture for 0, a re-render with new noise else.
 fn trial_scans(input: &SceneInput<'_>, trial: u32) -> anyhow::Result<Vec<Frame>> {
     let scans = input.scan();
-    if trial == 0 {
+    if trial == 0 || input.config.trial_variation == TrialVariation::ProposalSeed {
         return Ok(scans.into_iter().cloned().collect());
     }
     let render = RenderScene::from_scene(input.scene, input.catalogue)
@@ -218,26 +221,34 @@ impl SceneStage for Table2Stage {
         let need_lerf = methods.contains(&"lerf+grasp");
         let filter_on = !input.config.is_ablated(Ablation::NormalFilter);
         let trials = input.config.grasp_trials;
+        let recapture = input.config.trial_variation == TrialVariation::Recapture;
         input
             .progress
             .set_length(u64::from(trials) * (targets.len() * methods.len()) as u64);
-        for trial in 0..trials {
+        // One capture per trial with `recapture`; one capture (the run's) for every trial with
+        // `proposal-seed`.
+        let captures: Vec<(u32, Vec<u32>)> = if recapture {
+            (0..trials).map(|t| (t, vec![t])).collect()
+        } else {
+            vec![(0, (0..trials).collect())]
+        };
+        for (capture, capture_trials) in captures {
             input
                 .progress
-                .set_message(format!("table2 {} trial {}", scene.name, trial + 1));
-            let scans_owned = trial_scans(input, trial)?;
+                .set_message(format!("table2 {} capture {}", scene.name, capture + 1));
+            let scans_owned = trial_scans(input, capture)?;
             let scans: Vec<&Frame> = scans_owned.iter().collect();
-            let trial_models;
-            let models: &SimModels2d = if trial == 0 {
+            let capture_models;
+            let models: &SimModels2d = if capture == 0 {
                 input.models
             } else {
-                trial_models = SimModels2d::new(
+                capture_models = SimModels2d::new(
                     input.vocabulary.clone(),
                     &input.config.models_2d,
-                    derive_seed(input.seed, "table2-models", &[u64::from(trial)]),
+                    derive_seed(input.seed, "table2-models", &[u64::from(capture)]),
                 )
-                .context("2D models of a grasp trial")?;
-                &trial_models
+                .context("2D models of a grasp capture")?;
+                &capture_models
             };
             let ctx = SceneContext::from_scene(u64::from(input.index), scene, input.vocabulary)?;
             let outs2d = perceive(&scans, &ctx, models)?;
@@ -247,15 +258,19 @@ impl SceneStage for Table2Stage {
             } else {
                 Vec::new()
             };
-            let trial_seed = derive_seed(
+            let capture_seed = derive_seed(
                 input.seed,
                 "table2-fields",
-                &[u64::from(input.index), u64::from(trial)],
+                &[u64::from(input.index), u64::from(capture)],
             );
             // Trial 0 trains with the run seed, exactly as Table I does, and reuses Table I's
             // fields when that stage ran: the results do not depend on `--tables`.
-            let field_seed = if trial == 0 { input.seed } else { trial_seed };
-            let stashed = if trial == 0 {
+            let field_seed = if capture == 0 {
+                input.seed
+            } else {
+                capture_seed
+            };
+            let stashed = if capture == 0 {
                 input.stash.get::<Vec<FeatureField>>(FIELDS_KEY)
             } else {
                 None
@@ -278,7 +293,7 @@ impl SceneStage for Table2Stage {
             if (need_ours && ours_ff.is_none()) || (need_lerf && lerf_ff.is_none()) {
                 let mut g = config.geometry.clone();
                 g.seed = field_seed;
-                let geo = train_geometry(&scans, &g).context("geometry of a grasp trial")?;
+                let geo = train_geometry(&scans, &g).context("geometry of a grasp capture")?;
                 let sup = ViewSupervision::of_views(&scans, &outs2d, &patches);
                 let mut fc = config.features.clone();
                 fc.seed = field_seed;
@@ -321,7 +336,10 @@ impl SceneStage for Table2Stage {
                     (Some(e), Some(v)) => Some(field_object_cloud_cached(e, v, &q)?),
                     _ => None,
                 };
-                for method in &methods {
+                for (&trial, method) in capture_trials
+                    .iter()
+                    .flat_map(|t| methods.iter().map(move |m| (t, m)))
+                {
                     let seed = derive_seed(
                         input.seed,
                         "table2-proposals",
