@@ -10,6 +10,8 @@
 //! - [`eval`]: Table I per scene ([`eval::table1_scene`]).
 //! - [`clouds`]: object and scene clouds for grasping (Table II).
 //! - [`dataset`]: [`dataset::reconstruct_dataset`] from a captured folder.
+//! - [`update`]: the scene update after a pick-and-place (move the object's Gaussians, fine-tune
+//!   on the 5 update views) and its quality measures.
 //! - [`frames`], [`fixtures`]: frame helpers and scene capture for tests and benches.
 
 pub mod baselines;
@@ -23,5 +25,6 @@ pub mod fixtures;
 pub mod frames;
 pub mod geometry;
 pub mod query;
+pub mod update;
 
 pub use error::{GrasperError, Result};
