@@ -58,6 +58,9 @@ pub struct BenchConfig {
     pub grasp_trials: u32,
     /// What differs between the grasp trials of one object (default: `proposal-seed`).
     pub trial_variation: TrialVariation,
+    /// The Table III scene update (default: `grasper::update::UpdateConfig`'s documented
+    /// defaults: 60 fine-tuning iterations at 160 x 120 on the 5 update views).
+    pub update: grasper::update::UpdateConfig,
 }
 
 /// What differs between the Table II grasp trials of one object.
@@ -98,6 +101,7 @@ impl Default for BenchConfig {
             execution: robots::ExecConfig::default(),
             grasp_trials: 3,
             trial_variation: TrialVariation::default(),
+            update: grasper::update::UpdateConfig::default(),
         }
     }
 }

@@ -14,3 +14,4 @@ pub mod scenes_cmd;
 pub mod stages;
 pub mod table1;
 pub mod table2;
+pub mod table3;

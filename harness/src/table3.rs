@@ -1,0 +1,653 @@
+//! The Table III stage: scene update after a pick-and-place against full rebuilds (paper
+//! Sec. III-C-4, Table III).
+//!
+//! Per scene:
+//!
+//! 1. **Pick and place.** The receptacle is the scene's plate, else its bowl, else none. The
+//!    target is the first graspable object in scene order (the receptacle excluded) that `ours`
+//!    picks: its query on the Table I `ours` field (from the stash, trained with the run seed
+//!    when absent, as Table II does) gives the object cloud, the one proposal generator and the
+//!    normal-guided filter order the proposals, and the first that plans is executed by
+//!    `robots::pick_and_place`. With a receptacle, the place target is named by language
+//!    ("put the X on the plate": the centre of the field's 3D box of `plate`, released 1 cm
+//!    above its top); otherwise the free spot of a 2 cm table grid, at least 10 cm from the
+//!    object, clear of every other object's footprint by 3 cm, nearest to the object first. A
+//!    pick that lifts nothing, or an object that did not move 2 cm, tries the next object (at
+//!    most [`MAX_PICKS`] executions); when none moves, the scene records a `table3` failure.
+//! 2. **New scene.** The target at `world_from_object_final`, captured with the run's sensor
+//!    from the same cameras (all roles, new noise), the 2D models run on its scan views.
+//! 3. **Rows.** `ours-full` (geometry + EFD features from the 16 new scan views), `lerf-full`
+//!    (the same geometry + LERF features; its time is geometry + features), `ours-update` (the
+//!    old `ours` field moved and fine-tuned on the 5 update views, `grasper::update`). Quality
+//!    of `ours-update` against `ours-full` on the eval views (PSNR, mean absolute depth
+//!    difference); the moved object's mask IoU on the eval views for every row; a second grasp
+//!    of the moved object on the new scene with the updated field and with `ours-full`.
+//! 4. **Fig. 6.** One eval view rendered from the field before the update, after it, from the
+//!    full rebuild, and the ground truth, side by side; the caption gives each one's PSNR and
+//!    depth error against the ground truth.
+
+use anyhow::Context as _;
+use glam::{Mat4, Vec2, Vec3};
+use grasp::{Aabb, PointCloud, Selection, normal_filter, propose};
+use grasper::clouds::{ObjectCloud, cloud_views, field_object_cloud_cached};
+use grasper::eval::{patch_features, perceive};
+use grasper::features::{FeatureField, FeatureVariant, ViewSupervision, train_features};
+use grasper::frames::{TrainView, camera_downsampled};
+use grasper::geometry::train_geometry;
+use grasper::query::QueryEngine;
+use grasper::update::{
+    ground_truth_agreement, moved_object_iou, render_agreement, render_rgb_depth, update_field,
+};
+use metrics::UpdateRecord;
+use perception::{PatchFeatures, SceneContext};
+use robots::{
+    FailureReason, PlaceTarget, RobotModel, check_grasp, execute_first_feasible, pick_and_place,
+};
+use scenes::camera::ViewRole;
+use scenes::catalogue::Graspability;
+use scenes::frame::Frame;
+use scenes::rng::derive_seed;
+use scenes::scene::Scene;
+use scenes::sensor::RenderScene;
+
+use crate::registry::TableId;
+use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
+use crate::table1::{FIELDS_KEY, grasper_config};
+
+/// The Table III stage.
+pub struct Table3Stage;
+
+/// Object clouds are rendered at the scan resolution divided by this (as Table II).
+const CLOUD_DOWNSAMPLE: u32 = 2;
+/// At most this many pick-and-place executions per scene.
+pub const MAX_PICKS: usize = 4;
+/// An object counts as moved when its origin moved at least this far (m).
+const MIN_MOVE_M: f32 = 0.02;
+
+/// The proposals of `cloud` in the order `ours` tries them (normal filter: feasible by score,
+/// then the rest by angle sum), or why there are none.
+fn ordered_proposals(
+    input: &SceneInput<'_>,
+    cloud: &ObjectCloud,
+    target: u16,
+    seed: u64,
+) -> anyhow::Result<Result<Vec<grasp::Grasp>, FailureReason>> {
+    let Some(aabb) = cloud.localisation.aabb else {
+        return Ok(Err(FailureReason::NoTargetFound));
+    };
+    let normals = (cloud.normals_world.len() == cloud.points_world.len()
+        && !cloud.normals_world.is_empty())
+    .then(|| cloud.normals_world.clone());
+    let pc = PointCloud {
+        points: cloud.points_world.clone(),
+        colours: None,
+        normals,
+    };
+    let object_box = Aabb {
+        min: aabb.min_world,
+        max: aabb.max_world,
+    };
+    let proposals = match propose(
+        &pc,
+        &cloud.scene_points_world,
+        &object_box,
+        i32::from(target),
+        &input.config.proposals,
+        seed,
+    ) {
+        Ok(p) => p.grasps,
+        Err(_) => return Ok(Err(FailureReason::NoProposal)),
+    };
+    if pc.normals.is_none() {
+        return Ok(Ok(proposals));
+    }
+    let f = normal_filter(&proposals, &pc.points, &pc, &input.config.filter)
+        .context("normal filter")?;
+    let mut feasible: Vec<usize> = (0..proposals.len())
+        .filter(|&i| f.verdicts[i].feasible)
+        .collect();
+    let mut rest: Vec<usize> = (0..proposals.len())
+        .filter(|&i| !f.verdicts[i].feasible)
+        .collect();
+    rest.sort_by(|&a, &b| {
+        let key = |i: usize| f.verdicts[i].angle_sum_rad.unwrap_or(f32::INFINITY);
+        key(a).total_cmp(&key(b))
+    });
+    if let Selection::NoGrasp { .. } = f.selection {
+        feasible.clear();
+    }
+    feasible.extend(rest);
+    Ok(Ok(feasible.into_iter().map(|i| proposals[i]).collect()))
+}
+
+/// Footprint radius of an object type (half the diagonal of its box's xy) (m).
+fn footprint_m(input: &SceneInput<'_>, type_name: &str) -> f32 {
+    input
+        .catalogue
+        .get(type_name)
+        .map_or(0.05, |t| 0.5 * Vec2::new(t.size_m.x, t.size_m.y).length())
+}
+
+/// Free table spots for `target`, nearest to it first (see the module docs).
+fn free_spots(input: &SceneInput<'_>, scene: &Scene, target: u16) -> Vec<Vec2> {
+    let Some(obj) = scene.object(target) else {
+        return Vec::new();
+    };
+    let here = obj.world_from_object.w_axis.truncate().truncate();
+    let r = footprint_m(input, &obj.type_name);
+    let t = &scene.table;
+    let half = t.size_m * 0.5 - Vec2::splat(r + 0.03);
+    let centre = t.top_centre_world.truncate();
+    let mut spots = Vec::new();
+    let step = 0.02;
+    let (nx, ny) = (
+        (2.0 * half.x / step).max(0.0) as i32,
+        (2.0 * half.y / step).max(0.0) as i32,
+    );
+    for i in 0..=nx {
+        for j in 0..=ny {
+            let p = centre - half + Vec2::new(i as f32, j as f32) * step;
+            if p.distance(here) < 0.10 {
+                continue;
+            }
+            let clear = scene
+                .objects
+                .iter()
+                .filter(|o| o.instance_id != target)
+                .all(|o| {
+                    let q = o.world_from_object.w_axis.truncate().truncate();
+                    p.distance(q) >= r + footprint_m(input, &o.type_name) + 0.03
+                });
+            if clear {
+                spots.push(p);
+            }
+        }
+    }
+    spots.sort_by(|a, b| a.distance(here).total_cmp(&b.distance(here)));
+    spots
+}
+
+/// What the pick-and-place gave.
+struct Moved {
+    target: u16,
+    type_name: String,
+    ee_before: Mat4,
+    ee_after: Mat4,
+    object_final: Mat4,
+    object_points: Vec<Vec3>,
+    place_phrase: String,
+}
+
+/// Finds the target and moves it (module docs, step 1); `Err(reason)` when nothing moved.
+fn pick_and_move(
+    input: &SceneInput<'_>,
+    model: &RobotModel,
+    engine: &QueryEngine<'_>,
+    scan_cameras: &[splat::Camera],
+) -> anyhow::Result<Result<Moved, String>> {
+    let scene = input.scene;
+    let graspable = |name: &str| {
+        input
+            .catalogue
+            .get(name)
+            .is_some_and(|t| t.graspability == Graspability::Graspable)
+    };
+    let receptacle = ["plate", "bowl"]
+        .into_iter()
+        .find(|name| scene.objects.iter().any(|o| o.type_name == *name));
+    let views = cloud_views(engine, scan_cameras)?;
+    // The place target named by language: the field's box of the receptacle.
+    let named_place = match receptacle {
+        Some(name) => {
+            let q = engine.encode(name)?;
+            engine.localise(&q).aabb.map(|b| {
+                let c = (b.min_world + b.max_world) * 0.5;
+                (
+                    PlaceTarget {
+                        xy_world: c.truncate(),
+                        release_height_m: (b.max_world.z - scene.table.top_z_m()).max(0.0) + 0.01,
+                    },
+                    format!("on the {name}"),
+                )
+            })
+        }
+        None => None,
+    };
+    let mut reasons = Vec::new();
+    let mut picks = 0;
+    for obj in &scene.objects {
+        if Some(obj.type_name.as_str()) == receptacle || !graspable(&obj.type_name) {
+            continue;
+        }
+        if picks >= MAX_PICKS {
+            break;
+        }
+        let q = engine.encode(&obj.type_name)?;
+        let cloud = field_object_cloud_cached(engine, &views, &q)?;
+        let seed = derive_seed(
+            input.seed,
+            "table3-proposals",
+            &[u64::from(input.index), u64::from(obj.instance_id)],
+        );
+        let ordered = match ordered_proposals(input, &cloud, obj.instance_id, seed)? {
+            Ok(o) => o,
+            Err(r) => {
+                reasons.push(format!("{}: {r:?}", obj.type_name));
+                continue;
+            }
+        };
+        let mut grasp = None;
+        for g in &ordered {
+            if check_grasp(
+                model,
+                scene,
+                input.catalogue,
+                obj.instance_id,
+                g,
+                &input.config.execution,
+            )?
+            .is_none()
+            {
+                grasp = Some(*g);
+                break;
+            }
+        }
+        let Some(grasp) = grasp else {
+            reasons.push(format!("{}: no plannable proposal", obj.type_name));
+            continue;
+        };
+        let place = match &named_place {
+            Some(p) => Some(p.clone()),
+            None => free_spots(input, scene, obj.instance_id).first().map(|xy| {
+                (
+                    PlaceTarget {
+                        xy_world: *xy,
+                        release_height_m: 0.01,
+                    },
+                    format!("at ({:.2}, {:.2}) m on the table", xy.x, xy.y),
+                )
+            }),
+        };
+        let Some((place, phrase)) = place else {
+            reasons.push(format!("{}: no free spot", obj.type_name));
+            continue;
+        };
+        picks += 1;
+        let outcome = pick_and_place(
+            scene,
+            input.catalogue,
+            obj.instance_id,
+            &grasp,
+            &place,
+            &input.config.execution,
+        )
+        .context("pick and place")?;
+        let moved_m = (outcome.world_from_object_final.w_axis - obj.world_from_object.w_axis)
+            .truncate()
+            .length();
+        if !outcome.pick.success || moved_m < MIN_MOVE_M {
+            let why = outcome
+                .pick
+                .failure
+                .map_or_else(|| format!("moved {moved_m:.3} m"), |f| format!("{f:?}"));
+            reasons.push(format!("{}: {why}", obj.type_name));
+            continue;
+        }
+        let mut object_points = engine.localise(&q).points_world;
+        if object_points.len() < 4 {
+            object_points = cloud.localisation.points_world.clone();
+        }
+        return Ok(Ok(Moved {
+            target: obj.instance_id,
+            type_name: obj.type_name.clone(),
+            ee_before: outcome.world_from_ee_before,
+            ee_after: outcome.world_from_ee_after,
+            object_final: outcome.world_from_object_final,
+            object_points,
+            place_phrase: format!("put the {} {phrase}", obj.type_name),
+        }));
+    }
+    Ok(Err(if reasons.is_empty() {
+        "no graspable object to move".to_owned()
+    } else {
+        format!("nothing was moved: {}", reasons.join("; "))
+    }))
+}
+
+/// Second grasp of `target` on `scene` with `engine`'s field: query, cloud, proposals, filter,
+/// first plannable executed.
+fn second_grasp(
+    input: &SceneInput<'_>,
+    model: &RobotModel,
+    engine: &QueryEngine<'_>,
+    scene: &Scene,
+    scan_cameras: &[splat::Camera],
+    target: u16,
+    type_name: &str,
+) -> anyhow::Result<bool> {
+    let views = cloud_views(engine, scan_cameras)?;
+    let q = engine.encode(type_name)?;
+    let cloud = field_object_cloud_cached(engine, &views, &q)?;
+    let seed = derive_seed(
+        input.seed,
+        "table3-second-grasp",
+        &[u64::from(input.index), u64::from(target)],
+    );
+    let Ok(ordered) = ordered_proposals(input, &cloud, target, seed)? else {
+        return Ok(false);
+    };
+    let (_, outcome) = execute_first_feasible(
+        model,
+        scene,
+        input.catalogue,
+        target,
+        &ordered,
+        &input.config.execution,
+    )
+    .context("second grasp")?;
+    Ok(outcome.success)
+}
+
+/// `[P, 3]` colour in [0, 1] to an RGB image.
+fn to_image(rgb: &[f32], width: u32, height: u32) -> image::RgbImage {
+    image::RgbImage::from_fn(width, height, |x, y| {
+        let p = 3 * (y * width + x) as usize;
+        image::Rgb(std::array::from_fn(|k| {
+            (rgb[p + k].clamp(0.0, 1.0) * 255.0).round() as u8
+        }))
+    })
+}
+
+impl SceneStage for Table3Stage {
+    fn name(&self) -> &'static str {
+        "table3"
+    }
+
+    fn table(&self) -> Option<TableId> {
+        Some(TableId::Table3)
+    }
+
+    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
+        let methods: Vec<&str> = input.methods(TableId::Table3);
+        if methods.is_empty() {
+            return Ok(());
+        }
+        let want = |m: &str| methods.contains(&m);
+        let scene = input.scene;
+        let config = grasper_config(input.config);
+        let update_cfg = &input.config.update;
+        update_cfg.validate().context("update config")?;
+        let bg = config.geometry.background_rgb;
+        let progress = input.progress;
+        progress.set_length(8);
+        progress.set_message(format!("table3 {} pick", scene.name));
+        let model = RobotModel::ur5_2f85().context("loading the UR5 + 2F-85 description")?;
+        let scans = input.scan();
+        // The field before the move: Table I's `ours`, else trained as Table I would.
+        let old_ours = match input
+            .stash
+            .get::<Vec<FeatureField>>(FIELDS_KEY)
+            .and_then(|f| {
+                f.iter()
+                    .find(|ff| ff.variant == FeatureVariant::Ours)
+                    .cloned()
+            }) {
+            Some(ff) => ff,
+            None => {
+                let ctx =
+                    SceneContext::from_scene(u64::from(input.index), scene, input.vocabulary)?;
+                let outs2d = perceive(&scans, &ctx, input.models)?;
+                let mut g = config.geometry.clone();
+                g.seed = input.seed;
+                let geo = train_geometry(&scans, &g).context("geometry before the move")?;
+                let sup = ViewSupervision::of_views(&scans, &outs2d, &[]);
+                let mut fc = config.features.clone();
+                fc.seed = input.seed;
+                train_features(&geo.field, &sup, FeatureVariant::Ours, &fc)?.0
+            }
+        };
+        let old_engine = QueryEngine::new(&old_ours, &input.models.text, config.query.clone())?;
+        let scan_cameras: Vec<splat::Camera> = scans
+            .iter()
+            .map(|f| camera_downsampled(&f.camera, CLOUD_DOWNSAMPLE))
+            .collect();
+        let moved = match pick_and_move(input, &model, &old_engine, &scan_cameras)? {
+            Ok(m) => m,
+            Err(reason) => {
+                out.fail("table3", None, reason);
+                return Ok(());
+            }
+        };
+        progress.inc(1);
+
+        // The new scene and its capture.
+        progress.set_message(format!("table3 {} capture", scene.name));
+        let mut new_scene = scene.clone();
+        for o in &mut new_scene.objects {
+            if o.instance_id == moved.target {
+                o.world_from_object = moved.object_final;
+            }
+        }
+        let render = RenderScene::from_scene(&new_scene, input.catalogue)
+            .with_context(|| format!("moved scene {}", scene.name))?;
+        let capture_seed = derive_seed(input.seed, "table3-capture", &[u64::from(input.index)]);
+        let new_frames: Vec<Frame> = {
+            use rayon::prelude::*;
+            input
+                .frames
+                .par_iter()
+                .map(|f| input.sensor.capture(&render, &f.camera, capture_seed))
+                .collect::<Result<Vec<_>, _>>()
+                .with_context(|| format!("capturing the moved scene {}", scene.name))?
+        };
+        let role = |r: ViewRole| -> Vec<&Frame> {
+            new_frames.iter().filter(|f| f.camera.role == r).collect()
+        };
+        let new_scans: Vec<&Frame> = role(ViewRole::Scan)
+            .into_iter()
+            .take(input.config.views as usize)
+            .collect();
+        let new_updates = role(ViewRole::Update);
+        let new_evals = role(ViewRole::Eval);
+        progress.inc(1);
+
+        // 2D models on the new scan views.
+        progress.set_message(format!("table3 {} 2D models", scene.name));
+        let ctx = SceneContext::from_scene(u64::from(input.index), &new_scene, input.vocabulary)?;
+        let outs2d = perceive(&new_scans, &ctx, input.models)?;
+        let patches: Vec<PatchFeatures> = if want("lerf-full") {
+            patch_features(&new_scans, &ctx, input.models)?
+        } else {
+            Vec::new()
+        };
+        progress.inc(1);
+
+        // Full rebuilds of the new scene.
+        progress.set_message(format!("table3 {} full rebuild", scene.name));
+        let mut g = config.geometry.clone();
+        g.seed = derive_seed(input.seed, "table3-full", &[u64::from(input.index)]);
+        let full_geo = train_geometry(&new_scans, &g).context("geometry of the moved scene")?;
+        let sup = ViewSupervision::of_views(&new_scans, &outs2d, &patches);
+        let mut fc = config.features.clone();
+        fc.seed = g.seed;
+        let full_ours = if want("ours-full") {
+            Some(train_features(
+                &full_geo.field,
+                &sup,
+                FeatureVariant::Ours,
+                &fc,
+            )?)
+        } else {
+            None
+        };
+        progress.inc(1);
+        let full_lerf = if want("lerf-full") {
+            Some(train_features(
+                &full_geo.field,
+                &sup,
+                FeatureVariant::Lerf,
+                &fc,
+            )?)
+        } else {
+            None
+        };
+        progress.inc(1);
+
+        // The update.
+        progress.set_message(format!("table3 {} update", scene.name));
+        let (updated, ustats) = update_field(
+            &old_ours,
+            &moved.object_points,
+            moved.ee_before,
+            moved.ee_after,
+            &new_updates,
+            update_cfg,
+            &config.geometry,
+        )
+        .context("scene update")?;
+        progress.inc(1);
+
+        // Quality and second grasps.
+        progress.set_message(format!("table3 {} quality", scene.name));
+        let ds = update_cfg.eval_downsample;
+        let iou_of = |ff: &FeatureField| -> anyhow::Result<Option<f64>> {
+            let e = QueryEngine::new(ff, &input.models.text, config.query.clone())?;
+            Ok(moved_object_iou(
+                &e,
+                &moved.type_name,
+                moved.target,
+                &new_evals,
+                ds,
+            )?)
+        };
+        let new_scan_cameras: Vec<splat::Camera> = new_scans
+            .iter()
+            .map(|f| camera_downsampled(&f.camera, CLOUD_DOWNSAMPLE))
+            .collect();
+        let grasp_with = |ff: &FeatureField| -> anyhow::Result<bool> {
+            let e = QueryEngine::new(ff, &input.models.text, config.query.clone())?;
+            second_grasp(
+                input,
+                &model,
+                &e,
+                &new_scene,
+                &new_scan_cameras,
+                moved.target,
+                &moved.type_name,
+            )
+        };
+        let gt_full = ground_truth_agreement(&full_geo.field, &new_evals, ds, bg)?;
+        let gt_updated = ground_truth_agreement(&updated.field, &new_evals, ds, bg)?;
+        let gt_old = ground_truth_agreement(&old_ours.field, &new_evals, ds, bg)?;
+        let ref_old = render_agreement(&old_ours.field, &full_geo.field, &new_evals, ds, bg)?;
+        progress.inc(1);
+        for method in &methods {
+            let record = |viewpoints: usize, time_s: f64, bytes: usize| UpdateRecord {
+                scene: scene.name.clone(),
+                method: (*method).to_owned(),
+                viewpoints: viewpoints as u32,
+                time_s,
+                peak_memory_bytes: bytes as u64,
+                psnr_db: None,
+                depth_error_m: None,
+                moved_object_iou: None,
+                second_grasp_success: None,
+            };
+            let r = match *method {
+                "ours-full" => {
+                    let (ff, st) = full_ours.as_ref().context("ours-full field")?;
+                    UpdateRecord {
+                        moved_object_iou: iou_of(ff)?,
+                        second_grasp_success: Some(grasp_with(ff)?),
+                        ..record(
+                            new_scans.len(),
+                            full_geo.stats.seconds + st.seconds,
+                            full_geo.stats.peak_memory_bytes.max(st.peak_memory_bytes),
+                        )
+                    }
+                }
+                "lerf-full" => {
+                    let (ff, st) = full_lerf.as_ref().context("lerf-full field")?;
+                    UpdateRecord {
+                        moved_object_iou: iou_of(ff)?,
+                        ..record(
+                            new_scans.len(),
+                            full_geo.stats.seconds + st.seconds,
+                            full_geo.stats.peak_memory_bytes.max(st.peak_memory_bytes),
+                        )
+                    }
+                }
+                "ours-update" => {
+                    let (psnr, depth) =
+                        render_agreement(&updated.field, &full_geo.field, &new_evals, ds, bg)?;
+                    UpdateRecord {
+                        psnr_db: Some(psnr),
+                        depth_error_m: Some(depth),
+                        moved_object_iou: iou_of(&updated)?,
+                        second_grasp_success: Some(grasp_with(&updated)?),
+                        ..record(new_updates.len(), ustats.seconds, ustats.peak_memory_bytes)
+                    }
+                }
+                other => anyhow::bail!("unknown Table III method {other}"),
+            };
+            out.update_records.push(r);
+        }
+        progress.inc(1);
+
+        // Fig. 6: the first eval view showing the moved object.
+        let Some(view) = new_evals
+            .iter()
+            .find(|f| f.instance.contains(&moved.target))
+            .or(new_evals.first())
+        else {
+            return Ok(());
+        };
+        let gt = TrainView::new(view, ds, f32::INFINITY)?;
+        let cam = gt.camera;
+        let panels = [
+            render_rgb_depth(&old_ours.field, &cam, bg)?.0,
+            render_rgb_depth(&updated.field, &cam, bg)?.0,
+            render_rgb_depth(&full_geo.field, &cam, bg)?.0,
+            gt.rgb.clone(),
+        ];
+        let (w, h) = (cam.width, cam.height);
+        let mut canvas = image::RgbImage::new(4 * w + 3 * 4, h);
+        for (k, p) in panels.iter().enumerate() {
+            image::imageops::replace(
+                &mut canvas,
+                &to_image(p, w, h),
+                i64::from(k as u32 * (w + 4)),
+                0,
+            );
+        }
+        let caption = format!(
+            "\"{}\", eval view {}: before the update (PSNR {:.1} dB, depth error {:.3} m against \
+             the ground truth; {:.1} dB against the full rebuild), after the {}-view update \
+             ({} Gaussians moved, {:.1} s; {:.1} dB, {:.3} m), full {}-view rebuild ({:.1} dB, \
+             {:.3} m), ground truth",
+            moved.place_phrase,
+            view.camera.index,
+            gt_old.0,
+            gt_old.1,
+            ref_old.0,
+            ustats.views,
+            ustats.moved,
+            ustats.seconds,
+            gt_updated.0,
+            gt_updated.1,
+            new_scans.len(),
+            gt_full.0,
+            gt_full.1,
+        );
+        let (path, figure) = input.figure(
+            "update_before_after.png",
+            &caption,
+            FigureKind::UpdateBeforeAfter,
+        );
+        canvas
+            .save_with_format(&path, image::ImageFormat::Png)
+            .with_context(|| format!("writing {}", path.display()))?;
+        out.figures.push(figure);
+        Ok(())
+    }
+}
