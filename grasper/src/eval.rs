@@ -22,10 +22,11 @@ use serde::{Deserialize, Serialize};
 use crate::baselines::{back_project_measured, lseg_relevance, sam_clip_relevance};
 use crate::error::{GrasperError, Result};
 use crate::features::{
-    FeatureConfig, FeatureField, FeatureVariant, ViewSupervision, train_features,
+    FeatureConfig, FeatureField, FeatureStats, FeatureVariant, Supervision, ViewSupervision,
+    train_features,
 };
 use crate::frames::camera_of;
-use crate::geometry::{GeometryConfig, GeometryStats, train_geometry};
+use crate::geometry::{GeometryConfig, GeometryStats, evaluate_geometry, train_geometry};
 use crate::query::{
     QueryConfig, QueryEngine, RelevanceMap, canonical_embeddings, encode_query, localise_points,
 };
@@ -103,9 +104,31 @@ pub struct Table1Config {
     /// An object counts as visible in an eval view with at least this many ground-truth pixels
     /// (default: 0 means 100 px).
     pub min_visible_px: u32,
+    /// The feature variant that trains the `ours` row (default: `ours`; the harness sets
+    /// `ours-no-distill-module` for `--ablate distill-module`). Any EFD variant; not `lerf`.
+    pub ours_variant: FeatureVariant,
 }
 
 impl Table1Config {
+    /// The feature variant of `method` under this configuration (`ours` trains
+    /// [`Table1Config::ours_variant`]); `None` for the per-view baselines.
+    pub fn variant_of(&self, method: Method) -> Option<FeatureVariant> {
+        match method {
+            Method::Ours => Some(self.ours_variant),
+            m => m.feature_variant(),
+        }
+    }
+
+    /// Whether any of `methods` needs the scan views' patch features (`lerf`, or an EFD
+    /// variant under [`Supervision::FixedPatches`]).
+    pub fn needs_patches(&self, methods: &[Method]) -> bool {
+        methods.iter().any(|m| match self.variant_of(*m) {
+            Some(FeatureVariant::Lerf) => true,
+            Some(_) => self.features.supervision == Supervision::FixedPatches,
+            None => false,
+        })
+    }
+
     fn min_visible(&self) -> usize {
         if self.min_visible_px == 0 {
             100
@@ -171,6 +194,41 @@ impl QueryRecord {
     }
 }
 
+/// Quality of the trained geometry on the eval views (see
+/// [`crate::geometry::evaluate_geometry`], at the training resolution).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeometryQuality {
+    /// Mean PSNR of the composited colour against the eval frames (dB).
+    pub psnr_db: f64,
+    /// Median absolute error of the rendered depth against the ground-truth depth (m).
+    pub depth_error_m: f64,
+}
+
+/// How a field method was trained: what it used and what its losses ended at.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FieldTraining {
+    /// The feature variant that trained the field.
+    pub variant: FeatureVariant,
+    /// The 2D supervision (`lerf` records its multi-scale patches as `None`).
+    pub supervision: Option<Supervision>,
+    /// Feature dimension per Gaussian (32 latent, or 512 without the distillation module).
+    pub feature_dim: usize,
+    /// Decoder parameters (0 without the distillation module).
+    pub decoder_parameters: usize,
+    /// Contrastive weight the feature stage used.
+    pub contrastive_weight: f32,
+    /// Depth loss weight the geometry stage used.
+    pub depth_weight: f32,
+    /// Normal loss weight the geometry stage used.
+    pub normal_weight: f32,
+    /// The geometry stage's statistics.
+    pub geometry: GeometryStats,
+    /// The geometry's quality on the eval views.
+    pub geometry_quality: GeometryQuality,
+    /// The feature stage's statistics.
+    pub features: FeatureStats,
+}
+
 /// A method's results on a scene.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MethodRecord {
@@ -184,6 +242,8 @@ pub struct MethodRecord {
     pub peak_memory_bytes: usize,
     /// Gaussians in the field (0 for per-view baselines).
     pub gaussians: usize,
+    /// How the field was trained (`None` for per-view baselines).
+    pub training: Option<FieldTraining>,
     /// Per query and eval view.
     pub queries: Vec<QueryRecord>,
 }
@@ -358,6 +418,12 @@ pub fn table1_scene_with_fields(
         })
         .filter(|(_, _, v): &(String, u16, Vec<usize>)| !v.is_empty())
         .collect();
+    if config.ours_variant == FeatureVariant::Lerf {
+        return Err(GrasperError::InvalidConfig {
+            name: "ours_variant",
+            problem: "lerf is not an EFD variant".into(),
+        });
+    }
     let needs_field = methods.iter().any(|m| m.feature_variant().is_some());
     let needs_eval_2d = methods.iter().any(|m| m.feature_variant().is_none());
     let scan_2d = if needs_field {
@@ -370,7 +436,7 @@ pub fn table1_scene_with_fields(
     } else {
         Vec::new()
     };
-    let patches: Vec<PatchFeatures> = if methods.contains(&Method::Lerf) {
+    let patches: Vec<PatchFeatures> = if config.needs_patches(methods) {
         patch_features(&scans, &ctx, models)?
     } else {
         Vec::new()
@@ -378,7 +444,23 @@ pub fn table1_scene_with_fields(
     let geometry = if needs_field {
         let mut g = config.geometry.clone();
         g.seed = seed;
-        Some(train_geometry(&scans, &g).map_err(|e| e.to_string()))
+        Some(
+            train_geometry(&scans, &g)
+                .and_then(|geo| {
+                    let (psnr_db, depth_error_m) = evaluate_geometry(
+                        &geo.field,
+                        &evals,
+                        g.train_downsample,
+                        g.background_rgb,
+                    )?;
+                    let quality = GeometryQuality {
+                        psnr_db,
+                        depth_error_m,
+                    };
+                    Ok((geo, quality))
+                })
+                .map_err(|e| e.to_string()),
+        )
     } else {
         None
     };
@@ -386,7 +468,7 @@ pub fn table1_scene_with_fields(
     let mut outcomes = Vec::new();
     let mut fields = Vec::new();
     for &method in methods {
-        let outcome = match method.feature_variant() {
+        let outcome = match config.variant_of(method) {
             Some(variant) => {
                 let geo = geometry.as_ref().expect("geometry for field methods");
                 match geo {
@@ -394,12 +476,12 @@ pub fn table1_scene_with_fields(
                         method,
                         reason: format!("geometry: {reason}"),
                     },
-                    Ok(geo) => {
+                    Ok((geo, quality)) => {
                         let mut fc = config.features.clone();
                         fc.seed = seed;
                         match run_field_method(
-                            method, variant, &geo.field, &geo.stats, &sup, &fc, config, models,
-                            &evals, &targets,
+                            method, variant, geo, *quality, &sup, &fc, config, models, &evals,
+                            &targets,
                         ) {
                             Ok((r, ff)) => {
                                 fields.push(ff);
@@ -465,6 +547,7 @@ pub fn table1_scene_with_fields(
                     feature_seconds: 0.0,
                     peak_memory_bytes: bytes,
                     gaussians: 0,
+                    training: None,
                     queries,
                 })
             }
@@ -474,7 +557,7 @@ pub fn table1_scene_with_fields(
     Ok((
         Table1Scene {
             scene: scene.name.clone(),
-            geometry: geometry.and_then(|g| g.ok().map(|g| g.stats)),
+            geometry: geometry.and_then(|g| g.ok().map(|(g, _)| g.stats)),
             methods: outcomes,
         },
         fields,
@@ -485,8 +568,8 @@ pub fn table1_scene_with_fields(
 fn run_field_method(
     method: Method,
     variant: FeatureVariant,
-    geometry: &splat::GaussianField,
-    geo_stats: &GeometryStats,
+    geo: &crate::geometry::Geometry,
+    geometry_quality: GeometryQuality,
     sup: &[ViewSupervision<'_>],
     fc: &FeatureConfig,
     config: &Table1Config,
@@ -494,7 +577,8 @@ fn run_field_method(
     evals: &[&Frame],
     targets: &[(String, u16, Vec<usize>)],
 ) -> Result<(MethodRecord, FeatureField)> {
-    let (ff, fstats) = train_features(geometry, sup, variant, fc)?;
+    let (ff, fstats) = train_features(&geo.field, sup, variant, fc)?;
+    let geo_stats = &geo.stats;
     let engine = QueryEngine::new(&ff, &models.text, config.query.clone())?;
     let thr = config.query.threshold;
     let mut queries = Vec::new();
@@ -529,6 +613,18 @@ fn run_field_method(
             .max(fstats.peak_memory_bytes)
             .max(cache_bytes),
         gaussians: ff.field.len(),
+        training: Some(FieldTraining {
+            variant,
+            supervision: (variant != FeatureVariant::Lerf).then_some(fc.supervision),
+            feature_dim: ff.field.latent_dim,
+            decoder_parameters: ff.decoder.as_ref().map_or(0, |d| d.parameter_count()),
+            contrastive_weight: fc.contrastive_weight,
+            depth_weight: config.geometry.depth_weight,
+            normal_weight: config.geometry.normal_weight,
+            geometry: geo_stats.clone(),
+            geometry_quality,
+            features: fstats,
+        }),
         queries,
     };
     Ok((record, ff))

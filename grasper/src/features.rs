@@ -20,6 +20,17 @@
 //! - `ours-no-distill-module`: no decoder; a 512-d feature per Gaussian is rendered and
 //!   supervised directly (`1 - cos(L(p), F(p))`, plus the contrastive term). Its memory is the
 //!   point of the ablation.
+//! - Supervision without the SAM prior ([`Supervision::FixedPatches`], the `sam-prior`
+//!   ablation; applies to the three EFD variants, not to `lerf`): the image is cut into a fixed
+//!   grid of square cells of side s = the patch side of scale `fixed_patch_scale` of the
+//!   simulated patch encoder (default index 3 of the 7 default scales: 0.158 of the shorter
+//!   image side, 19 px at 160 x 120, 76 px at 640 x 480); the pixels of the strip left over at
+//!   the right and bottom border (narrower than s) join the last cell of their row or column.
+//!   The distillation target of a cell is the patch encoder's CLIP embedding of the s x s patch
+//!   of that cell (same error model as the LERF supervision), and the cells take the place of
+//!   the SAM masks everywhere else: distillation pixels are spread evenly over the cells, and
+//!   contrastive pairs (and push-apart pairs) are drawn inside (and across) cells, so no SAM
+//!   mask enters training.
 //! - `lerf` (LERF-style): multi-scale patch features of `perception::SimPatchEncoder` distilled
 //!   into the field: pixels uniform over the image, each at a random one of the 7 patch scales,
 //!   target = the patch's CLIP embedding; no SAM masks, no contrastive loss; a scale-conditioned
@@ -48,10 +59,13 @@ use crate::frames::camera_downsampled;
 use crate::geometry::field_bytes;
 
 /// Which feature method trains the latents.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum FeatureVariant {
-    /// Efficient Feature Distillation (contrastive + distillation, latent + decoder).
+    /// Efficient Feature Distillation (contrastive + distillation, latent + decoder) (default).
+    #[default]
     Ours,
     /// EFD without the contrastive loss.
     OursNoContrastive,
@@ -96,6 +110,29 @@ pub enum PairSampling {
     FixedPerMask,
 }
 
+/// What the EFD variants distil and where their contrastive pairs come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Supervision {
+    /// SAM masks: the SAM + CLIP feature map, pairs inside each mask (the paper; default).
+    #[default]
+    SamMasks,
+    /// No SAM prior: CLIP features of a fixed grid of square patches at one scale of the patch
+    /// encoder (`FeatureConfig::fixed_patch_scale`), pairs inside each cell (the `sam-prior`
+    /// ablation; needs the views' patch features).
+    FixedPatches,
+}
+
+impl Supervision {
+    /// The kebab-case name (`sam-masks`, `fixed-patches`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SamMasks => "sam-masks",
+            Self::FixedPatches => "fixed-patches",
+        }
+    }
+}
+
 /// The optional push-apart term.
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -132,6 +169,12 @@ pub struct FeatureConfig {
     pub pair_sampling: PairSampling,
     /// Push-apart term (default: off).
     pub negative: NegativeTerm,
+    /// Supervision of the EFD variants (default: SAM masks; `lerf` ignores it).
+    pub supervision: Supervision,
+    /// Scale index (into the patch encoder's scales) of the fixed grid cells of
+    /// [`Supervision::FixedPatches`] (default: 3, the middle of the 7 default scales: cells of
+    /// 0.158 x the shorter image side).
+    pub fixed_patch_scale: usize,
     /// Weight of the contrastive term (default: 1, official).
     pub contrastive_weight: f32,
     /// Weight of the distillation term (default: 1, official).
@@ -150,6 +193,12 @@ pub struct FeatureConfig {
     /// a sparse sample's cost grows with the Gaussians in its 16 x 16 tile, more at low
     /// resolution).
     pub render_downsample: u32,
+    /// Initial latents are uniform in [-latent_init, latent_init] per component (default: 0.05).
+    /// Measured on the smoke scene (default 2D models, 100 iterations): with 1.0 the
+    /// contrastive loss stays at 0.87 (pixels of one mask nearly orthogonal: a Gaussian is
+    /// sampled a few times in a CPU budget, so its random start dominates its latent), with
+    /// 0.05 the latents of a mask agree.
+    pub latent_init: f32,
     /// Seed of the pixel sampling and the decoder initialisation (default: 0).
     pub seed: u64,
 }
@@ -164,11 +213,14 @@ impl Default for FeatureConfig {
             contrastive_pairs: 800,
             pair_sampling: PairSampling::AreaProportional,
             negative: NegativeTerm::Off,
+            supervision: Supervision::SamMasks,
+            fixed_patch_scale: 3,
             contrastive_weight: 1.0,
             distill_weight: 1.0,
             latent_lr: [2.5e-2, 2.5e-3],
             decoder_lr: [1e-2, 5e-4],
             render_downsample: 1,
+            latent_init: 0.05,
             seed: 0,
         }
     }
@@ -198,6 +250,7 @@ impl FeatureConfig {
             ("decoder_lr", self.decoder_lr[0]),
             ("decoder_lr", self.decoder_lr[1]),
             ("contrastive_weight", self.contrastive_weight),
+            ("latent_init", self.latent_init),
             ("distill_weight", self.distill_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -293,6 +346,69 @@ fn owned_pixels(fm: &FeatureMap) -> Vec<Vec<u32>> {
         }
     }
     lists
+}
+
+/// The fixed patch grid of one view ([`Supervision::FixedPatches`]): the pixels of each cell
+/// (row-major cells, pixels as `v * width + u`) and each cell's CLIP embedding (the patch
+/// encoder's embedding of the cell's `side x side` patch).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PatchGrid {
+    /// Cell side (px).
+    pub side_px: u32,
+    /// Cells per row and per column.
+    pub cells: [u32; 2],
+    /// Pixels of each cell.
+    pub pixels: Vec<Vec<u32>>,
+    /// CLIP embedding of each cell.
+    pub embeddings: Vec<perception::Embedding>,
+}
+
+impl PatchGrid {
+    /// The grid of a `width x height` view at patch scale `scale_index` of `patches`; the
+    /// side is capped by the image's shorter side, and the border strip narrower than a cell
+    /// joins the last cell of its row or column.
+    pub fn new(
+        patches: &PatchFeatures,
+        width: u32,
+        height: u32,
+        scale_index: usize,
+    ) -> Result<Self> {
+        let side =
+            *patches
+                .sizes_px()
+                .get(scale_index)
+                .ok_or_else(|| GrasperError::InvalidConfig {
+                    name: "fixed_patch_scale",
+                    problem: format!(
+                        "scale index {scale_index} but the patch encoder has {} scales",
+                        patches.sizes_px().len()
+                    ),
+                })?;
+        let side = side.min(width).min(height).max(1);
+        let (nx, ny) = ((width / side).max(1), (height / side).max(1));
+        let mut pixels = vec![Vec::new(); (nx * ny) as usize];
+        for v in 0..height {
+            let cy = (v / side).min(ny - 1);
+            for u in 0..width {
+                let cx = (u / side).min(nx - 1);
+                pixels[(cy * nx + cx) as usize].push(v * width + u);
+            }
+        }
+        let mut embeddings = Vec::with_capacity(pixels.len());
+        for cy in 0..ny {
+            for cx in 0..nx {
+                // patch_bounds starts a patch of side s centred on c at c - s / 2: the cell.
+                let (u, v) = (cx * side + side / 2, cy * side + side / 2);
+                embeddings.push(patches.embedding_px(u, v, side)?);
+            }
+        }
+        Ok(Self {
+            side_px: side,
+            cells: [nx, ny],
+            pixels,
+            embeddings,
+        })
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -396,6 +512,16 @@ pub fn train_features(
                 problem: "lerf needs the view's patch features".into(),
             });
         }
+        if variant != FeatureVariant::Lerf
+            && config.supervision == Supervision::FixedPatches
+            && v.patches.is_none()
+        {
+            return Err(GrasperError::InvalidInput {
+                input: format!("view {}", v.frame.camera.index),
+                problem: "fixed-patch supervision (no SAM prior) needs the view's patch features"
+                    .into(),
+            });
+        }
     }
     let started = Instant::now();
     let stage = format!("features {}", variant.id());
@@ -408,7 +534,7 @@ pub fn train_features(
     let mut field = geometry.clone();
     field.latent_dim = dim;
     field.latents = (0..n * dim)
-        .map(|_| rng.random_range(-1.0f32..1.0))
+        .map(|_| rng.random_range(-config.latent_init..=config.latent_init))
         .collect();
     let sizes_px: Vec<u32> = views
         .iter()
@@ -466,7 +592,44 @@ pub fn train_features(
         .iter()
         .map(|v| camera_downsampled(&v.frame.camera, rd))
         .collect();
-    let lists: Vec<Vec<Vec<u32>>> = views.iter().map(|v| owned_pixels(v.features)).collect();
+    let fixed = variant != FeatureVariant::Lerf && config.supervision == Supervision::FixedPatches;
+    let grids: Vec<PatchGrid> = if fixed {
+        views
+            .iter()
+            .map(|v| {
+                let patches = v.patches.ok_or_else(|| GrasperError::InvalidInput {
+                    input: format!("view {}", v.frame.camera.index),
+                    problem: "no patch features".into(),
+                })?;
+                PatchGrid::new(
+                    patches,
+                    v.frame.width(),
+                    v.frame.height(),
+                    config.fixed_patch_scale,
+                )
+            })
+            .collect::<Result<_>>()?
+    } else {
+        Vec::new()
+    };
+    // Per view: the pixels of each region (SAM mask or fixed cell) and its target embedding.
+    let lists: Vec<Vec<Vec<u32>>> = if fixed {
+        grids.iter().map(|g| g.pixels.clone()).collect()
+    } else {
+        views.iter().map(|v| owned_pixels(v.features)).collect()
+    };
+    let region_embeddings: Vec<&[perception::Embedding]> = if fixed {
+        grids.iter().map(|g| g.embeddings.as_slice()).collect()
+    } else {
+        views
+            .iter()
+            .map(|v| v.features.embeddings.as_slice())
+            .collect()
+    };
+    let grid_bytes: usize = grids
+        .iter()
+        .map(|g| 4 * g.embeddings.len() * perception::EMBED_DIM)
+        .sum();
     let list_bytes: usize = lists
         .iter()
         .map(|l| l.iter().map(|x| 4 * x.len()).sum::<usize>())
@@ -548,7 +711,7 @@ pub fn train_features(
             _ => samples
                 .distill
                 .iter()
-                .map(|&(i, m)| (i, view.features.embeddings[m].clone()))
+                .map(|&(i, m)| (i, region_embeddings[vi][m].clone()))
                 .collect(),
         };
         let count = targets.len().max(1) as f32;
@@ -597,7 +760,7 @@ pub fn train_features(
         // Contrastive pairs.
         let mut contrast_loss = 0.0f32;
         if !samples.pairs.is_empty() {
-            let mut per_mask_count = vec![0usize; view.features.embeddings.len()];
+            let mut per_mask_count = vec![0usize; region_embeddings[vi].len()];
             for &(_, _, m) in &samples.pairs {
                 per_mask_count[m] += 1;
             }
@@ -663,6 +826,7 @@ pub fn train_features(
             + field_bytes(&field) // the full gradient returned by the backward pass
             + 3 * 4 * field.latents.len()
             + list_bytes
+            + grid_bytes
             + 4 * 2 * (out.latent.len() + out.alpha.len())
             + 8 * samples.pixels.len();
         peak = peak.max(bytes + batch_peak);

@@ -4,15 +4,22 @@
 //! Methods: `ours`, `lerf`, `lseg`, `sam-clip`, `ours-no-contrastive`,
 //! `ours-no-distill-module` (whichever `--methods` keeps). The field methods share one
 //! geometry per capture (`grasper` trains features on the frozen geometry). Ablations change
-//! the configuration of `ours` before it runs: `depth-loss` and `normal-loss` switch off the
-//! reconstruction's depth or normal term (for every field method, since the geometry is
-//! shared), `contrastive` the contrastive term of `ours`. The trained fields of `ours` and
-//! `lerf` are left in the stash under [`FIELDS_KEY`] for the grasping stage.
+//! the configuration before anything runs ([`grasper_config`]): `depth-loss` and `normal-loss`
+//! switch off the reconstruction's depth or normal term (for every field method, since the
+//! geometry is shared); `contrastive` the contrastive term (and its pairs) of the EFD
+//! variants; `sam-prior` replaces the SAM-mask supervision of the EFD variants by CLIP
+//! features of a fixed grid of patches (`grasper::features::Supervision::FixedPatches`);
+//! `distill-module` makes the `ours` row train the 512-d-per-Gaussian variant
+//! ([`ours_variant`]). Every field method's cost record carries its
+//! [`metrics::TrainingDiagnostics`] (variant, supervision, feature size, loss weights used,
+//! final losses, geometry quality), which is how a run shows what an ablation changed. The
+//! trained fields of `ours` and `lerf` are left in the stash under [`FIELDS_KEY`] for the
+//! grasping stage.
 
 use anyhow::Context as _;
-use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene_with_fields};
-use grasper::features::FeatureField;
-use metrics::{MethodCost, QueryRecord};
+use grasper::eval::{FieldTraining, Method, MethodOutcome, Table1Config, table1_scene_with_fields};
+use grasper::features::{FeatureField, FeatureVariant, Supervision};
+use metrics::{MethodCost, QueryRecord, TrainingDiagnostics};
 
 use crate::config::BenchConfig;
 use crate::registry::{Ablation, TableId};
@@ -34,9 +41,48 @@ pub fn grasper_config(config: &BenchConfig) -> Table1Config {
         c.geometry.normal_weight = 0.0;
     }
     if config.is_ablated(Ablation::Contrastive) {
+        // No pairs are drawn at all, so the recorded contrastive loss is 0 (the distillation
+        // pixels stay as configured; the `ours-no-contrastive` row gives it the pair pixels).
         c.features.contrastive_weight = 0.0;
+        c.features.contrastive_pairs = 0;
     }
+    if config.is_ablated(Ablation::SamPrior) {
+        c.features.supervision = Supervision::FixedPatches;
+    }
+    c.ours_variant = ours_variant(config);
     c
+}
+
+/// The feature variant that trains the `ours` rows of every table: `ours`, or
+/// `ours-no-distill-module` when `distill-module` is ablated (otherwise the configured
+/// `grasper.ours_variant`).
+pub fn ours_variant(config: &BenchConfig) -> FeatureVariant {
+    if config.is_ablated(Ablation::DistillModule) {
+        FeatureVariant::OursNoDistillModule
+    } else {
+        config.grasper.ours_variant
+    }
+}
+
+/// The diagnostics record of a field method's training.
+pub fn diagnostics(t: &FieldTraining) -> TrainingDiagnostics {
+    TrainingDiagnostics {
+        feature_variant: t.variant.id().to_owned(),
+        supervision: t
+            .supervision
+            .map_or("multi-scale-patches", Supervision::name)
+            .to_owned(),
+        feature_dim: t.feature_dim as u64,
+        decoder_parameters: t.decoder_parameters as u64,
+        contrastive_weight: f64::from(t.contrastive_weight),
+        final_distill_loss: f64::from(t.features.final_distill_loss),
+        final_contrastive_loss: f64::from(t.features.final_contrastive_loss),
+        depth_weight: f64::from(t.depth_weight),
+        normal_weight: f64::from(t.normal_weight),
+        geometry_final_loss: f64::from(t.geometry.final_loss),
+        geometry_psnr_db: t.geometry_quality.psnr_db,
+        geometry_depth_error_m: t.geometry_quality.depth_error_m,
+    }
 }
 
 /// The Table I methods of the run, in row order.
@@ -96,6 +142,7 @@ impl SceneStage for Table1Stage {
                         train_seconds: r.train_seconds,
                         peak_memory_bytes: r.peak_memory_bytes as u64,
                         gaussians: r.gaussians as u64,
+                        training: r.training.as_ref().map(diagnostics),
                     });
                     for q in r.queries {
                         let target_type = input

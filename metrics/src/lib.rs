@@ -20,6 +20,8 @@ pub mod tables;
 
 pub use compare::{Comparison, MetricDelta, Tolerances, Verdict, compare};
 pub use error::MetricsError;
-pub use records::{MethodCost, QueryRecord, SceneFailure, TrialRecord, UpdateRecord};
+pub use records::{
+    MethodCost, QueryRecord, SceneFailure, TrainingDiagnostics, TrialRecord, UpdateRecord,
+};
 pub use stats::{BootstrapConfig, Interval};
 pub use tables::{Table1Row, Table2Row, Table3Row, Tables};

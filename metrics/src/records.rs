@@ -42,6 +42,42 @@ pub struct MethodCost {
     pub peak_memory_bytes: u64,
     /// Gaussians in the final field (0 for methods without a field).
     pub gaussians: u64,
+    /// How a field method was trained (absent for methods without a field, and in records
+    /// written before this field existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training: Option<TrainingDiagnostics>,
+}
+
+/// What a field method's training used and where its losses ended: the record that shows an
+/// ablation reached the stage it names.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainingDiagnostics {
+    /// Feature variant that trained the field (`ours`, `ours-no-contrastive`,
+    /// `ours-no-distill-module`, `lerf`).
+    pub feature_variant: String,
+    /// 2D supervision of the features: `sam-masks`, `fixed-patches` (no SAM prior) or
+    /// `multi-scale-patches` (LERF).
+    pub supervision: String,
+    /// Feature dimension per Gaussian (32 with the distillation module, 512 without).
+    pub feature_dim: u64,
+    /// Parameters of the decoder (0 without the distillation module).
+    pub decoder_parameters: u64,
+    /// Contrastive loss weight the feature stage used.
+    pub contrastive_weight: f64,
+    /// Mean distillation loss over the last 10% of feature iterations.
+    pub final_distill_loss: f64,
+    /// Mean contrastive loss over the last 10% of feature iterations (0 when unused).
+    pub final_contrastive_loss: f64,
+    /// Depth L1 loss weight the geometry stage used.
+    pub depth_weight: f64,
+    /// Normal loss weight the geometry stage used.
+    pub normal_weight: f64,
+    /// Total geometry loss of the last iteration.
+    pub geometry_final_loss: f64,
+    /// Mean PSNR of the geometry's colour on the eval views (dB).
+    pub geometry_psnr_db: f64,
+    /// Median absolute rendered-depth error on the eval views against ground truth (m).
+    pub geometry_depth_error_m: f64,
 }
 
 /// One grasp trial (Table II): the named object grasped by one method on a fresh capture.

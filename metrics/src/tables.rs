@@ -304,6 +304,7 @@ mod tests {
                 train_seconds: 4.0,
                 peak_memory_bytes: 10,
                 gaussians: 5,
+                training: None,
             },
             MethodCost {
                 scene: "b".into(),
@@ -311,6 +312,7 @@ mod tests {
                 train_seconds: 2.0,
                 peak_memory_bytes: 30,
                 gaussians: 5,
+                training: None,
             },
         ];
         let order = vec!["ours".to_owned(), "lerf".to_owned(), "lseg".to_owned()];
