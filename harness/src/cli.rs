@@ -172,7 +172,8 @@ impl ScenesArgs {
 /// `--config FILE`, then the flags.
 #[derive(Debug, Args, Clone, Default, PartialEq, Eq)]
 pub struct RunArgs {
-    /// Scene preset: paper (10 scenes), quick (3) or smoke (1) [default: paper].
+    /// Scene preset: paper (10 scenes), quick (3) or smoke (1) [default: paper]. quick and smoke
+    /// also set a smaller training budget (see `bench list`); --config and flags override it.
     #[arg(long)]
     pub preset: Option<String>,
     /// Run seed for scene generation, camera jitter, sensor noise and 2D-model errors [default: 0].
@@ -184,7 +185,8 @@ pub struct RunArgs {
     /// Scan views the stages use (the first N of 16), 1..=16 [default: 16].
     #[arg(long, value_name = "N")]
     pub views: Option<u32>,
-    /// Image size WIDTHxHEIGHT; the D455 640x480 intrinsics are scaled to it [default: 640x480].
+    /// Image size WIDTHxHEIGHT; the D455 640x480 intrinsics are scaled to it [default: the
+    /// preset's: 640x480 for paper, 320x240 for quick and smoke].
     #[arg(long, value_name = "WxH")]
     pub resolution: Option<Resolution>,
     /// Method ids (comma-separated; see `bench list`) [default: every method of the tables].
@@ -222,17 +224,22 @@ impl RunArgs {
     /// Resolves the arguments over the defaults and the config file; the default output
     /// folder is named after `now_secs`. Returns the options and the thread count asked for.
     pub fn options(&self, now_secs: u64) -> anyhow::Result<(RunOptions, Option<u16>)> {
-        let mut c = BenchConfig::default();
+        let file = self.config.as_deref().map(ConfigFile::read).transpose()?;
+        // The preset (flag, else file, else the default) decides the budget the file and the
+        // flags then override.
+        let preset = self
+            .preset
+            .clone()
+            .or_else(|| file.as_ref().and_then(|f| f.preset.clone()))
+            .unwrap_or_else(|| crate::config::DEFAULT_PRESET.to_owned());
+        let mut c = BenchConfig::for_preset(&preset);
         let mut threads = None;
-        if let Some(path) = &self.config {
-            let file = ConfigFile::read(path)?;
+        if let (Some(path), Some(file)) = (&self.config, &file) {
             file.apply(&mut c)
                 .with_context(|| format!("config file {}", path.display()))?;
             threads = file.threads;
         }
-        if let Some(v) = &self.preset {
-            c.preset = v.clone();
-        }
+        c.preset = preset;
         if let Some(v) = self.seed {
             c.seed = v;
         }

@@ -107,6 +107,17 @@ impl Default for BenchConfig {
 }
 
 impl BenchConfig {
+    /// The defaults with `preset` and its training budget
+    /// ([`crate::presets::apply_budget`]).
+    pub fn for_preset(preset: &str) -> Self {
+        let mut c = Self {
+            preset: preset.to_owned(),
+            ..Self::default()
+        };
+        crate::presets::apply_budget(preset, &mut c);
+        c
+    }
+
     /// Whether `ablation` is switched off.
     pub fn is_ablated(&self, ablation: Ablation) -> bool {
         self.ablations.get(&ablation) == Some(&ComponentState::Ablated)
@@ -209,10 +220,15 @@ impl FromStr for Shard {
     }
 }
 
-/// The `--config FILE` TOML: any of these keys; unknown keys (at any depth) are refused.
+/// The `--config FILE` TOML: any of these keys; unknown keys (at any depth) are refused. A
+/// section (`[grasper.geometry]`, `[execution]`, ...) changes only the keys it names: the rest
+/// keep the values they had (the preset's budget, else the documented defaults).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConfigFile {
+    /// The file as parsed (for merging sections key by key).
+    #[serde(skip)]
+    pub raw: toml::Table,
     /// Preset name.
     pub preset: Option<String>,
     /// Run seed.
@@ -249,6 +265,8 @@ pub struct ConfigFile {
     pub grasp_trials: Option<u32>,
     /// What differs between grasp trials (`proposal-seed` or `recapture`).
     pub trial_variation: Option<TrialVariation>,
+    /// Scene-update settings (any fields of `grasper::update::UpdateConfig`).
+    pub update: Option<grasper::update::UpdateConfig>,
 }
 
 /// The first key of `input` (dotted path) that `known` lacks.
@@ -299,7 +317,10 @@ impl ConfigFile {
         if let Some(key) = unknown_key(&input, &known, "") {
             bail!("unknown key `{key}`");
         }
-        Ok(parsed)
+        Ok(Self {
+            raw: table,
+            ..parsed
+        })
     }
 
     /// Applies the file's keys over `c`.
@@ -334,25 +355,25 @@ impl ConfigFile {
             set_ablations(c, v)?;
         }
         if let Some(v) = &self.sensor {
-            c.sensor = v.clone();
+            merge_section(&mut c.sensor, self.raw.get("sensor"), v, "sensor")?;
         }
         if let Some(v) = &self.models_2d {
-            c.models_2d = v.clone();
+            merge_section(&mut c.models_2d, self.raw.get("models_2d"), v, "models_2d")?;
         }
-        if let Some(v) = self.bootstrap {
-            c.bootstrap = v;
+        if let Some(v) = &self.bootstrap {
+            merge_section(&mut c.bootstrap, self.raw.get("bootstrap"), v, "bootstrap")?;
         }
         if let Some(v) = &self.grasper {
-            c.grasper = v.clone();
+            merge_section(&mut c.grasper, self.raw.get("grasper"), v, "grasper")?;
         }
         if let Some(v) = &self.proposals {
-            c.proposals = v.clone();
+            merge_section(&mut c.proposals, self.raw.get("proposals"), v, "proposals")?;
         }
         if let Some(v) = &self.filter {
-            c.filter = v.clone();
+            merge_section(&mut c.filter, self.raw.get("filter"), v, "filter")?;
         }
         if let Some(v) = &self.execution {
-            c.execution = v.clone();
+            merge_section(&mut c.execution, self.raw.get("execution"), v, "execution")?;
         }
         if let Some(v) = self.grasp_trials {
             c.grasp_trials = v;
@@ -360,8 +381,46 @@ impl ConfigFile {
         if let Some(v) = self.trial_variation {
             c.trial_variation = v;
         }
+        if let Some(v) = &self.update {
+            merge_section(&mut c.update, self.raw.get("update"), v, "update")?;
+        }
         Ok(())
     }
+}
+
+/// Sets `target` to the file's section: only the keys the file names (`raw`, at any depth)
+/// replace `target`'s values; without the raw text (a `ConfigFile` built in code) the parsed
+/// section `parsed` replaces `target` whole.
+fn merge_section<T: Serialize + serde::de::DeserializeOwned + Clone>(
+    target: &mut T,
+    raw: Option<&toml::Value>,
+    parsed: &T,
+    name: &str,
+) -> anyhow::Result<()> {
+    let Some(raw) = raw else {
+        *target = parsed.clone();
+        return Ok(());
+    };
+    fn merge(into: &mut serde_json::Value, patch: &serde_json::Value) {
+        match (into, patch) {
+            (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
+                for (k, v) in b {
+                    match a.get_mut(k) {
+                        Some(slot) => merge(slot, v),
+                        None => {
+                            a.insert(k.clone(), v.clone());
+                        }
+                    }
+                }
+            }
+            (slot, v) => *slot = v.clone(),
+        }
+    }
+    let mut current = serde_json::to_value(&*target).context("serialising the config")?;
+    let patch = serde_json::to_value(raw).context("reading the config file")?;
+    merge(&mut current, &patch);
+    *target = serde_json::from_value(current).with_context(|| format!("section [{name}]"))?;
+    Ok(())
 }
 
 /// Ablates the named components (every other one enabled).
@@ -397,6 +456,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("models_2d.bogus"), "{e}");
+    }
+
+    #[test]
+    fn config_sections_change_only_the_keys_they_name() {
+        let mut c = BenchConfig::for_preset("smoke");
+        let smoke_features = c.grasper.features.iterations;
+        assert_ne!(
+            smoke_features,
+            BenchConfig::default().grasper.features.iterations
+        );
+        let f = ConfigFile::parse("[grasper.geometry]\niterations = 7\n[execution]\n").unwrap();
+        f.apply(&mut c).unwrap();
+        assert_eq!(c.grasper.geometry.iterations, 7);
+        assert_eq!(c.grasper.features.iterations, smoke_features);
+        assert_eq!(c.grasper.geometry.target_gaussians, 20_000);
+        assert_eq!(c.execution, robots::ExecConfig::default());
+        let paper = BenchConfig::for_preset("paper");
+        assert_eq!(paper, BenchConfig::default());
     }
 
     #[test]
