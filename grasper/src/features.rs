@@ -874,3 +874,145 @@ pub fn train_features(
         stats,
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use perception::{Models2dConfig, SceneContext, SimModels2d, Vocabulary};
+    use scenes::camera::ViewRole;
+    use scenes::catalogue::Catalogue;
+    use scenes::presets::Preset;
+    use scenes::sensor::SensorConfig;
+
+    use super::*;
+    use crate::eval::{patch_features, perceive};
+    use crate::geometry::{GeometryConfig, train_geometry};
+
+    /// The smoke scene at 80 x 60 with the ideal sensor and the default 2D models: scan frames,
+    /// their 2D outputs and patch features.
+    fn supervision_inputs() -> (Vec<Frame>, Vec<ViewOutput2d>, Vec<PatchFeatures>) {
+        let catalogue = Catalogue::standard();
+        let (scene, frames) = crate::fixtures::capture_preset_scene(
+            Preset::Smoke,
+            0,
+            5,
+            (80, 60),
+            SensorConfig::ideal(),
+            &catalogue,
+        )
+        .unwrap();
+        let scans: Vec<Frame> = frames
+            .into_iter()
+            .filter(|f| f.camera.role == ViewRole::Scan)
+            .take(4)
+            .collect();
+        let models = SimModels2d::new(
+            Vocabulary::from_catalogue(&catalogue),
+            &Models2dConfig::default(),
+            5,
+        )
+        .unwrap();
+        let ctx = SceneContext::from_scene(0, &scene, models.text.vocabulary()).unwrap();
+        let refs: Vec<&Frame> = scans.iter().collect();
+        let outs = perceive(&refs, &ctx, &models).unwrap();
+        let patches = patch_features(&refs, &ctx, &models).unwrap();
+        (scans, outs, patches)
+    }
+
+    #[test]
+    fn patch_grid_cells_tile_the_image_and_embed_their_own_square() {
+        let (scans, _, patches) = supervision_inputs();
+        let (w, h) = (scans[0].width(), scans[0].height());
+        let p = &patches[0];
+        let grid = PatchGrid::new(p, w, h, 3).unwrap();
+        // 0.158 x 60 px = 9 px cells: 8 x 6 of them; the 8 px right strip joins the last column,
+        // the 6 px bottom strip the last row.
+        assert_eq!(grid.side_px, p.sizes_px()[3]);
+        let s = grid.side_px;
+        assert_eq!(grid.cells, [w / s, h / s]);
+        let mut owner = vec![usize::MAX; (w * h) as usize];
+        for (c, list) in grid.pixels.iter().enumerate() {
+            for &px in list {
+                assert_eq!(owner[px as usize], usize::MAX, "pixel {px} in two cells");
+                owner[px as usize] = c;
+            }
+        }
+        assert!(
+            owner.iter().all(|o| *o != usize::MAX),
+            "every pixel in a cell"
+        );
+        // Naive reference: pixel (u, v) belongs to cell (min(u / s, nx - 1), min(v / s, ny - 1)).
+        let [nx, ny] = grid.cells;
+        for v in 0..h {
+            for u in 0..w {
+                let c = ((v / s).min(ny - 1) * nx + (u / s).min(nx - 1)) as usize;
+                assert_eq!(owner[(v * w + u) as usize], c, "pixel ({u}, {v})");
+            }
+        }
+        // A cell's target is the patch encoder's embedding of exactly its s x s square.
+        for (cy, cx) in [(0, 0), (ny - 1, nx - 1), (1, 2)] {
+            let c = (cy * nx + cx) as usize;
+            let counts = p.counts(cx * s + s / 2, cy * s + s / 2, s).unwrap();
+            assert_eq!(
+                counts.iter().sum::<u32>(),
+                s * s,
+                "cell {c} is a full square"
+            );
+            let e = p.embedding_px(cx * s + s / 2, cy * s + s / 2, s).unwrap();
+            assert_eq!(grid.embeddings[c], e, "cell {c}");
+        }
+        let err = PatchGrid::new(p, w, h, 99).unwrap_err().to_string();
+        assert!(
+            err.contains("fixed_patch_scale") && err.contains("99"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn fixed_patch_supervision_needs_patches_and_trains_on_other_targets() {
+        let (scans, outs, patches) = supervision_inputs();
+        let refs: Vec<&Frame> = scans.iter().collect();
+        let geo = train_geometry(
+            &refs,
+            &GeometryConfig {
+                iterations: 2,
+                train_downsample: 1,
+                target_gaussians: 2000,
+                ..GeometryConfig::default()
+            },
+        )
+        .unwrap();
+        let fixed = FeatureConfig {
+            iterations: 3,
+            supervision: Supervision::FixedPatches,
+            ..FeatureConfig::default()
+        };
+        let no_patches = ViewSupervision::of_views(&refs, &outs, &[]);
+        let err = train_features(&geo.field, &no_patches, FeatureVariant::Ours, &fixed)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("fixed-patch") && err.contains("view"), "{err}");
+        let sup = ViewSupervision::of_views(&refs, &outs, &patches);
+        let (_, fixed_stats) =
+            train_features(&geo.field, &sup, FeatureVariant::Ours, &fixed).unwrap();
+        let sam = FeatureConfig {
+            supervision: Supervision::SamMasks,
+            ..fixed.clone()
+        };
+        let (_, sam_stats) = train_features(&geo.field, &sup, FeatureVariant::Ours, &sam).unwrap();
+        assert_ne!(fixed_stats.final_distill_loss, sam_stats.final_distill_loss);
+        assert!(
+            fixed_stats.final_contrastive_loss > 0.0,
+            "pairs inside the cells"
+        );
+        // The 512-d variant accepts the fixed-patch supervision too.
+        let (ff, _) = train_features(
+            &geo.field,
+            &sup,
+            FeatureVariant::OursNoDistillModule,
+            &fixed,
+        )
+        .unwrap();
+        assert_eq!(ff.field.latent_dim, perception::EMBED_DIM);
+    }
+}
