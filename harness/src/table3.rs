@@ -12,8 +12,10 @@
 //!    ("put the X on the plate": the centre of the field's 3D box of `plate`, released 1 cm
 //!    above its top); otherwise the free spot of a 2 cm table grid, at least 10 cm from the
 //!    object, clear of every other object's footprint by 3 cm, nearest to the object first. A
-//!    pick that lifts nothing, or an object that did not move 2 cm, tries the next object (at
-//!    most [`MAX_PICKS`] executions); when none moves, the scene records a `table3` failure.
+//!    pick that lifts nothing, or an object that did not move 2 cm, tries the next plannable
+//!    proposal (at most [`GRASPS_PER_OBJECT`] per object), then the next object (at most
+//!    [`MAX_PICKS`] executions in all); when none moves, the scene records a `table3` failure
+//!    naming each object's outcome.
 //! 2. **New scene.** The target at `world_from_object_final`, captured with the run's sensor
 //!    from the same cameras (all roles, new noise), the 2D models run on its scan views.
 //! 3. **Rows.** `ours-full` (geometry + EFD features from the 16 new scan views), `lerf-full`
@@ -61,6 +63,8 @@ pub struct Table3Stage;
 const CLOUD_DOWNSAMPLE: u32 = 2;
 /// At most this many pick-and-place executions per scene.
 pub const MAX_PICKS: usize = 4;
+/// At most this many plannable proposals of one object are executed.
+pub const GRASPS_PER_OBJECT: usize = 2;
 /// An object counts as moved when its origin moved at least this far (m).
 const MIN_MOVE_M: f32 = 0.02;
 
@@ -236,26 +240,6 @@ fn pick_and_move(
                 continue;
             }
         };
-        let mut grasp = None;
-        for g in &ordered {
-            if check_grasp(
-                model,
-                scene,
-                input.catalogue,
-                obj.instance_id,
-                g,
-                &input.config.execution,
-            )?
-            .is_none()
-            {
-                grasp = Some(*g);
-                break;
-            }
-        }
-        let Some(grasp) = grasp else {
-            reasons.push(format!("{}: no plannable proposal", obj.type_name));
-            continue;
-        };
         let place = match &named_place {
             Some(p) => Some(p.clone()),
             None => free_spots(input, scene, obj.instance_id).first().map(|xy| {
@@ -272,27 +256,55 @@ fn pick_and_move(
             reasons.push(format!("{}: no free spot", obj.type_name));
             continue;
         };
-        picks += 1;
-        let outcome = pick_and_place(
-            scene,
-            input.catalogue,
-            obj.instance_id,
-            &grasp,
-            &place,
-            &input.config.execution,
-        )
-        .context("pick and place")?;
-        let moved_m = (outcome.world_from_object_final.w_axis - obj.world_from_object.w_axis)
-            .truncate()
-            .length();
-        if !outcome.pick.success || moved_m < MIN_MOVE_M {
+        // The plannable proposals in order, at most GRASPS_PER_OBJECT executed.
+        let mut tried = 0;
+        let mut done = None;
+        for g in &ordered {
+            if picks >= MAX_PICKS || tried >= GRASPS_PER_OBJECT {
+                break;
+            }
+            if check_grasp(
+                model,
+                scene,
+                input.catalogue,
+                obj.instance_id,
+                g,
+                &input.config.execution,
+            )?
+            .is_some()
+            {
+                continue;
+            }
+            picks += 1;
+            tried += 1;
+            let outcome = pick_and_place(
+                scene,
+                input.catalogue,
+                obj.instance_id,
+                g,
+                &place,
+                &input.config.execution,
+            )
+            .context("pick and place")?;
+            let moved_m = (outcome.world_from_object_final.w_axis - obj.world_from_object.w_axis)
+                .truncate()
+                .length();
+            if outcome.pick.success && moved_m >= MIN_MOVE_M {
+                done = Some(outcome);
+                break;
+            }
             let why = outcome
                 .pick
                 .failure
                 .map_or_else(|| format!("moved {moved_m:.3} m"), |f| format!("{f:?}"));
             reasons.push(format!("{}: {why}", obj.type_name));
-            continue;
         }
+        if tried == 0 {
+            reasons.push(format!("{}: no plannable proposal", obj.type_name));
+        }
+        let Some(outcome) = done else {
+            continue;
+        };
         let mut object_points = engine.localise(&q).points_world;
         if object_points.len() < 4 {
             object_points = cloud.localisation.points_world.clone();
