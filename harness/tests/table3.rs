@@ -5,9 +5,9 @@
 //! failing the run.
 //!
 //! Budget (60-100 s on the shared 2-core box): 320 x 240 images (at 160 x 120 the
-//! half-resolution object clouds of the smoke objects vanish under the 2 px erosion), geometry 30 iterations at
-//! 160 x 120 with 10k Gaussians, features 100 iterations; the update keeps its defaults
-//! (`update` is not a `--config` key yet).
+//! half-resolution object clouds of the smoke objects vanish under the 2 px erosion),
+//! geometry 30 iterations at 160 x 120 with 10k Gaussians, features 100 iterations; the update
+//! keeps its defaults (`update` is not a `--config` key yet).
 
 use std::path::Path;
 use std::process::Command;
