@@ -6,8 +6,8 @@
 //!
 //! Budget (60-100 s on the shared 2-core box): 320 x 240 images (at 160 x 120 the
 //! half-resolution object clouds of the smoke objects vanish under the 2 px erosion),
-//! geometry 30 iterations at 160 x 120 with 10k Gaussians, features 100 iterations; the update
-//! keeps its defaults (`update` is not a `--config` key yet).
+//! geometry 30 iterations at 160 x 120 with 10k Gaussians, features 100 iterations, update 30
+//! iterations.
 
 use std::path::Path;
 use std::process::Command;
@@ -15,7 +15,8 @@ use std::process::Command;
 use serde_json::Value;
 
 const TOML: &str = "grasp_trials = 1\n[grasper.geometry]\niterations = 30\ntrain_downsample = 2\n\
-                    target_gaussians = 10000\n[grasper.features]\niterations = 100\n";
+                    target_gaussians = 10000\n[grasper.features]\niterations = 100\n\
+                    [update]\niterations = 30\n";
 /// Too few iterations for any relevance to reach 0.85.
 const TINY_TOML: &str = "grasp_trials = 1\n[grasper.geometry]\niterations = 4\n\
                          [grasper.features]\niterations = 2\n";
