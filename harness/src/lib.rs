@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod config;
+pub mod figures;
 pub mod presets;
 pub mod registry;
 pub mod report;

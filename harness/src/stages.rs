@@ -302,6 +302,7 @@ pub trait SceneStage: Send + Sync {
 pub fn table_stages() -> Vec<Box<dyn SceneStage>> {
     vec![
         Box::new(crate::table1::Table1Stage),
+        Box::new(crate::figures::FiguresStage),
         Box::new(crate::table2::Table2Stage),
         Box::new(crate::table3::Table3Stage),
     ]

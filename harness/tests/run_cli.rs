@@ -164,7 +164,7 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
     assert_eq!(per["scene"], scene);
     assert_eq!(
         per["stages_completed"],
-        json!(["perception_2d", "table1", "table2"])
+        json!(["perception_2d", "table1", "figures", "table2"])
     );
     assert!(!per["query_records"].as_array().unwrap().is_empty());
     assert!(!per["trial_records"].as_array().unwrap().is_empty());
