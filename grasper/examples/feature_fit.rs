@@ -2,7 +2,7 @@
 //! each printed with its final distillation loss and Table I numbers on the eval views.
 //!
 //! `cargo run --release -p grasper --example feature_fit -- PRESET SCENE W H IDEAL(0|1) GEO_ITERS`
-//! then one line per setting on stdin: `ITERS LATENT_LR DECODER_LR CONTRASTIVE_WEIGHT VARIANT [LATENT_INIT]`.
+//! then one line per setting on stdin: `ITERS LATENT_LR DECODER_LR CONTRASTIVE_WEIGHT VARIANT [LATENT_INIT] [DISTILL_PIXELS] [area|fixed]`.
 
 use std::io::BufRead as _;
 
@@ -56,6 +56,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             decoder_lr: [decoder_lr, decoder_lr / 20.0],
             contrastive_weight: f[3].parse()?,
             latent_init: f.get(5).map_or(Ok(0.05), |x| x.parse())?,
+            distill_pixels: f.get(6).map_or(Ok(1000), |x| x.parse())?,
+            pair_sampling: match f.get(7).copied() {
+                Some("fixed") => grasper::features::PairSampling::FixedPerMask,
+                _ => grasper::features::PairSampling::AreaProportional,
+            },
             ..FeatureConfig::default()
         };
         let method = Method::from_id(f[4]).ok_or("method")?;

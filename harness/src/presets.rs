@@ -28,25 +28,30 @@ pub fn scenes(preset: &str, seed: u64, catalogue: &Catalogue) -> anyhow::Result<
 /// whole run (every table) finishes in minutes (`quick`) or under a minute (`smoke`) on a
 /// 2-core laptop. Their numbers are a pipeline check, not the paper's protocol.
 ///
-/// | preset | resolution | geometry iterations | Gaussians | feature iterations | grasp trials |
-/// |---|---|---:|---:|---:|---:|
-/// | paper | 640 x 480 | 150 | 100 000 | 100 | 3 |
-/// | quick | 320 x 240 | 100 | 40 000 | 60 | 1 |
-/// | smoke | 320 x 240 | 40 | 20 000 | 30 | 1 |
+/// | preset | resolution | geometry iterations | Gaussians | feature iterations | grasp trials | update iterations |
+/// |---|---|---:|---:|---:|---:|---:|
+/// | paper | 640 x 480 | 150 | 100 000 | 100 | 3 | 60 |
+/// | quick | 320 x 240 | 100 | 40 000 | 60 | 1 | 40 |
+/// | smoke | 320 x 240 | 40 | 20 000 | 30 | 1 | 20 |
+///
+/// Geometry and the update train at half the capture resolution for quick and smoke (160 x
+/// 120, as the paper preset's quarter of 640 x 480).
 pub fn apply_budget(preset: &str, c: &mut crate::config::BenchConfig) {
-    let (resolution, geometry_iters, gaussians, feature_iters, trials) = match preset {
-        "quick" => ((320, 240), 100, 40_000, 60, 1),
-        "smoke" => ((320, 240), 40, 20_000, 30, 1),
+    let (resolution, geometry_iters, gaussians, feature_iters, trials, update_iters) = match preset
+    {
+        "quick" => ((320, 240), 100, 40_000, 60, 1, 40),
+        "smoke" => ((320, 240), 40, 20_000, 30, 1, 20),
         _ => return,
     };
     c.resolution = crate::scenes_cmd::Resolution {
         width: resolution.0,
         height: resolution.1,
     };
-    // Training at the capture resolution halved (the paper preset trains 640 x 480 at 1/4).
     c.grasper.geometry.train_downsample = 2;
     c.grasper.geometry.iterations = geometry_iters;
     c.grasper.geometry.target_gaussians = gaussians;
     c.grasper.features.iterations = feature_iters;
     c.grasp_trials = trials;
+    c.update.iterations = update_iters;
+    c.update.train_downsample = 2;
 }

@@ -253,7 +253,9 @@ impl SceneStage for Table2Stage {
             let ctx = SceneContext::from_scene(u64::from(input.index), scene, input.vocabulary)?;
             let outs2d = perceive(&scans, &ctx, models)?;
             let canonical = canonical_embeddings(&models.text)?;
-            let patches: Vec<PatchFeatures> = if need_lerf {
+            let patches: Vec<PatchFeatures> = if need_lerf
+                || config.features.supervision == grasper::features::Supervision::FixedPatches
+            {
                 patch_features(&scans, &ctx, models)?
             } else {
                 Vec::new()
@@ -281,7 +283,7 @@ impl SceneStage for Table2Stage {
                     .and_then(|f| f.iter().find(|ff| ff.variant == v).cloned())
             };
             let mut ours_ff = if need_ours {
-                from_stash(FeatureVariant::Ours)
+                from_stash(config.ours_variant)
             } else {
                 None
             };
@@ -298,7 +300,7 @@ impl SceneStage for Table2Stage {
                 let mut fc = config.features.clone();
                 fc.seed = field_seed;
                 if need_ours && ours_ff.is_none() {
-                    ours_ff = Some(train_features(&geo.field, &sup, FeatureVariant::Ours, &fc)?.0);
+                    ours_ff = Some(train_features(&geo.field, &sup, config.ours_variant, &fc)?.0);
                 }
                 if need_lerf && lerf_ff.is_none() {
                     lerf_ff = Some(train_features(&geo.field, &sup, FeatureVariant::Lerf, &fc)?.0);

@@ -401,7 +401,7 @@ impl SceneStage for Table3Stage {
             .get::<Vec<FeatureField>>(FIELDS_KEY)
             .and_then(|f| {
                 f.iter()
-                    .find(|ff| ff.variant == FeatureVariant::Ours)
+                    .find(|ff| ff.variant == config.ours_variant)
                     .cloned()
             }) {
             Some(ff) => ff,
@@ -412,10 +412,17 @@ impl SceneStage for Table3Stage {
                 let mut g = config.geometry.clone();
                 g.seed = input.seed;
                 let geo = train_geometry(&scans, &g).context("geometry before the move")?;
-                let sup = ViewSupervision::of_views(&scans, &outs2d, &[]);
+                let patches: Vec<PatchFeatures> = if config.features.supervision
+                    == grasper::features::Supervision::FixedPatches
+                {
+                    patch_features(&scans, &ctx, input.models)?
+                } else {
+                    Vec::new()
+                };
+                let sup = ViewSupervision::of_views(&scans, &outs2d, &patches);
                 let mut fc = config.features.clone();
                 fc.seed = input.seed;
-                train_features(&geo.field, &sup, FeatureVariant::Ours, &fc)?.0
+                train_features(&geo.field, &sup, config.ours_variant, &fc)?.0
             }
         };
         let old_engine = QueryEngine::new(&old_ours, &input.models.text, config.query.clone())?;
@@ -467,7 +474,9 @@ impl SceneStage for Table3Stage {
         progress.set_message(format!("table3 {} 2D models", scene.name));
         let ctx = SceneContext::from_scene(u64::from(input.index), &new_scene, input.vocabulary)?;
         let outs2d = perceive(&new_scans, &ctx, input.models)?;
-        let patches: Vec<PatchFeatures> = if want("lerf-full") {
+        let patches: Vec<PatchFeatures> = if want("lerf-full")
+            || config.features.supervision == grasper::features::Supervision::FixedPatches
+        {
             patch_features(&new_scans, &ctx, input.models)?
         } else {
             Vec::new()
@@ -486,7 +495,7 @@ impl SceneStage for Table3Stage {
             Some(train_features(
                 &full_geo.field,
                 &sup,
-                FeatureVariant::Ours,
+                config.ours_variant,
                 &fc,
             )?)
         } else {
