@@ -31,7 +31,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use glam::Vec3;
-use grasp::draw::{Pinhole, draw_proposals, save_png};
+use grasp::draw::{Pinhole, draw_proposals};
 use grasp::{Aabb, PointCloud, normal_filter, propose};
 use grasper::baselines::{lseg_relevance, sam_clip_relevance};
 use grasper::clouds::{cloud_views, field_object_cloud_cached};
@@ -377,6 +377,25 @@ fn strip(panels: &[RgbImage]) -> RgbImage {
     s
 }
 
+/// Writes a PNG with the best deflate compression and adaptive filtering (the panels are
+/// noisy renders, so this is about a quarter smaller than the default setting).
+fn save_png_small(image: &RgbImage, path: &std::path::Path) -> anyhow::Result<()> {
+    use image::ImageEncoder as _;
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use std::io::Write as _;
+    let file = std::fs::File::create(path).with_context(|| format!("{}", path.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    PngEncoder::new_with_quality(&mut out, CompressionType::Best, FilterType::Adaptive)
+        .write_image(
+            image.as_raw(),
+            image.width(),
+            image.height(),
+            image::ExtendedColorType::Rgb8,
+        )
+        .with_context(|| format!("{}", path.display()))?;
+    out.flush().with_context(|| format!("{}", path.display()))
+}
+
 /// Declares and writes one figure.
 fn write_figure(
     input: &SceneInput<'_>,
@@ -386,7 +405,7 @@ fn write_figure(
     image: &RgbImage,
 ) -> anyhow::Result<Figure> {
     let (path, figure): (PathBuf, Figure) = input.figure(file_name, caption, kind);
-    save_png(image, &path)?;
+    save_png_small(image, &path)?;
     Ok(figure)
 }
 

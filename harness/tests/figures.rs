@@ -78,12 +78,8 @@ fn caption_view(caption: &str) -> u64 {
     digits.parse().unwrap()
 }
 
-#[test]
-fn smoke_run_writes_figs_3_4_5_listed_and_shown_in_the_report() {
-    let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    let config = tmp.path().join("fast.toml");
-    std::fs::write(&config, FAST_TOML).unwrap();
+/// `bench run` of the smoke preset (Table I: ours, lseg, sam-clip) into `run`.
+fn smoke_run(run: &Path, config: &Path, threads: &str) {
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
         .args([
             "run",
@@ -94,7 +90,7 @@ fn smoke_run_writes_figs_3_4_5_listed_and_shown_in_the_report() {
             "--seed",
             "5",
         ])
-        .args(["--config", config.to_str().unwrap()])
+        .args(["--config", config.to_str().unwrap(), "--threads", threads])
         .args(["--tables", "1", "--methods", "ours,lseg,sam-clip"])
         .args(["--out", run.to_str().unwrap()])
         .output()
@@ -104,6 +100,15 @@ fn smoke_run_writes_figs_3_4_5_listed_and_shown_in_the_report() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+#[test]
+fn smoke_run_writes_figs_3_4_5_listed_and_shown_in_the_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let config = tmp.path().join("fast.toml");
+    std::fs::write(&config, FAST_TOML).unwrap();
+    smoke_run(&run, &config, "2");
 
     let per = read_json(&run.join("per_scene").join(format!("{SCENE}.json")));
     let stages: Vec<&str> = per["stages_completed"]
@@ -181,6 +186,20 @@ fn smoke_run_writes_figs_3_4_5_listed_and_shown_in_the_report() {
         assert!(html.contains(&format!("<img src=\"{path}\"")), "{path}");
     }
     assert!(!html.contains("(file missing)"));
+
+    // Same seed, one thread: the same figures, byte for byte.
+    let again = tmp.path().join("again");
+    smoke_run(&again, &config, "1");
+    let per1 = read_json(&again.join("per_scene").join(format!("{SCENE}.json")));
+    assert_eq!(per1["figures"].as_array().unwrap(), &figures);
+    for f in &figures {
+        let path = f["path"].as_str().unwrap();
+        let (a, b) = (
+            std::fs::read(run.join(path)).unwrap(),
+            std::fs::read(again.join(path)).unwrap(),
+        );
+        assert!(a == b, "{path} differs between 2 and 1 threads");
+    }
 }
 
 /// A library run of Table I (small budget) and the figures stage, plus `extra` stages between.
