@@ -377,8 +377,9 @@ fn strip(panels: &[RgbImage]) -> RgbImage {
     s
 }
 
-/// Writes a PNG with the best deflate compression and adaptive filtering (the panels are
-/// noisy renders, so this is about a quarter smaller than the default setting).
+/// Writes a PNG with the best deflate compression and adaptive filtering (measured on
+/// paper-00: the Fig. 5 strip 127 KB instead of 215 KB at the default setting; the noisy
+/// Fig. 3 and Fig. 4 strips stay at 280-370 KB either way).
 fn save_png_small(image: &RgbImage, path: &std::path::Path) -> anyhow::Result<()> {
     use image::ImageEncoder as _;
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
