@@ -123,8 +123,17 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
     let r = read_json(&a.join("results.json"));
     assert_eq!(r["schema"], "ggbench-results/v1");
     assert_eq!(r["config_hash"], config["config_hash"]);
-    assert_eq!(r["stages_not_built"], json!(["table3"]));
-    assert_eq!(r["table3"], json!([]));
+    assert_eq!(r["stages_not_built"], json!([]));
+    // At this budget the Table III stage may move nothing; then it records why.
+    let table3_failed = r["failures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f["stage"] == "table3");
+    assert!(
+        !r["table3"].as_array().unwrap().is_empty() || table3_failed,
+        "Table III has neither rows nor a recorded failure"
+    );
     let t1: Vec<&str> = r["table1"]
         .as_array()
         .unwrap()
@@ -164,14 +173,15 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
     assert_eq!(per["scene"], scene);
     assert_eq!(
         per["stages_completed"],
-        json!(["perception_2d", "table1", "figures", "table2"])
+        json!(["perception_2d", "table1", "figures", "table2", "table3"])
     );
     assert!(!per["query_records"].as_array().unwrap().is_empty());
     assert!(!per["trial_records"].as_array().unwrap().is_empty());
 
     let tables = std::fs::read_to_string(a.join("tables.md")).unwrap();
     assert!(tables.contains(&format!("| {scene} | 16 |")), "{tables}");
-    assert!(tables.contains("Table 3 is not built"), "{tables}");
+    assert!(!tables.contains("is not built"), "{tables}");
+    assert!(tables.contains("## Table III"), "{tables}");
     assert!(tables.contains("| ours |"), "{tables}");
     let html = std::fs::read_to_string(a.join("report.html")).unwrap();
     assert!(html.starts_with("<!DOCTYPE html>") && html.trim_end().ends_with("</html>"));
