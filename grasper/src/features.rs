@@ -49,8 +49,10 @@ use rand_chacha::ChaCha8Rng;
 use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
 use splat::optim::{Adam, AdamConfig, GroupConfig, LrSchedule};
+use splat::sparse_adam::RowSparseAdam;
 use splat::{
-    Camera, Channel, ChannelSet, CpuRasterizer, GaussianField, Param, Rasterizer, RenderOutput,
+    Camera, Channel, ChannelSet, Contributions, CpuRasterizer, FieldGrad, ForwardState, FrozenView,
+    GaussianField, Param, Rasterizer, RenderOutput,
 };
 
 use crate::decoder::{Decoder, DecoderAdam, cosine_loss};
@@ -149,6 +151,41 @@ pub enum NegativeTerm {
     },
 }
 
+/// How the feature stage computes d loss / d latents (the geometry is frozen in this stage).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatentBackward {
+    /// `forward_sparse` + `backward_sparse` of the full rasterizer every iteration: every
+    /// Gaussian projected, gradients of every parameter group, a full `FieldGrad` (default).
+    #[default]
+    FullRasterizer,
+    /// [`splat::contrib`]: each view's projection and tile binning computed once
+    /// ([`splat::FrozenView`], geometry frozen), per iteration only the sampled pixels'
+    /// contributor lists, the latents rendered from them (bit-identical to the full forward)
+    /// and a latent-only gradient of the touched Gaussians (equal to the full backward's to
+    /// float rounding), added into one reused latent gradient buffer.
+    Contributions,
+}
+
+/// How the latents are stepped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatentOptimizer {
+    /// Adam over every latent every iteration ([`splat::optim::Adam`]) (default).
+    #[default]
+    DenseAdam,
+    /// Row-sparse (lazy) Adam ([`splat::sparse_adam::RowSparseAdam`]): only the rows of
+    /// Gaussians with a gradient this iteration are updated; other rows keep their values and
+    /// moments (dense Adam decays every row's moments and keeps moving rows with a zero
+    /// gradient by their momentum). A different optimiser, not an exact speed-up. Needs
+    /// [`LatentBackward::Contributions`].
+    RowSparseAdam,
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
+}
+
 /// Feature training settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -201,6 +238,13 @@ pub struct FeatureConfig {
     pub latent_init: f32,
     /// Seed of the pixel sampling and the decoder initialisation (default: 0).
     pub seed: u64,
+    /// Latent gradient path (default: full rasterizer). Not serialised at its default, so
+    /// configuration hashes of runs that do not set it are unchanged.
+    #[serde(skip_serializing_if = "is_default")]
+    pub latent_backward: LatentBackward,
+    /// Latent optimiser (default: dense Adam). Not serialised at its default.
+    #[serde(skip_serializing_if = "is_default")]
+    pub latent_optimizer: LatentOptimizer,
 }
 
 impl Default for FeatureConfig {
@@ -222,6 +266,8 @@ impl Default for FeatureConfig {
             render_downsample: 1,
             latent_init: 0.05,
             seed: 0,
+            latent_backward: LatentBackward::FullRasterizer,
+            latent_optimizer: LatentOptimizer::DenseAdam,
         }
     }
 }
@@ -243,6 +289,14 @@ impl FeatureConfig {
         }
         if self.distill_pixels == 0 {
             return bad("distill_pixels", "must be positive".into());
+        }
+        if self.latent_optimizer == LatentOptimizer::RowSparseAdam
+            && self.latent_backward != LatentBackward::Contributions
+        {
+            return bad(
+                "latent_optimizer",
+                "row-sparse-adam needs latent_backward = contributions".into(),
+            );
         }
         for (name, v) in [
             ("latent_lr", self.latent_lr[0]),
@@ -478,6 +532,12 @@ fn sample_efd(
     s
 }
 
+/// What a feature step's render saved for its gradient.
+enum LatentState {
+    Full(Box<ForwardState>),
+    Contributions(Contributions),
+}
+
 /// Trains the features of `variant` on a copy of `geometry` (its latents are replaced).
 pub fn train_features(
     geometry: &GaussianField,
@@ -647,6 +707,22 @@ pub fn train_features(
     };
     let rast = CpuRasterizer::default();
     let channels = ChannelSet::NONE.with(Channel::Latent);
+    let contrib_path = config.latent_backward == LatentBackward::Contributions;
+    // Contributions path: per view its frozen projection (built on first use), one latent
+    // gradient buffer reused every step (only the touched rows are written and cleared).
+    let mut frozen: Vec<Option<FrozenView>> = vec![None; views.len()];
+    let mut frozen_bytes = 0usize;
+    let mut latent_grad = FieldGrad {
+        latents: if contrib_path {
+            vec![0.0; field.latents.len()]
+        } else {
+            Vec::new()
+        },
+        ..FieldGrad::default()
+    };
+    let mut lazy_adam = (config.latent_optimizer == LatentOptimizer::RowSparseAdam)
+        .then(|| RowSparseAdam::new(n, dim, 0.9, 0.999, 1e-15));
+    let latent_lr = LrSchedule::exponential(config.latent_lr[0], config.latent_lr[1], iters);
     let mut peak = 0usize;
     let mut batch_peak = 0usize;
     let tail = (iters / 10).max(1);
@@ -690,7 +766,28 @@ pub fn train_features(
             .iter()
             .map(|[u, v]| [(u / rd).min(cam.width - 1), (v / rd).min(cam.height - 1)])
             .collect();
-        let (out, state) = rast.forward_sparse(&field, cam, channels, &low)?;
+        let (out, state) = if contrib_path {
+            let view = match &mut frozen[vi] {
+                Some(view) => &*view,
+                slot @ None => {
+                    let view = FrozenView::new(&field, cam, &rast.config)?;
+                    frozen_bytes += view.memory_bytes();
+                    &*slot.insert(view)
+                }
+            };
+            let c = view.contributions(&low)?;
+            let out = RenderOutput {
+                pixel_count: c.pixel_count(),
+                latent_dim: dim,
+                latent: c.render_latent(&field)?,
+                alpha: c.alpha().to_vec(),
+                ..RenderOutput::default()
+            };
+            (out, LatentState::Contributions(c))
+        } else {
+            let (out, state) = rast.forward_sparse(&field, cam, channels, &low)?;
+            (out, LatentState::Full(Box::new(state)))
+        };
         let s_count = out.pixel_count;
         let mut grad = RenderOutput::zeros(s_count, channels, dim);
         let lat = |i: usize| &out.latent[i * dim..(i + 1) * dim];
@@ -820,11 +917,37 @@ pub fn train_features(
             tail_distill += f64::from(distill_loss);
             tail_contrast += f64::from(contrast_loss);
         }
-        let g = rast.backward_sparse(&field, &state, &grad)?;
-        adam.step(&mut field, &g, step)?;
+        let path_bytes = match state {
+            LatentState::Full(state) => {
+                let g = rast.backward_sparse(&field, &state, &grad)?;
+                adam.step(&mut field, &g, step)?;
+                field_bytes(&field) // the full gradient returned by the backward pass
+                    + 3 * 4 * field.latents.len() // Adam m, v and accumulator
+            }
+            LatentState::Contributions(c) => {
+                let rows = c.latent_grad(&grad.latent, dim)?;
+                match &mut lazy_adam {
+                    Some(lazy) => lazy.step(&mut field.latents, &rows, latent_lr.at(step))?,
+                    None => {
+                        rows.add_into(&mut latent_grad.latents)?;
+                        adam.step(&mut field, &latent_grad, step)?;
+                        rows.clear_in(&mut latent_grad.latents)?;
+                    }
+                }
+                let optimiser = match &lazy_adam {
+                    Some(lazy) => lazy.memory_bytes(),
+                    None => 3 * 4 * field.latents.len(),
+                };
+                4 * latent_grad.latents.len()
+                    + optimiser
+                    + frozen_bytes
+                    + c.memory_bytes()
+                    + 4 * (rows.rows.len() + rows.values.len())
+                    + 8 * c.entry_count() // the transposed entries inside latent_grad
+            }
+        };
         let bytes = field_bytes(&field)
-            + field_bytes(&field) // the full gradient returned by the backward pass
-            + 3 * 4 * field.latents.len()
+            + path_bytes
             + list_bytes
             + grid_bytes
             + 4 * 2 * (out.latent.len() + out.alpha.len())
@@ -1014,5 +1137,101 @@ mod tests {
         )
         .unwrap();
         assert_eq!(ff.field.latent_dim, perception::EMBED_DIM);
+    }
+
+    #[test]
+    fn contribution_path_trains_like_the_full_rasterizer() {
+        let (scans, outs, patches) = supervision_inputs();
+        let refs: Vec<&Frame> = scans.iter().collect();
+        let geo = train_geometry(
+            &refs,
+            &GeometryConfig {
+                iterations: 2,
+                train_downsample: 1,
+                target_gaussians: 2000,
+                ..GeometryConfig::default()
+            },
+        )
+        .unwrap();
+        let sup = ViewSupervision::of_views(&refs, &outs, &patches);
+        for variant in [FeatureVariant::Ours, FeatureVariant::OursNoDistillModule] {
+            let full = FeatureConfig {
+                iterations: 12,
+                ..FeatureConfig::default()
+            };
+            let fast = FeatureConfig {
+                latent_backward: LatentBackward::Contributions,
+                ..full.clone()
+            };
+            let (a, sa) = train_features(&geo.field, &sup, variant, &full).unwrap();
+            let (b, sb) = train_features(&geo.field, &sup, variant, &fast).unwrap();
+            // Same losses and latents up to the float rounding of the gradient sums, which
+            // Adam's normalisation can amplify for near-zero components: compare means.
+            let rel = |x: f32, y: f32| (x - y).abs() / x.abs().max(1e-6);
+            assert!(
+                rel(sa.final_distill_loss, sb.final_distill_loss) < 1e-3,
+                "{variant:?}: distill {} vs {}",
+                sa.final_distill_loss,
+                sb.final_distill_loss
+            );
+            assert!(
+                rel(sa.final_contrastive_loss, sb.final_contrastive_loss) < 1e-3,
+                "{variant:?}: contrastive {} vs {}",
+                sa.final_contrastive_loss,
+                sb.final_contrastive_loss
+            );
+            let n = a.field.latents.len() as f64;
+            let mean_abs = a
+                .field
+                .latents
+                .iter()
+                .map(|v| f64::from(v.abs()))
+                .sum::<f64>()
+                / n;
+            let mean_diff = a
+                .field
+                .latents
+                .iter()
+                .zip(&b.field.latents)
+                .map(|(x, y)| f64::from((x - y).abs()))
+                .sum::<f64>()
+                / n;
+            assert!(
+                mean_diff < 1e-5 * mean_abs,
+                "{variant:?}: mean latent difference {mean_diff:.3e} vs mean |latent| {mean_abs:.3e}"
+            );
+            println!(
+                "{variant:?}: distill {} / {}, contrastive {} / {}, mean latent diff {mean_diff:.2e} of {mean_abs:.2e}",
+                sa.final_distill_loss,
+                sb.final_distill_loss,
+                sa.final_contrastive_loss,
+                sb.final_contrastive_loss
+            );
+            // Row-sparse Adam: a different optimiser that still trains.
+            let lazy = FeatureConfig {
+                latent_optimizer: LatentOptimizer::RowSparseAdam,
+                ..fast.clone()
+            };
+            let (c, sc) = train_features(&geo.field, &sup, variant, &lazy).unwrap();
+            assert!(sc.final_distill_loss.is_finite());
+            assert_ne!(
+                c.field.latents, b.field.latents,
+                "{variant:?}: lazy Adam differs"
+            );
+        }
+    }
+
+    #[test]
+    fn row_sparse_adam_needs_the_contribution_path() {
+        assert_eq!(
+            FeatureConfig::default().latent_backward,
+            LatentBackward::FullRasterizer
+        );
+        let bad = FeatureConfig {
+            latent_optimizer: LatentOptimizer::RowSparseAdam,
+            ..FeatureConfig::default()
+        };
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains("latent_optimizer"), "{err}");
     }
 }

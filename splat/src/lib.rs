@@ -6,14 +6,18 @@
 //! - [`backend`]: the [`backend::Rasterizer`] trait callers use, with the CPU implementation.
 //! - [`loss`]: L1, SSIM, depth L1 and the normal loss, each with its gradient.
 //! - [`optim`]: Adam with parameter groups and schedules; densification.
+//! - [`sparse_adam`]: row-sparse (lazy) Adam for latents on frozen geometry.
 //! - [`init`]: initialisation from posed RGB-D.
 //! - [`ply`]: standard 3DGS PLY with latent channels.
+//! - [`contrib`]: latent-only rendering and gradients on frozen geometry (per-pixel
+//!   contributor lists).
 //! - [`reference`](mod@reference): the naive f64 renderer used as the test oracle.
 //! - [`camera`], [`channels`], [`sh`], [`error`]: shared types.
 
 pub mod backend;
 pub mod camera;
 pub mod channels;
+pub mod contrib;
 pub mod error;
 mod fastmath;
 pub mod field;
@@ -25,10 +29,12 @@ mod project;
 pub mod raster;
 pub mod reference;
 pub mod sh;
+pub mod sparse_adam;
 
 pub use backend::{CpuRasterizer, Rasterizer};
 pub use camera::Camera;
 pub use channels::{Channel, ChannelSet, RenderOutput};
+pub use contrib::{Contributions, FrozenView, RowGrad};
 pub use error::SplatError;
 pub use field::{FieldGrad, GaussianField, Param};
 pub use raster::{CheckMode, ForwardState, Pixels, RasterConfig};

@@ -60,10 +60,10 @@ impl Default for RasterConfig {
 
 /// One tile's worth of pixels to composite.
 #[derive(Clone, Copy, Debug)]
-struct Job {
-    tile: u32,
-    start: u32,
-    end: u32,
+pub(crate) struct Job {
+    pub(crate) tile: u32,
+    pub(crate) start: u32,
+    pub(crate) end: u32,
 }
 
 /// Everything a backward pass needs from its forward pass. Opaque; pass it back unchanged.
@@ -122,7 +122,7 @@ pub enum Pixels<'a> {
     Sparse(&'a [[u32; 2]]),
 }
 
-fn validate_inputs(
+pub(crate) fn validate_inputs(
     field: &GaussianField,
     camera: &Camera,
     config: &RasterConfig,
@@ -147,7 +147,7 @@ fn validate_inputs(
     Ok(())
 }
 
-fn build_jobs(
+pub(crate) fn build_jobs(
     camera: &Camera,
     pixels: Pixels<'_>,
     cam: &CamPre,
@@ -218,7 +218,7 @@ fn build_jobs(
 
 /// Bins visible splats into the tiles that have jobs, each tile sorted front to back
 /// (camera z, then visible index).
-fn bin(proj: &[Projected], jobs: &[Job], cam: &CamPre) -> (Vec<u32>, Vec<u32>) {
+pub(crate) fn bin(proj: &[Projected], jobs: &[Job], cam: &CamPre) -> (Vec<u32>, Vec<u32>) {
     let tile_count = (cam.tiles_x * cam.tiles_y) as usize;
     let mut needed = vec![false; tile_count];
     for job in jobs {
@@ -267,27 +267,27 @@ fn bin(proj: &[Projected], jobs: &[Job], cam: &CamPre) -> (Vec<u32>, Vec<u32>) {
 }
 
 /// Tile-local packed splat arrays (structure of arrays, contiguous for the inner loop).
-struct TileSplats {
-    x: Vec<f32>,
-    y: Vec<f32>,
-    a: Vec<f32>,
-    b: Vec<f32>,
-    c: Vec<f32>,
-    o: Vec<f32>,
+pub(crate) struct TileSplats {
+    pub(crate) x: Vec<f32>,
+    pub(crate) y: Vec<f32>,
+    pub(crate) a: Vec<f32>,
+    pub(crate) b: Vec<f32>,
+    pub(crate) c: Vec<f32>,
+    pub(crate) o: Vec<f32>,
     /// `0.5 a` and `0.5 c` (exact halvings, so sigma is bit-identical to `0.5 (a dx^2 + c dy^2) + b dx dy`).
-    ha: Vec<f32>,
-    hc: Vec<f32>,
+    pub(crate) ha: Vec<f32>,
+    pub(crate) hc: Vec<f32>,
     /// Half-extents (px) of the box outside which alpha < 1/255, slightly padded.
-    rx: Vec<f32>,
-    ry: Vec<f32>,
-    feat: Vec<f32>,
+    pub(crate) rx: Vec<f32>,
+    pub(crate) ry: Vec<f32>,
+    pub(crate) feat: Vec<f32>,
 }
 
 impl TileSplats {
     /// Whether splat `j`'s box misses the pixel-centre box `[x0, x1] x [y0, y1]`, so that alpha
     /// is below 1/255 at all of its pixels (the forward and backward passes skip it alike).
     #[inline(always)]
-    fn misses(&self, j: usize, bounds: [f32; 4]) -> bool {
+    pub(crate) fn misses(&self, j: usize, bounds: [f32; 4]) -> bool {
         let [x0, x1, y0, y1] = bounds;
         self.x[j] + self.rx[j] < x0
             || self.x[j] - self.rx[j] > x1
@@ -295,7 +295,7 @@ impl TileSplats {
             || self.y[j] - self.ry[j] > y1
     }
 
-    fn gather(list: &[u32], proj: &[Projected], feats: &[f32], dim: usize) -> Self {
+    pub(crate) fn gather(list: &[u32], proj: &[Projected], feats: &[f32], dim: usize) -> Self {
         let mut t = TileSplats {
             x: Vec::with_capacity(list.len()),
             y: Vec::with_capacity(list.len()),
@@ -588,10 +588,10 @@ pub fn backward(
 /// results are bit-identical whichever clone runs. Measured (criterion, 100k Gaussians
 /// 640 x 480, 2-core box): forward ~1.4x with AVX2 and ~2x with AVX-512 over SSE2;
 /// backward ~1.07x with AVX2 and no gain from AVX-512, so it has no AVX-512 clone.
-const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 
 /// The box `[x0, x1, y0, y1]` of the given pixel centres.
-fn lane_bounds(px: &[f32], py: &[f32]) -> [f32; 4] {
+pub(crate) fn lane_bounds(px: &[f32], py: &[f32]) -> [f32; 4] {
     let mut b = [
         f32::INFINITY,
         f32::NEG_INFINITY,
