@@ -2,12 +2,16 @@
 //! each printed with its final distillation loss and Table I numbers on the eval views.
 //!
 //! `cargo run --release -p grasper --example feature_fit -- PRESET SCENE W H IDEAL(0|1) GEO_ITERS`
-//! then one line per setting on stdin: `ITERS LATENT_LR DECODER_LR CONTRASTIVE_WEIGHT VARIANT [LATENT_INIT] [DISTILL_PIXELS] [area|fixed]`.
+//! then one line per setting on stdin: `ITERS LATENT_LR DECODER_LR CONTRASTIVE_WEIGHT VARIANT [LATENT_INIT] [DISTILL_PIXELS] [area|fixed] [full|contrib|lazy]`.
+//!
+//! The last field picks the latent gradient path (`FeatureConfig::latent_backward`,
+//! `latent_optimizer`): `full` (default) the full rasterizer, `contrib` the contribution path with
+//! dense Adam, `lazy` the contribution path with row-sparse Adam.
 
 use std::io::BufRead as _;
 
 use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
-use grasper::features::FeatureConfig;
+use grasper::features::{FeatureConfig, LatentBackward, LatentOptimizer};
 use grasper::geometry::GeometryConfig;
 use perception::{Models2dConfig, SimModels2d, Vocabulary};
 use scenes::catalogue::Catalogue;
@@ -60,6 +64,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             pair_sampling: match f.get(7).copied() {
                 Some("fixed") => grasper::features::PairSampling::FixedPerMask,
                 _ => grasper::features::PairSampling::AreaProportional,
+            },
+            latent_backward: match f.get(8).copied() {
+                Some("contrib" | "lazy") => LatentBackward::Contributions,
+                _ => LatentBackward::FullRasterizer,
+            },
+            latent_optimizer: match f.get(8).copied() {
+                Some("lazy") => LatentOptimizer::RowSparseAdam,
+                _ => LatentOptimizer::DenseAdam,
             },
             ..FeatureConfig::default()
         };

@@ -6,6 +6,13 @@
 //! jointly; here only the latents (and the decoder) are optimised in this stage, so the
 //! feature losses cannot move the Gaussians.
 //!
+//! Latent gradient (`FeatureConfig::latent_backward`): by default every iteration runs the full
+//! rasterizer's sparse forward and backward; [`LatentBackward::Contributions`] (opt-in) uses
+//! [`splat::contrib`] instead: each scan view's projection and binning once, per iteration the
+//! sampled pixels' contributor lists, latents rendered from them (bit-identical) and a
+//! latent-only gradient (equal to float rounding). `FeatureConfig::latent_optimizer` can swap
+//! dense Adam for a row-sparse (lazy) Adam on that path, which changes the optimiser.
+//!
 //! Variants ([`FeatureVariant`]):
 //! - `ours` (EFD, paper Sec. III-B-2): latent D = 32 per Gaussian, decoder
 //!   `Linear(D, 128) - ReLU - Linear(128, 512)` trained jointly with the latents. Contrastive

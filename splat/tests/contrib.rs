@@ -270,3 +270,33 @@ fn bad_inputs_are_errors() {
     let err = rows.add_into(&mut [0.0; 2]).unwrap_err();
     assert!(matches!(err, SplatError::Shape { .. }), "{err}");
 }
+
+#[test]
+fn outputs_do_not_depend_on_the_thread_count() {
+    let config = RasterConfig::default();
+    let (cam, field, pixels) = setup(CASES[4], 8);
+    let grad = common::weights(3, pixels.len() * 8);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| {
+            let c = contributions(&field, &cam, &pixels, &config).expect("contributions");
+            let latent = c.render_latent(&field).expect("render");
+            let rows = c.latent_grad(&grad, 8).expect("grad");
+            (c, latent, rows)
+        })
+    };
+    let (c1, l1, r1) = run(1);
+    let (c3, l3, r3) = run(3);
+    assert_eq!(c1, c3);
+    assert!(l1.iter().zip(&l3).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert_eq!(r1.rows, r3.rows);
+    assert!(
+        r1.values
+            .iter()
+            .zip(&r3.values)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
+}
