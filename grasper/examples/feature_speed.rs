@@ -4,10 +4,12 @@
 //!
 //! `cargo run --release -p grasper --example feature_speed -- PRESET SCENE W H GEO_ITERS FEAT_ITERS RUNS`
 //! (defaults: smoke 0 640 480 150 100 3; geometry is `GeometryConfig::default()`, training at
-//! 1/4 resolution, with GEO_ITERS iterations).
+//! 1/4 resolution, with GEO_ITERS iterations). Also prints the decoder's share of an `ours`
+//! iteration (RUNS = 0: only that).
 
 use std::time::Instant;
 
+use grasper::decoder::{Decoder, DecoderAdam};
 use grasper::eval::{patch_features, perceive};
 use grasper::features::{
     FeatureConfig, FeatureVariant, LatentBackward, LatentOptimizer, ViewSupervision, train_features,
@@ -39,6 +41,40 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let geo_iters: u32 = get(4, "150").parse()?;
     let feat_iters: u32 = get(5, "100").parse()?;
     let runs: usize = get(6, "3").parse()?;
+    // What the decoder costs per iteration (ours: 1000 distillation pixels, D = 32): forward,
+    // backward and Adam step, median of 20.
+    {
+        let config = FeatureConfig::default();
+        let mut rng = scenes::rng::rng_for(0, "feature-speed", &[]);
+        let mut dec = Decoder::new(
+            config.latent_dim,
+            config.hidden_dim,
+            perception::EMBED_DIM,
+            &mut rng,
+        );
+        let mut adam = DecoderAdam::new(&dec);
+        let x: Vec<f32> = (0..config.distill_pixels * config.latent_dim)
+            .map(|k| (k as f32 * 0.37).sin() * 0.05)
+            .collect();
+        let mut times = Vec::new();
+        for _ in 0..20 {
+            let t = Instant::now();
+            let (hid, f) = dec.forward(&x);
+            let gf: Vec<f32> = f.iter().map(|v| 1e-3 * v).collect();
+            let (g, _) = dec.backward(&x, &hid, &gf);
+            adam.step(&mut dec, &g, 1e-3);
+            times.push(t.elapsed().as_secs_f64());
+        }
+        println!(
+            "decoder forward + backward + Adam on {} x {}: median {:.1} ms",
+            config.distill_pixels,
+            config.latent_dim,
+            1e3 * median(&mut times)
+        );
+    }
+    if runs == 0 {
+        return Ok(());
+    }
     let seed = 11;
     let catalogue = Catalogue::standard();
     let (scene, frames) = grasper::fixtures::capture_preset_scene(
