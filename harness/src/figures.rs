@@ -32,7 +32,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use glam::Vec3;
 use grasp::draw::{Pinhole, draw_proposals};
-use grasp::{Aabb, PointCloud, normal_filter, propose};
+use grasp::normal_filter;
 use grasper::baselines::{lseg_relevance, sam_clip_relevance};
 use grasper::clouds::{cloud_views, field_object_cloud_cached};
 use grasper::eval::{Method, Table1Config, perceive};
@@ -41,11 +41,11 @@ use grasper::frames::{camera_downsampled, camera_of};
 use grasper::query::{QueryEngine, RelevanceMap, canonical_embeddings, encode_query};
 use image::{Rgb, RgbImage, imageops};
 use perception::SceneContext;
-use scenes::catalogue::Graspability;
 use scenes::frame::Frame;
 use scenes::rng::derive_seed;
 use splat::{Channel, ChannelSet, CpuRasterizer, Rasterizer};
 
+use crate::grasping::{CLOUD_DOWNSAMPLE, cloud_proposals, graspable_objects};
 use crate::registry::TableId;
 use crate::stages::{Figure, FigureKind, SceneInput, SceneResult, SceneStage};
 use crate::table1::{FIELDS_KEY, grasper_config};
@@ -67,10 +67,6 @@ pub const DRAWN_PROPOSALS: usize = 20;
 
 /// Fig. 4 counts a pixel as rendered when its accumulated alpha is at least this.
 pub const MIN_ALPHA: f32 = 0.5;
-
-/// Scan views are rendered at their resolution divided by this for the Fig. 5 object cloud
-/// (the value Table II uses).
-const CLOUD_DOWNSAMPLE: u32 = 2;
 
 /// Outline colour of masks (red).
 const OUTLINE: Rgb<u8> = Rgb([255, 40, 40]);
@@ -762,18 +758,7 @@ fn grasp_figure(
     view: &ChosenView<'_>,
     ours: &FeatureField,
 ) -> anyhow::Result<Vec<Figure>> {
-    let targets: Vec<(u16, &str)> = input
-        .scene
-        .objects
-        .iter()
-        .filter(|o| {
-            input
-                .catalogue
-                .get(&o.type_name)
-                .is_some_and(|t| t.graspability == Graspability::Graspable)
-        })
-        .map(|o| (o.instance_id, o.type_name.as_str()))
-        .collect();
+    let targets = graspable_objects(input);
     if targets.is_empty() {
         return Ok(Vec::new());
     }
@@ -797,38 +782,16 @@ fn grasp_figure(
             None => views.insert(cloud_views(&engine, &cameras)?),
         };
         let cloud = field_object_cloud_cached(&engine, views, &q)?;
-        let Some(aabb) = cloud.localisation.aabb else {
-            continue;
-        };
-        let normals = (cloud.normals_world.len() == cloud.points_world.len()
-            && !cloud.normals_world.is_empty())
-        .then(|| cloud.normals_world.clone());
-        let pc = PointCloud {
-            points: cloud.points_world.clone(),
-            colours: None,
-            normals,
-        };
-        let object_box = Aabb {
-            min: aabb.min_world,
-            max: aabb.max_world,
-        };
         // Table II's seed of trial 0, so the picture shows what `ours` chose from there.
         let seed = derive_seed(
             input.seed,
             "table2-proposals",
             &[u64::from(input.index), 0, u64::from(target)],
         );
-        let Ok(proposals) = propose(
-            &pc,
-            &cloud.scene_points_world,
-            &object_box,
-            i32::from(target),
-            &input.config.proposals,
-            seed,
-        ) else {
+        let Ok(proposals) = cloud_proposals(input, &cloud, target, seed) else {
             continue;
         };
-        let grasps = proposals.grasps;
+        let (pc, grasps) = (proposals.cloud, proposals.grasps);
         if grasps.is_empty() {
             continue;
         }

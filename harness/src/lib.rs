@@ -7,6 +7,7 @@
 pub mod cli;
 pub mod config;
 pub mod figures;
+pub mod grasping;
 pub mod presets;
 pub mod registry;
 pub mod report;

@@ -25,7 +25,6 @@
 //! `--ablate normal-filter` runs `ours` without the filter.
 
 use anyhow::Context as _;
-use grasp::{Aabb, PointCloud, Selection, normal_filter, propose};
 use grasper::clouds::{
     CloudView, ObjectCloud, cloud_views, field_object_cloud_cached, lseg_object_cloud,
 };
@@ -37,21 +36,18 @@ use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use metrics::TrialRecord;
 use perception::{PatchFeatures, SceneContext, SimModels2d};
 use robots::{FailureReason, RobotModel, execute_first_feasible};
-use scenes::catalogue::Graspability;
 use scenes::frame::Frame;
 use scenes::rng::derive_seed;
 use scenes::sensor::RenderScene;
 
 use crate::config::TrialVariation;
+use crate::grasping::{CLOUD_DOWNSAMPLE, cloud_proposals, filter_order, graspable_objects};
 use crate::registry::{Ablation, TableId};
 use crate::stages::{SceneInput, SceneResult, SceneStage};
 use crate::table1::{FIELDS_KEY, grasper_config};
 
 /// The Table II stage.
 pub struct Table2Stage;
-
-/// Object clouds of the field methods are rendered at the scan resolution divided by this.
-const CLOUD_DOWNSAMPLE: u32 = 2;
 
 /// The serde name of a failure reason (`ik_unreachable`, ...).
 fn reason_name(r: FailureReason) -> String {
@@ -96,54 +92,13 @@ fn attempt(
     ordering: Ordering,
     seed: u64,
 ) -> anyhow::Result<Attempt> {
-    let Some(aabb) = cloud.localisation.aabb else {
-        return Ok(Attempt::failed(FailureReason::NoTargetFound));
+    let proposals = match cloud_proposals(input, cloud, target, seed) {
+        Ok(p) => p,
+        Err(reason) => return Ok(Attempt::failed(reason)),
     };
-    let normals = (cloud.normals_world.len() == cloud.points_world.len()
-        && !cloud.normals_world.is_empty())
-    .then(|| cloud.normals_world.clone());
-    let pc = PointCloud {
-        points: cloud.points_world.clone(),
-        colours: None,
-        normals,
-    };
-    let object_box = Aabb {
-        min: aabb.min_world,
-        max: aabb.max_world,
-    };
-    let proposals = match propose(
-        &pc,
-        &cloud.scene_points_world,
-        &object_box,
-        i32::from(target),
-        &input.config.proposals,
-        seed,
-    ) {
-        Ok(p) => p.grasps,
-        Err(_) => return Ok(Attempt::failed(FailureReason::NoProposal)),
-    };
-    let ordered = match (ordering, &pc.normals) {
-        (Ordering::NormalFilter, Some(_)) => {
-            let f = normal_filter(&proposals, &pc.points, &pc, &input.config.filter)
-                .context("normal filter")?;
-            let mut feasible: Vec<usize> = (0..proposals.len())
-                .filter(|&i| f.verdicts[i].feasible)
-                .collect();
-            // Proposals are best first, so feasible ones keep the score order.
-            let mut rest: Vec<usize> = (0..proposals.len())
-                .filter(|&i| !f.verdicts[i].feasible)
-                .collect();
-            rest.sort_by(|&a, &b| {
-                let key = |i: usize| f.verdicts[i].angle_sum_rad.unwrap_or(f32::INFINITY);
-                key(a).total_cmp(&key(b))
-            });
-            if let Selection::NoGrasp { .. } = f.selection {
-                feasible.clear();
-            }
-            feasible.extend(rest);
-            feasible.into_iter().map(|i| proposals[i]).collect()
-        }
-        _ => proposals,
+    let ordered = match ordering {
+        Ordering::NormalFilter => filter_order(input, &proposals)?,
+        Ordering::Score => proposals.grasps,
     };
     let (_, outcome) = execute_first_feasible(
         model,
@@ -199,16 +154,9 @@ impl SceneStage for Table2Stage {
             return Ok(());
         }
         let scene = input.scene;
-        let targets: Vec<(u16, String)> = scene
-            .objects
-            .iter()
-            .filter(|o| {
-                input
-                    .catalogue
-                    .get(&o.type_name)
-                    .is_some_and(|t| t.graspability == Graspability::Graspable)
-            })
-            .map(|o| (o.instance_id, o.type_name.clone()))
+        let targets: Vec<(u16, String)> = graspable_objects(input)
+            .into_iter()
+            .map(|(id, name)| (id, name.to_owned()))
             .collect();
         if targets.is_empty() {
             return Ok(());

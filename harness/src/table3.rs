@@ -30,7 +30,6 @@
 
 use anyhow::Context as _;
 use glam::{Mat4, Vec2, Vec3};
-use grasp::{Aabb, PointCloud, Selection, normal_filter, propose};
 use grasper::clouds::{ObjectCloud, cloud_views, field_object_cloud_cached};
 use grasper::eval::{patch_features, perceive};
 use grasper::features::{FeatureField, FeatureVariant, ViewSupervision, train_features};
@@ -46,12 +45,12 @@ use robots::{
     FailureReason, PlaceTarget, RobotModel, check_grasp, execute_first_feasible, pick_and_place,
 };
 use scenes::camera::ViewRole;
-use scenes::catalogue::Graspability;
 use scenes::frame::Frame;
 use scenes::rng::derive_seed;
 use scenes::scene::Scene;
 use scenes::sensor::RenderScene;
 
+use crate::grasping::{CLOUD_DOWNSAMPLE, cloud_proposals, filter_order, is_graspable};
 use crate::registry::TableId;
 use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
 use crate::table1::{FIELDS_KEY, grasper_config};
@@ -59,8 +58,6 @@ use crate::table1::{FIELDS_KEY, grasper_config};
 /// The Table III stage.
 pub struct Table3Stage;
 
-/// Object clouds are rendered at the scan resolution divided by this (as Table II).
-const CLOUD_DOWNSAMPLE: u32 = 2;
 /// At most this many pick-and-place executions per scene.
 pub const MAX_PICKS: usize = 4;
 /// At most this many plannable proposals of one object are executed.
@@ -76,52 +73,10 @@ fn ordered_proposals(
     target: u16,
     seed: u64,
 ) -> anyhow::Result<Result<Vec<grasp::Grasp>, FailureReason>> {
-    let Some(aabb) = cloud.localisation.aabb else {
-        return Ok(Err(FailureReason::NoTargetFound));
-    };
-    let normals = (cloud.normals_world.len() == cloud.points_world.len()
-        && !cloud.normals_world.is_empty())
-    .then(|| cloud.normals_world.clone());
-    let pc = PointCloud {
-        points: cloud.points_world.clone(),
-        colours: None,
-        normals,
-    };
-    let object_box = Aabb {
-        min: aabb.min_world,
-        max: aabb.max_world,
-    };
-    let proposals = match propose(
-        &pc,
-        &cloud.scene_points_world,
-        &object_box,
-        i32::from(target),
-        &input.config.proposals,
-        seed,
-    ) {
-        Ok(p) => p.grasps,
-        Err(_) => return Ok(Err(FailureReason::NoProposal)),
-    };
-    if pc.normals.is_none() {
-        return Ok(Ok(proposals));
+    match cloud_proposals(input, cloud, target, seed) {
+        Ok(p) => Ok(Ok(filter_order(input, &p)?)),
+        Err(reason) => Ok(Err(reason)),
     }
-    let f = normal_filter(&proposals, &pc.points, &pc, &input.config.filter)
-        .context("normal filter")?;
-    let mut feasible: Vec<usize> = (0..proposals.len())
-        .filter(|&i| f.verdicts[i].feasible)
-        .collect();
-    let mut rest: Vec<usize> = (0..proposals.len())
-        .filter(|&i| !f.verdicts[i].feasible)
-        .collect();
-    rest.sort_by(|&a, &b| {
-        let key = |i: usize| f.verdicts[i].angle_sum_rad.unwrap_or(f32::INFINITY);
-        key(a).total_cmp(&key(b))
-    });
-    if let Selection::NoGrasp { .. } = f.selection {
-        feasible.clear();
-    }
-    feasible.extend(rest);
-    Ok(Ok(feasible.into_iter().map(|i| proposals[i]).collect()))
 }
 
 /// Footprint radius of an object type (half the diagonal of its box's xy) (m).
@@ -190,12 +145,7 @@ fn pick_and_move(
     scan_cameras: &[splat::Camera],
 ) -> anyhow::Result<Result<Moved, String>> {
     let scene = input.scene;
-    let graspable = |name: &str| {
-        input
-            .catalogue
-            .get(name)
-            .is_some_and(|t| t.graspability == Graspability::Graspable)
-    };
+    let graspable = |name: &str| is_graspable(input, name);
     let receptacle = ["plate", "bowl"]
         .into_iter()
         .find(|name| scene.objects.iter().any(|o| o.type_name == *name));

@@ -1,0 +1,105 @@
+//! What Tables II, III and the Fig. 5 picture share between an object cloud and the robot:
+//! the proposals on the cloud, and their order under the normal-guided filter.
+
+use anyhow::Context as _;
+use grasp::{Aabb, Grasp, PointCloud, Selection, normal_filter, propose};
+use grasper::clouds::ObjectCloud;
+use robots::FailureReason;
+
+use crate::stages::SceneInput;
+
+/// Object clouds of the field methods are rendered at the scan resolution divided by this.
+pub const CLOUD_DOWNSAMPLE: u32 = 2;
+
+/// Whether the catalogue type `name` fits the 2F-85 (the objects Tables II and III grasp).
+pub fn is_graspable(input: &SceneInput<'_>, name: &str) -> bool {
+    input
+        .catalogue
+        .get(name)
+        .is_some_and(|t| t.graspability == scenes::catalogue::Graspability::Graspable)
+}
+
+/// The scene's graspable objects (instance id, type name), in scene order.
+pub fn graspable_objects<'s>(input: &SceneInput<'s>) -> Vec<(u16, &'s str)> {
+    input
+        .scene
+        .objects
+        .iter()
+        .filter(|o| is_graspable(input, &o.type_name))
+        .map(|o| (o.instance_id, o.type_name.as_str()))
+        .collect()
+}
+
+/// An object cloud's points (with its normals when every point has one) and the
+/// proposals on it, best first.
+pub struct CloudProposals {
+    /// The object's points and normals.
+    pub cloud: PointCloud,
+    /// Proposals, best first.
+    pub grasps: Vec<Grasp>,
+}
+
+/// The proposals of `cloud` (restricted to its box, the scene cloud for collisions), or why
+/// there are none: `no_target_found` without a box, `no_proposal` when the generator gives none.
+pub fn cloud_proposals(
+    input: &SceneInput<'_>,
+    cloud: &ObjectCloud,
+    target: u16,
+    seed: u64,
+) -> Result<CloudProposals, FailureReason> {
+    let Some(aabb) = cloud.localisation.aabb else {
+        return Err(FailureReason::NoTargetFound);
+    };
+    let normals = (cloud.normals_world.len() == cloud.points_world.len()
+        && !cloud.normals_world.is_empty())
+    .then(|| cloud.normals_world.clone());
+    let pc = PointCloud {
+        points: cloud.points_world.clone(),
+        colours: None,
+        normals,
+    };
+    let object_box = Aabb {
+        min: aabb.min_world,
+        max: aabb.max_world,
+    };
+    match propose(
+        &pc,
+        &cloud.scene_points_world,
+        &object_box,
+        i32::from(target),
+        &input.config.proposals,
+        seed,
+    ) {
+        Ok(p) => Ok(CloudProposals {
+            cloud: pc,
+            grasps: p.grasps,
+        }),
+        Err(_) => Err(FailureReason::NoProposal),
+    }
+}
+
+/// `p`'s proposals in the order `ours` tries them: feasible ones under the normal filter by
+/// score (proposals are best first), then the infeasible ones by angle sum; unchanged when the
+/// cloud has no normals.
+pub fn filter_order(input: &SceneInput<'_>, p: &CloudProposals) -> anyhow::Result<Vec<Grasp>> {
+    if p.cloud.normals.is_none() {
+        return Ok(p.grasps.clone());
+    }
+    let f = normal_filter(&p.grasps, &p.cloud.points, &p.cloud, &input.config.filter)
+        .context("normal filter")?;
+    let mut feasible: Vec<usize> = (0..p.grasps.len())
+        .filter(|&i| f.verdicts[i].feasible)
+        .collect();
+    let mut rest: Vec<usize> = (0..p.grasps.len())
+        .filter(|&i| !f.verdicts[i].feasible)
+        .collect();
+    rest.sort_by(|&a, &b| {
+        let key = |i: usize| f.verdicts[i].angle_sum_rad.unwrap_or(f32::INFINITY);
+        key(a).total_cmp(&key(b))
+    });
+    if let Selection::NoGrasp { .. } = f.selection {
+        feasible.clear();
+    }
+    feasible.extend(rest);
+    Ok(feasible.into_iter().map(|i| p.grasps[i]).collect())
+}
