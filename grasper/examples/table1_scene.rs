@@ -3,6 +3,10 @@
 //!
 //! `cargo run --release -p grasper --example table1_scene -- PRESET SCENE WIDTH HEIGHT
 //!  GEOMETRY_ITERS DOWNSAMPLE GAUSSIANS FEATURE_ITERS IDEAL(0|1) [METHODS,...] [NEGATIVE_WEIGHT] [INIT_SCALE] [MAX_DEPTH_M] [DECODER_LR]`
+//!
+//! Feature settings from the environment: `DISTILL_PX` (default 1000), `PAIRS` (800), `CW`
+//! (contrastive weight, 1), `LATENT_LR` (start; the end is a tenth, 2.5e-2), `LB=contrib` (the
+//! contribution latent path).
 
 use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
 use grasper::features::FeatureConfig;
@@ -11,6 +15,14 @@ use perception::{Models2dConfig, SimModels2d, Vocabulary};
 use scenes::catalogue::Catalogue;
 use scenes::presets::Preset;
 use scenes::sensor::SensorConfig;
+
+/// An environment override of a feature setting (for sweeps).
+fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().skip(1).collect();
@@ -62,6 +74,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             decoder_lr: {
                 let lr: f32 = get(13, "1e-2").parse()?;
                 [lr, lr / 20.0]
+            },
+            distill_pixels: env_or("DISTILL_PX", 1000),
+            contrastive_pairs: env_or("PAIRS", 800),
+            contrastive_weight: env_or("CW", 1.0),
+            latent_lr: [
+                env_or("LATENT_LR", 2.5e-2),
+                env_or("LATENT_LR", 2.5e-2) / 10.0,
+            ],
+            latent_backward: if std::env::var("LB").as_deref() == Ok("contrib") {
+                grasper::features::LatentBackward::Contributions
+            } else {
+                grasper::features::LatentBackward::FullRasterizer
             },
             ..FeatureConfig::default()
         },

@@ -1,19 +1,22 @@
 //! The method on the `smoke` preset scene with ideal 2D models (`Models2dConfig::ideal`) and
-//! the ideal sensor (`SensorConfig::ideal`): `ours` reaches mIoU >= [`MIOU_BAR`] (the issue
-//! asks 0.9, not met) and localisation accuracy >= 0.9 over every object
-//! queried by its canonical name on the eval views where it is visible; a query for an object
-//! absent from the scene gives no pixel and no Gaussian above 0.85 (an empty result with a
-//! reason); a synonym finds the same object as the canonical name.
+//! the ideal sensor (`SensorConfig::ideal`): `ours` reaches mIoU >= 0.9 (the issue's bar) and
+//! localisation accuracy >= 0.9 over every object queried by its canonical name on the eval
+//! views where it is visible; a query for an object absent from the scene gives no pixel and no
+//! Gaussian above 0.85 (an empty result with a reason); a synonym finds the same object as the
+//! canonical name.
 //!
 //! Reduced for test speed: capture at 320 x 240 instead of 640 x 480, geometry trained at
 //! 160 x 120 (`train_downsample` 2) with 60k Gaussians ([`GEOMETRY_ITERATIONS`] for the mIoU
-//! test, 150 for the query tests), features with 150 iterations. The issue's mIoU bar of 0.9
-//! is NOT met here: see [`MIOU_BAR`].
+//! test, 150 for the query tests), features with 150 iterations. The mIoU test samples more
+//! pixels per iteration than the defaults (see [`DISTILL_PIXELS`]); the query tests use the
+//! default sampling.
 
 use std::sync::OnceLock;
 
 use grasper::eval::{Method, MethodOutcome, Table1Config, Table1Scene, table1_scene};
-use grasper::features::{FeatureConfig, FeatureVariant, ViewSupervision, train_features};
+use grasper::features::{
+    FeatureConfig, FeatureVariant, LatentBackward, ViewSupervision, train_features,
+};
 use grasper::frames::camera_of;
 use grasper::geometry::{GeometryConfig, train_geometry};
 use grasper::query::{QueryConfig, QueryEngine};
@@ -26,14 +29,22 @@ use scenes::scene::Scene;
 use scenes::sensor::SensorConfig;
 
 const SEED: u64 = 11;
-/// Geometry iterations of the mIoU test (measured mIoU on this scene with the official decoder
-/// learning rate 1e-3: 150 -> 0.79, 500 -> 0.865, 1000 -> 0.884; with the default 1e-2 and 500:
-/// 0.849).
+/// Geometry iterations of the mIoU test.
 const GEOMETRY_ITERATIONS: u32 = 500;
-/// The bar this test holds. The issue asks for 0.9; this configuration measures 0.849 and the
-/// CPU budget does not reach 0.9 (boundary halo of the short-trained geometry: the predicted
-/// masks cover the whole object and spill 1-3 px beyond it).
-const MIOU_BAR: f64 = 0.84;
+/// Distillation pixels k per view and iteration of the mIoU test (the default, the official
+/// 1000, is for the 640 x 480 paper budget). Measured on this scene (500 geometry iterations,
+/// 150 feature iterations), k / contrastive pairs n: 1000 / 800 -> mIoU 0.861, 4000 / 800 ->
+/// 0.884, 4000 / 3200 -> 0.890, 8000 / 6400 -> 0.906, 16000 / 12800 -> 0.923. With few samples
+/// the masks spill a 1-2 px ring onto the table (relevance about 0.95 there while the object's
+/// Gaussians cover only 10-20 % of those pixels): the table is one mask, so per pixel it is
+/// sampled tens of times less often than a small object, and the table Gaussians that reach
+/// into an object's often-sampled boundary pixels are pulled towards the object and rarely
+/// pulled back.
+const DISTILL_PIXELS: usize = 16_000;
+/// Contrastive pairs n per view of the mIoU test (area-proportional, as the default).
+const CONTRASTIVE_PAIRS: usize = 12_800;
+/// The issue's bar.
+const MIOU_BAR: f64 = 0.9;
 
 struct Fixture {
     scene: Scene,
@@ -70,6 +81,11 @@ fn fixture() -> &'static Fixture {
             },
             features: FeatureConfig {
                 iterations: 150,
+                distill_pixels: DISTILL_PIXELS,
+                contrastive_pairs: CONTRASTIVE_PAIRS,
+                // The contribution path gives the full rasterizer's latents and gradients
+                // (`splat::contrib`) at a fraction of its cost for this many samples.
+                latent_backward: LatentBackward::Contributions,
                 ..FeatureConfig::default()
             },
             ..Table1Config::default()
@@ -101,7 +117,7 @@ fn ours() -> &'static Table1Scene {
 }
 
 #[test]
-fn ours_miou_with_ideal_models_holds_the_measured_bar() {
+fn ours_reaches_miou_0_9_with_ideal_models() {
     let t = ours();
     let MethodOutcome::Done(r) = &t.methods[0] else {
         panic!("ours failed: {:?}", t.methods[0]);
@@ -158,7 +174,11 @@ fn field() -> &'static grasper::features::FeatureField {
                 patches: None,
             })
             .collect();
-        train_features(&geo.field, &sup, FeatureVariant::Ours, &f.config.features)
+        let features = FeatureConfig {
+            iterations: 150,
+            ..FeatureConfig::default()
+        };
+        train_features(&geo.field, &sup, FeatureVariant::Ours, &features)
             .expect("features")
             .0
     })
