@@ -35,7 +35,11 @@ pub fn scenes(preset: &str, seed: u64, catalogue: &Catalogue) -> anyhow::Result<
 /// | smoke | 320 x 240 | 40 | 20 000 | 30 | 1 | 20 |
 ///
 /// Geometry and the update train at half the capture resolution for quick and smoke (160 x
-/// 120, as the paper preset's quarter of 640 x 480).
+/// 120, as the paper preset's quarter of 640 x 480), and their feature stage takes the
+/// frozen-geometry latent path ([`grasper::features::LatentBackward::Contributions`]: the same
+/// latents and gradients as the full rasterizer to float rounding, about 2x faster for `ours`
+/// and 4x for the 512-d ablation, for somewhat more memory); the paper preset keeps the
+/// default full-rasterizer path, which `results/baseline.json` was measured with.
 pub fn apply_budget(preset: &str, c: &mut crate::config::BenchConfig) {
     let (resolution, geometry_iters, gaussians, feature_iters, trials, update_iters) = match preset
     {
@@ -51,6 +55,7 @@ pub fn apply_budget(preset: &str, c: &mut crate::config::BenchConfig) {
     c.grasper.geometry.iterations = geometry_iters;
     c.grasper.geometry.target_gaussians = gaussians;
     c.grasper.features.iterations = feature_iters;
+    c.grasper.features.latent_backward = grasper::features::LatentBackward::Contributions;
     c.grasp_trials = trials;
     c.update.iterations = update_iters;
     c.update.train_downsample = 2;
