@@ -129,7 +129,9 @@ impl Table1Config {
         })
     }
 
-    fn min_visible(&self) -> usize {
+    /// The fewest ground-truth pixels for an object to be queried on an eval view
+    /// (`min_visible_px`, 0 meaning 100).
+    pub fn min_visible(&self) -> usize {
         if self.min_visible_px == 0 {
             100
         } else {

@@ -1048,6 +1048,20 @@ mod tests {
         (scans, outs, patches)
     }
 
+    /// A 2-iteration, 2000-Gaussian geometry of `scans`.
+    fn tiny_geometry(scans: &[&Frame]) -> crate::geometry::Geometry {
+        train_geometry(
+            scans,
+            &GeometryConfig {
+                iterations: 2,
+                train_downsample: 1,
+                target_gaussians: 2000,
+                ..GeometryConfig::default()
+            },
+        )
+        .unwrap()
+    }
+
     #[test]
     fn patch_grid_cells_tile_the_image_and_embed_their_own_square() {
         let (scans, _, patches) = supervision_inputs();
@@ -1101,16 +1115,7 @@ mod tests {
     fn fixed_patch_supervision_needs_patches_and_trains_on_other_targets() {
         let (scans, outs, patches) = supervision_inputs();
         let refs: Vec<&Frame> = scans.iter().collect();
-        let geo = train_geometry(
-            &refs,
-            &GeometryConfig {
-                iterations: 2,
-                train_downsample: 1,
-                target_gaussians: 2000,
-                ..GeometryConfig::default()
-            },
-        )
-        .unwrap();
+        let geo = tiny_geometry(&refs);
         let fixed = FeatureConfig {
             iterations: 3,
             supervision: Supervision::FixedPatches,
@@ -1150,16 +1155,7 @@ mod tests {
     fn contribution_path_trains_like_the_full_rasterizer() {
         let (scans, outs, patches) = supervision_inputs();
         let refs: Vec<&Frame> = scans.iter().collect();
-        let geo = train_geometry(
-            &refs,
-            &GeometryConfig {
-                iterations: 2,
-                train_downsample: 1,
-                target_gaussians: 2000,
-                ..GeometryConfig::default()
-            },
-        )
-        .unwrap();
+        let geo = tiny_geometry(&refs);
         let sup = ViewSupervision::of_views(&refs, &outs, &patches);
         for variant in [FeatureVariant::Ours, FeatureVariant::OursNoDistillModule] {
             let full = FeatureConfig {

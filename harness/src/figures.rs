@@ -42,10 +42,9 @@ use grasper::query::{QueryEngine, RelevanceMap, canonical_embeddings, encode_que
 use image::{Rgb, RgbImage, imageops};
 use perception::SceneContext;
 use scenes::frame::Frame;
-use scenes::rng::derive_seed;
 use splat::{Channel, ChannelSet, CpuRasterizer, Rasterizer};
 
-use crate::grasping::{CLOUD_DOWNSAMPLE, cloud_proposals, graspable_objects};
+use crate::grasping::{cloud_cameras, cloud_proposals, graspable_objects, proposal_seed};
 use crate::registry::TableId;
 use crate::stages::{Figure, FigureKind, SceneInput, SceneResult, SceneStage};
 use crate::table1::{FIELDS_KEY, grasper_config};
@@ -97,7 +96,7 @@ impl SceneStage for FiguresStage {
             .progress
             .set_message(format!("figures {}", input.scene.name));
         let stash = input.stash.get::<Vec<FeatureField>>(FIELDS_KEY);
-        let methods = methods_that_ran(input, stash.as_deref().map_or(&[], Vec::as_slice));
+        let methods = methods_that_ran(input, &config, stash.as_deref().map_or(&[], Vec::as_slice));
         let ours = methods
             .iter()
             .find(|(m, _)| *m == Method::Ours)
@@ -131,9 +130,11 @@ impl SceneStage for FiguresStage {
 
 /// The Table I methods that produced a row for this scene, in row order, each field method
 /// with its trained field. Table I stashes the fields of the field methods that ran, in
-/// method order; when the counts do not match, fields are matched by variant instead.
+/// method order; when the counts do not match, fields are matched by variant instead (`ours`
+/// by the run's `ours_variant`).
 fn methods_that_ran<'f>(
     input: &SceneInput<'_>,
+    config: &Table1Config,
     fields: &'f [FeatureField],
 ) -> Vec<(Method, Option<&'f FeatureField>)> {
     let scene = &input.scene.name;
@@ -149,11 +150,14 @@ fn methods_that_ran<'f>(
         })
         .filter_map(Method::from_id)
         .collect();
-    let field_methods = ran.iter().filter(|m| m.feature_variant().is_some()).count();
+    let field_methods = ran
+        .iter()
+        .filter(|m| config.variant_of(**m).is_some())
+        .count();
     let mut in_order = fields.iter();
     ran.into_iter()
         .filter_map(|m| {
-            let Some(variant) = m.feature_variant() else {
+            let Some(variant) = config.variant_of(m) else {
                 return Some((m, None));
             };
             let ff = if field_methods == fields.len() {
@@ -184,11 +188,7 @@ fn chosen_eval_view<'a>(
     input: &SceneInput<'_>,
     config: &Table1Config,
 ) -> Option<ChosenView<'a>> {
-    // Table I's rule (`Table1Config::min_visible_px`, 0 meaning 100 px).
-    let min_px = match config.min_visible_px {
-        0 => 100,
-        n => n as usize,
-    };
+    let min_px = config.min_visible();
     let mut best: Option<ChosenView<'a>> = None;
     for frame in evals {
         let visible: Vec<(u16, String)> = input
@@ -375,14 +375,13 @@ fn strip(panels: &[RgbImage]) -> RgbImage {
 
 /// Writes a PNG with the best deflate compression and adaptive filtering (measured on
 /// paper-00: the Fig. 5 strip 127 KB instead of 215 KB at the default setting; the noisy
-/// Fig. 3 and Fig. 4 strips stay at 280-370 KB either way).
-fn save_png_small(image: &RgbImage, path: &std::path::Path) -> anyhow::Result<()> {
+/// Fig. 3 and Fig. 4 strips stay at 280-370 KB either way), through a temporary file and a
+/// rename.
+pub(crate) fn save_png_small(image: &RgbImage, path: &std::path::Path) -> anyhow::Result<()> {
     use image::ImageEncoder as _;
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-    use std::io::Write as _;
-    let file = std::fs::File::create(path).with_context(|| format!("{}", path.display()))?;
-    let mut out = std::io::BufWriter::new(file);
-    PngEncoder::new_with_quality(&mut out, CompressionType::Best, FilterType::Adaptive)
+    let mut bytes = Vec::new();
+    PngEncoder::new_with_quality(&mut bytes, CompressionType::Best, FilterType::Adaptive)
         .write_image(
             image.as_raw(),
             image.width(),
@@ -390,7 +389,7 @@ fn save_png_small(image: &RgbImage, path: &std::path::Path) -> anyhow::Result<()
             image::ExtendedColorType::Rgb8,
         )
         .with_context(|| format!("{}", path.display()))?;
-    out.flush().with_context(|| format!("{}", path.display()))
+    crate::scenes_cmd::write_atomic(path, &bytes)
 }
 
 /// Declares and writes one figure.
@@ -765,10 +764,7 @@ fn grasp_figure(
     let models = input.models;
     let engine = QueryEngine::new(ours, &models.text, config.query.clone())?;
     let scans = input.scan();
-    let cameras: Vec<splat::Camera> = scans
-        .iter()
-        .map(|f| camera_downsampled(&f.camera, CLOUD_DOWNSAMPLE))
-        .collect();
+    let cameras = cloud_cameras(&scans);
     // The scan views' caches and renders are built once, for the first object the field
     // localises in 3D (objects it does not localise are skipped without them).
     let mut views = None;
@@ -783,11 +779,7 @@ fn grasp_figure(
         };
         let cloud = field_object_cloud_cached(&engine, views, &q)?;
         // Table II's seed of trial 0, so the picture shows what `ours` chose from there.
-        let seed = derive_seed(
-            input.seed,
-            "table2-proposals",
-            &[u64::from(input.index), 0, u64::from(target)],
-        );
+        let seed = proposal_seed(input, 0, target);
         let Ok(proposals) = cloud_proposals(input, &cloud, target, seed) else {
             continue;
         };
@@ -823,7 +815,7 @@ fn grasp_figure(
             fy: i.fy * sy,
             cx: (i.cx - x0 as f32) * sx,
             cy: (i.cy - y0 as f32) * sy,
-            camera_from_world: frame.camera.world_from_camera.inverse(),
+            camera_from_world: frame.camera.camera_from_world(),
         };
         let gripper = &input.config.proposals.gripper;
         let top = DRAWN_PROPOSALS.min(grasps.len());

@@ -4,12 +4,34 @@
 use anyhow::Context as _;
 use grasp::{Aabb, Grasp, PointCloud, Selection, normal_filter, propose};
 use grasper::clouds::ObjectCloud;
+use grasper::frames::camera_downsampled;
 use robots::FailureReason;
+use scenes::frame::Frame;
+use scenes::rng::derive_seed;
 
 use crate::stages::SceneInput;
 
 /// Object clouds of the field methods are rendered at the scan resolution divided by this.
 pub const CLOUD_DOWNSAMPLE: u32 = 2;
+
+/// The cameras the field methods' object clouds are rendered from: `frames`' cameras at
+/// [`CLOUD_DOWNSAMPLE`].
+pub fn cloud_cameras(frames: &[&Frame]) -> Vec<splat::Camera> {
+    frames
+        .iter()
+        .map(|f| camera_downsampled(&f.camera, CLOUD_DOWNSAMPLE))
+        .collect()
+}
+
+/// Seed of Table II's proposal sampler for grasp `trial` of object `target` (Fig. 5 uses
+/// trial 0's, so it shows what Table II's `ours` chose from).
+pub fn proposal_seed(input: &SceneInput<'_>, trial: u32, target: u16) -> u64 {
+    derive_seed(
+        input.seed,
+        "table2-proposals",
+        &[u64::from(input.index), u64::from(trial), u64::from(target)],
+    )
+}
 
 /// Whether the catalogue type `name` fits the 2F-85 (the objects Tables II and III grasp).
 pub fn is_graspable(input: &SceneInput<'_>, name: &str) -> bool {

@@ -301,8 +301,8 @@ pub fn report_html(config: &RunConfig, r: &RunResults, out: &Path) -> String {
          td:first-child,th:first-child{{text-align:left}}th{{background:#eee}}\
          .plot{{display:inline-block;margin:0.5em}}\
          .gallery{{display:flex;flex-wrap:wrap;gap:1em}}\
-         figure{{margin:0;max-width:340px}}figure img{{max-width:100%;border:1px solid #ccc}}\
-         figcaption{{font-size:0.85em}}.gallery figure{{max-width:100%}}</style></head><body>\n\
+         figure{{margin:0;max-width:100%}}figure img{{max-width:100%;border:1px solid #ccc}}\
+         figcaption{{font-size:0.85em}}</style></head><body>\n\
          <h1>ggbench: preset {p}, seed {s}</h1>\n\
          <p>{n} scenes; config_hash {hash}; git {git}; {threads} threads on {os}/{arch}; \
          {secs:.1} s of scene work. Files: <a href=\"results.json\">results.json</a>, \

@@ -28,6 +28,14 @@ use crate::stages::{SceneInput, SceneResult, SceneStage};
 /// Stash key under which Table I leaves its trained feature fields (`Vec<FeatureField>`).
 pub const FIELDS_KEY: &str = "table1.fields";
 
+/// The field of `variant` Table I stashed for this scene, if that stage ran and trained it.
+pub fn stashed_field(input: &SceneInput<'_>, variant: FeatureVariant) -> Option<FeatureField> {
+    input
+        .stash
+        .get::<Vec<FeatureField>>(FIELDS_KEY)
+        .and_then(|f| f.iter().find(|ff| ff.variant == variant).cloned())
+}
+
 /// The Table I stage.
 pub struct Table1Stage;
 

@@ -28,9 +28,8 @@ use anyhow::Context as _;
 use grasper::clouds::{
     CloudView, ObjectCloud, cloud_views, field_object_cloud_cached, lseg_object_cloud,
 };
-use grasper::eval::{patch_features, perceive};
-use grasper::features::{FeatureField, FeatureVariant, ViewSupervision, train_features};
-use grasper::frames::camera_downsampled;
+use grasper::eval::{Method, patch_features, perceive};
+use grasper::features::{FeatureVariant, ViewSupervision, train_features};
 use grasper::geometry::train_geometry;
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use metrics::TrialRecord;
@@ -41,10 +40,12 @@ use scenes::rng::derive_seed;
 use scenes::sensor::RenderScene;
 
 use crate::config::TrialVariation;
-use crate::grasping::{CLOUD_DOWNSAMPLE, cloud_proposals, filter_order, graspable_objects};
+use crate::grasping::{
+    cloud_cameras, cloud_proposals, filter_order, graspable_objects, proposal_seed,
+};
 use crate::registry::{Ablation, TableId};
 use crate::stages::{SceneInput, SceneResult, SceneStage};
-use crate::table1::{FIELDS_KEY, grasper_config};
+use crate::table1::{grasper_config, stashed_field};
 
 /// The Table II stage.
 pub struct Table2Stage;
@@ -154,10 +155,7 @@ impl SceneStage for Table2Stage {
             return Ok(());
         }
         let scene = input.scene;
-        let targets: Vec<(u16, String)> = graspable_objects(input)
-            .into_iter()
-            .map(|(id, name)| (id, name.to_owned()))
-            .collect();
+        let targets = graspable_objects(input);
         if targets.is_empty() {
             return Ok(());
         }
@@ -201,9 +199,11 @@ impl SceneStage for Table2Stage {
             let ctx = SceneContext::from_scene(u64::from(input.index), scene, input.vocabulary)?;
             let outs2d = perceive(&scans, &ctx, models)?;
             let canonical = canonical_embeddings(&models.text)?;
-            let patches: Vec<PatchFeatures> = if need_lerf
-                || config.features.supervision == grasper::features::Supervision::FixedPatches
-            {
+            let field_methods: Vec<Method> = [(need_ours, Method::Ours), (need_lerf, Method::Lerf)]
+                .into_iter()
+                .filter_map(|(needed, m)| needed.then_some(m))
+                .collect();
+            let patches: Vec<PatchFeatures> = if config.needs_patches(&field_methods) {
                 patch_features(&scans, &ctx, models)?
             } else {
                 Vec::new()
@@ -220,15 +220,12 @@ impl SceneStage for Table2Stage {
             } else {
                 capture_seed
             };
-            let stashed = if capture == 0 {
-                input.stash.get::<Vec<FeatureField>>(FIELDS_KEY)
-            } else {
-                None
-            };
             let from_stash = |v: FeatureVariant| {
-                stashed
-                    .as_ref()
-                    .and_then(|f| f.iter().find(|ff| ff.variant == v).cloned())
+                if capture == 0 {
+                    stashed_field(input, v)
+                } else {
+                    None
+                }
             };
             let mut ours_ff = if need_ours {
                 from_stash(config.ours_variant)
@@ -263,10 +260,7 @@ impl SceneStage for Table2Stage {
                 .map(|ff| QueryEngine::new(ff, &models.text, config.query.clone()))
                 .transpose()?;
             // Object clouds are rendered at half resolution (the proposals voxelise at 4 mm).
-            let cameras: Vec<splat::Camera> = scans
-                .iter()
-                .map(|f| camera_downsampled(&f.camera, CLOUD_DOWNSAMPLE))
-                .collect();
+            let cameras = cloud_cameras(&scans);
             let ours_views: Option<Vec<CloudView>> = ours_engine
                 .as_ref()
                 .map(|e| cloud_views(e, &cameras))
@@ -290,11 +284,7 @@ impl SceneStage for Table2Stage {
                     .iter()
                     .flat_map(|t| methods.iter().map(move |m| (t, m)))
                 {
-                    let seed = derive_seed(
-                        input.seed,
-                        "table2-proposals",
-                        &[u64::from(input.index), u64::from(trial), u64::from(*target)],
-                    );
+                    let seed = proposal_seed(input, trial, *target);
                     let started = std::time::Instant::now();
                     let a = match *method {
                         "lseg+depth" => {
@@ -322,7 +312,7 @@ impl SceneStage for Table2Stage {
                     out.trial_records.push(TrialRecord {
                         scene: scene.name.clone(),
                         method: (*method).to_owned(),
-                        target_type: type_name.clone(),
+                        target_type: (*type_name).to_owned(),
                         target_instance: *target,
                         trial,
                         success: a.success,

@@ -31,9 +31,9 @@
 use anyhow::Context as _;
 use glam::{Mat4, Vec2, Vec3};
 use grasper::clouds::{ObjectCloud, cloud_views, field_object_cloud_cached};
-use grasper::eval::{patch_features, perceive};
+use grasper::eval::{Method, patch_features, perceive};
 use grasper::features::{FeatureField, FeatureVariant, ViewSupervision, train_features};
-use grasper::frames::{TrainView, camera_downsampled};
+use grasper::frames::TrainView;
 use grasper::geometry::train_geometry;
 use grasper::query::QueryEngine;
 use grasper::update::{
@@ -50,10 +50,10 @@ use scenes::rng::derive_seed;
 use scenes::scene::Scene;
 use scenes::sensor::RenderScene;
 
-use crate::grasping::{CLOUD_DOWNSAMPLE, cloud_proposals, filter_order, is_graspable};
+use crate::grasping::{cloud_cameras, cloud_proposals, filter_order, is_graspable};
 use crate::registry::TableId;
 use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
-use crate::table1::{FIELDS_KEY, grasper_config};
+use crate::table1::{grasper_config, stashed_field};
 
 /// The Table III stage.
 pub struct Table3Stage;
@@ -346,14 +346,7 @@ impl SceneStage for Table3Stage {
         let model = RobotModel::ur5_2f85().context("loading the UR5 + 2F-85 description")?;
         let scans = input.scan();
         // The field before the move: Table I's `ours`, else trained as Table I would.
-        let old_ours = match input
-            .stash
-            .get::<Vec<FeatureField>>(FIELDS_KEY)
-            .and_then(|f| {
-                f.iter()
-                    .find(|ff| ff.variant == config.ours_variant)
-                    .cloned()
-            }) {
+        let old_ours = match stashed_field(input, config.ours_variant) {
             Some(ff) => ff,
             None => {
                 let ctx =
@@ -362,9 +355,7 @@ impl SceneStage for Table3Stage {
                 let mut g = config.geometry.clone();
                 g.seed = input.seed;
                 let geo = train_geometry(&scans, &g).context("geometry before the move")?;
-                let patches: Vec<PatchFeatures> = if config.features.supervision
-                    == grasper::features::Supervision::FixedPatches
-                {
+                let patches: Vec<PatchFeatures> = if config.needs_patches(&[Method::Ours]) {
                     patch_features(&scans, &ctx, input.models)?
                 } else {
                     Vec::new()
@@ -376,10 +367,7 @@ impl SceneStage for Table3Stage {
             }
         };
         let old_engine = QueryEngine::new(&old_ours, &input.models.text, config.query.clone())?;
-        let scan_cameras: Vec<splat::Camera> = scans
-            .iter()
-            .map(|f| camera_downsampled(&f.camera, CLOUD_DOWNSAMPLE))
-            .collect();
+        let scan_cameras = cloud_cameras(&scans);
         let moved = match pick_and_move(input, &model, &old_engine, &scan_cameras)? {
             Ok(m) => m,
             Err(reason) => {
@@ -424,9 +412,11 @@ impl SceneStage for Table3Stage {
         progress.set_message(format!("table3 {} 2D models", scene.name));
         let ctx = SceneContext::from_scene(u64::from(input.index), &new_scene, input.vocabulary)?;
         let outs2d = perceive(&new_scans, &ctx, input.models)?;
-        let patches: Vec<PatchFeatures> = if want("lerf-full")
-            || config.features.supervision == grasper::features::Supervision::FixedPatches
-        {
+        let rebuilt: Vec<Method> = [("ours-full", Method::Ours), ("lerf-full", Method::Lerf)]
+            .into_iter()
+            .filter_map(|(id, m)| want(id).then_some(m))
+            .collect();
+        let patches: Vec<PatchFeatures> = if config.needs_patches(&rebuilt) {
             patch_features(&new_scans, &ctx, input.models)?
         } else {
             Vec::new()
@@ -491,10 +481,7 @@ impl SceneStage for Table3Stage {
                 ds,
             )?)
         };
-        let new_scan_cameras: Vec<splat::Camera> = new_scans
-            .iter()
-            .map(|f| camera_downsampled(&f.camera, CLOUD_DOWNSAMPLE))
-            .collect();
+        let new_scan_cameras = cloud_cameras(&new_scans);
         let grasp_with = |ff: &FeatureField| -> anyhow::Result<bool> {
             let e = QueryEngine::new(ff, &input.models.text, config.query.clone())?;
             second_grasp(
@@ -615,9 +602,7 @@ impl SceneStage for Table3Stage {
             &caption,
             FigureKind::UpdateBeforeAfter,
         );
-        canvas
-            .save_with_format(&path, image::ImageFormat::Png)
-            .with_context(|| format!("writing {}", path.display()))?;
+        crate::figures::save_png_small(&canvas, &path)?;
         out.figures.push(figure);
         Ok(())
     }

@@ -385,6 +385,11 @@ struct JobContrib {
 
 /// [`crate::raster::forward`]'s compositing of one job without features: the same lane groups,
 /// bounds test, alpha, skip, clamp and stop, recording each taken splat and its weight.
+///
+/// Kept as a copy of `raster::forward_job`'s loop on purpose: sharing the per-splat lane step
+/// through an inlined helper measured the full forward pass 17 % slower (criterion
+/// `raster_640x480_100k/forward_rgb_depth`, 2-core box); `tests/contrib.rs` checks the two agree
+/// bit for bit.
 #[multiversion(targets(
     "x86_64+avx512f+avx512vl+avx512bw+avx512dq",
     "x86_64+avx2+fma",
