@@ -43,6 +43,7 @@ fn bench_query(c: &mut Criterion) {
             iterations: 30,
             ..GeometryConfig::default()
         },
+        &splat::Backend::CPU,
     )
     .expect("geometry");
     let ctx = SceneContext::from_scene(0, &scene, models.text.vocabulary()).expect("ctx");
@@ -64,9 +65,16 @@ fn bench_query(c: &mut Criterion) {
             iterations: 30,
             ..FeatureConfig::default()
         },
+        &splat::Backend::CPU,
     )
     .expect("features");
-    let engine = QueryEngine::new(&ff, &models.text, QueryConfig::default()).expect("engine");
+    let engine = QueryEngine::new(
+        &ff,
+        &models.text,
+        QueryConfig::default(),
+        &splat::Backend::CPU,
+    )
+    .expect("engine");
     let eval = frames
         .iter()
         .find(|f| f.camera.role == ViewRole::Eval)

@@ -18,7 +18,7 @@ use scenes::catalogue::Catalogue;
 use scenes::frame::Frame;
 use scenes::presets::Preset;
 use scenes::sensor::SensorConfig;
-use splat::{Channel, ChannelSet, CpuRasterizer, Rasterizer};
+use splat::{Backend, Channel, ChannelSet, Rasterizer};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let catalogue = Catalogue::standard();
@@ -54,6 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             seed: 11,
             ..GeometryConfig::default()
         },
+        &splat::Backend::CPU,
     )?;
     let ctx = SceneContext::from_scene(0, &scene, models.text.vocabulary())?;
     let outs = grasper::eval::perceive(&scans, &ctx, &models)?;
@@ -75,8 +76,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             seed: 11,
             ..FeatureConfig::default()
         },
+        &splat::Backend::CPU,
     )?;
-    let engine = QueryEngine::new(&ff, &models.text, QueryConfig::default())?;
+    let engine = QueryEngine::new(
+        &ff,
+        &models.text,
+        QueryConfig::default(),
+        &splat::Backend::CPU,
+    )?;
     let eval = frames
         .iter()
         .find(|f| f.camera.role == ViewRole::Eval)
@@ -84,7 +91,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let cam = camera_of(&eval.camera);
     let cache = engine.view_cache(&cam)?;
     let (rgb, _) =
-        CpuRasterizer::default().forward(&ff.field, &cam, ChannelSet::NONE.with(Channel::Rgb))?;
+        Backend::CPU.forward(&ff.field, &cam, ChannelSet::NONE.with(Channel::Rgb))?;
     for o in &scene.objects {
         let out = engine.query(&cache, &o.type_name)?;
         let mut img = image::RgbImage::new(cam.width, cam.height);
@@ -148,7 +155,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 opacity_logits: f.opacity_logits.clone(),
                 sh: f.sh.clone(),
             };
-            let (o2, _) = CpuRasterizer::default().forward(
+            let (o2, _) = Backend::CPU.forward(
                 &scalar,
                 &cam,
                 ChannelSet::NONE.with(Channel::Latent),
@@ -156,7 +163,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             o2.latent
         };
         if let Some(dec) = &ff.decoder {
-            let (lat_img, _) = CpuRasterizer::default().forward(
+            let (lat_img, _) = Backend::CPU.forward(
                 &ff.field,
                 &cam,
                 ChannelSet::NONE.with(Channel::Latent),

@@ -10,9 +10,10 @@
 
 use std::io::BufRead as _;
 
-use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
+use grasper::eval::{MethodOutcome, Table1Config, table1_scene};
 use grasper::features::{FeatureConfig, LatentBackward, LatentOptimizer};
 use grasper::geometry::GeometryConfig;
+use grasper::method::MethodRegistry;
 use perception::{Models2dConfig, SimModels2d, Vocabulary};
 use scenes::catalogue::Catalogue;
 use scenes::presets::Preset;
@@ -75,7 +76,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             },
             ..FeatureConfig::default()
         };
-        let method = Method::from_id(f[4]).ok_or("method")?;
+        let method = MethodRegistry::builtin()
+            .check(f[4])
+            .map_err(|e| e.to_string())?
+            .clone();
         let config = Table1Config {
             geometry: geometry.clone(),
             features,
@@ -89,6 +93,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &[method],
             &config,
             seed,
+            &splat::Backend::CPU,
         )?;
         for m in &t.methods {
             if let MethodOutcome::Done(r) = m {

@@ -104,6 +104,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             iterations: geo_iters,
             ..GeometryConfig::default()
         },
+        &splat::Backend::CPU,
     )?;
     println!(
         "{} scene {scene_i} {w}x{h}: {} Gaussians, geometry {:.1} s; {feat_iters} feature iterations, {runs} runs",
@@ -140,7 +141,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     latent_optimizer: *optimizer,
                     ..FeatureConfig::default()
                 };
-                let (_, stats) = train_features(&geo.field, &sup, variant, &config)?;
+                let (_, stats) =
+                    train_features(&geo.field, &sup, variant, &config, &splat::Backend::CPU)?;
                 secs[k].push(stats.seconds);
                 last[k] = (stats.final_distill_loss, stats.peak_memory_bytes);
             }

@@ -49,12 +49,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             iterations: it,
             ..Default::default()
         };
-        let geo = grasper::geometry::train_geometry(&scans, &cfg)?;
+        let geo = grasper::geometry::train_geometry(&scans, &cfg, &splat::Backend::CPU)?;
         let (psnr, depth) = grasper::geometry::evaluate_geometry(
             &geo.field,
             &evals,
             cfg.train_downsample,
             cfg.background_rgb,
+            &splat::Backend::CPU,
         )?;
         println!(
             "| {it} | {:.1} | {} | {psnr:.2} | {:.2} |",

@@ -62,12 +62,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     let (mut geo_s, mut feat_s) = (Vec::new(), Vec::new());
     for run in 0..runs {
-        let geo = train_geometry(&scans, &GeometryConfig::default())?;
+        let geo = train_geometry(&scans, &GeometryConfig::default(), &splat::Backend::CPU)?;
         let (_, fs) = train_features(
             &geo.field,
             &sup,
             FeatureVariant::Ours,
             &FeatureConfig::default(),
+            &splat::Backend::CPU,
         )?;
         println!(
             "run {run}: geometry {:.2} s ({} Gaussians, {:.0} MB), features {:.2} s ({:.0} MB)",

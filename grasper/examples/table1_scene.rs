@@ -8,9 +8,12 @@
 //! (contrastive weight, 1), `LATENT_LR` (start; the end is a tenth, 2.5e-2), `LB=contrib` (the
 //! contribution latent path).
 
-use grasper::eval::{Method, MethodOutcome, Table1Config, table1_scene};
+use std::sync::Arc;
+
+use grasper::eval::{MethodOutcome, Table1Config, table1_scene};
 use grasper::features::FeatureConfig;
 use grasper::geometry::GeometryConfig;
+use grasper::method::{Method, MethodRegistry};
 use perception::{Models2dConfig, SimModels2d, Vocabulary};
 use scenes::catalogue::Catalogue;
 use scenes::presets::Preset;
@@ -31,12 +34,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scene_i: usize = get(1, "0").parse()?;
     let (w, h): (u32, u32) = (get(2, "640").parse()?, get(3, "480").parse()?);
     let ideal = get(8, "0") == "1";
-    let methods: Vec<Method> = get(
+    let registry = MethodRegistry::builtin();
+    let methods: Vec<Arc<dyn Method>> = get(
         9,
         "ours,lerf,lseg,sam-clip,ours-no-contrastive,ours-no-distill-module",
     )
     .split(',')
-    .map(|m| Method::from_id(m).ok_or(format!("unknown method {m}")))
+    .map(|m| registry.check(m).cloned().map_err(|e| e.to_string()))
     .collect::<Result<_, _>>()?;
     let seed = 11;
     let catalogue = Catalogue::standard();
@@ -99,6 +103,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &methods,
         &config,
         seed,
+        &splat::Backend::CPU,
     )?;
     println!("scene {} geometry {:?}", t.scene, t.geometry);
     println!("| method | mIoU | accuracy | median query ms | train s | peak MB | queries |");
@@ -114,7 +119,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let med = qs.get(qs.len() / 2).copied().unwrap_or(f64::NAN);
                 println!(
                     "| {} | {miou:.3} | {acc:.3} | {:.1} | {:.1} | {:.0} | {} |",
-                    r.method.id(),
+                    r.method,
                     med * 1e3,
                     r.train_seconds,
                     r.peak_memory_bytes as f64 / 1e6,
@@ -122,7 +127,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
             }
             MethodOutcome::Failed { method, reason } => {
-                println!("| {} | failed: {reason} |", method.id());
+                println!("| {} | failed: {reason} |", method);
             }
         }
     }

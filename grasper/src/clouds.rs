@@ -12,7 +12,7 @@ use glam::{Vec3, Vec4};
 use perception::{DenseFeatures, Embedding};
 use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
-use splat::{Camera, Channel, ChannelSet, CpuRasterizer, Rasterizer, RenderOutput};
+use splat::{Camera, Channel, ChannelSet, Rasterizer, RenderOutput};
 
 use crate::baselines::{back_project_measured, lseg_relevance};
 use crate::error::Result;
@@ -63,7 +63,7 @@ impl CloudView {
 /// The [`CloudView`]s of a field for the given cameras.
 pub fn cloud_views(engine: &QueryEngine<'_>, cameras: &[Camera]) -> Result<Vec<CloudView>> {
     let field = &engine.feature_field().field;
-    let rast = CpuRasterizer::default();
+    let rast = engine.backend();
     let ch = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
     cameras
         .iter()

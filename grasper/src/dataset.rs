@@ -2,16 +2,17 @@
 
 use std::path::Path;
 
-use perception::{Models2dConfig, SceneContext, SimModels2d, ViewInput, Vocabulary};
+use perception::{Models2dConfig, SimModels2d, Vocabulary};
 use scenes::camera::ViewRole;
 use scenes::catalogue::Catalogue;
 use serde::{Deserialize, Serialize};
-use splat::GaussianField;
+use splat::{Backend, GaussianField};
 
 use crate::error::{GrasperError, Result};
-use crate::eval::perceive;
-use crate::features::{FeatureConfig, FeatureVariant, ViewSupervision, train_features};
-use crate::geometry::{GeometryConfig, check_scans, train_geometry};
+use crate::eval::Table1Config;
+use crate::features::{FeatureConfig, FeatureVariant};
+use crate::geometry::{GeometryConfig, check_scans};
+use crate::pipeline::{Capture, Request, Step, reconstruct};
 
 /// Settings of [`reconstruct_dataset`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -46,9 +47,14 @@ impl Default for ReconstructConfig {
 
 /// Reads a captured scene folder (`scenes::dataset::read_scene`, which validates every file),
 /// refuses it when it lacks scan views or their sizes differ (the error names the folder and
-/// the view), and builds the geometry and (unless `variant` is `None`) the features. The caller
-/// writes the field with `splat::ply`.
-pub fn reconstruct_dataset(dir: &Path, config: &ReconstructConfig) -> Result<GaussianField> {
+/// the view), and builds the geometry and (unless `variant` is `None`) the features through
+/// [`crate::pipeline::reconstruct`] with `backend`. The caller writes the field with
+/// `splat::ply`.
+pub fn reconstruct_dataset(
+    dir: &Path,
+    config: &ReconstructConfig,
+    backend: &Backend,
+) -> Result<GaussianField> {
     let captured = scenes::dataset::read_scene(dir)?;
     let scans: Vec<_> = captured
         .frames
@@ -67,39 +73,32 @@ pub fn reconstruct_dataset(dir: &Path, config: &ReconstructConfig) -> Result<Gau
         )));
     }
     check_scans(&scans).map_err(|e| refuse(e.to_string()))?;
-    let mut geo_cfg = config.geometry.clone();
-    geo_cfg.seed = config.seed;
-    let geometry = train_geometry(&scans, &geo_cfg)?;
-    let Some(variant) = config.variant else {
-        return Ok(geometry.field);
-    };
     let catalogue = Catalogue::standard();
     let models = SimModels2d::new(
         Vocabulary::from_catalogue(&catalogue),
         &config.models2d,
         config.seed,
     )?;
-    let ctx = SceneContext::from_scene(0, &captured.scene, models.text.vocabulary())?;
-    let outs = perceive(&scans, &ctx, &models)?;
-    let patches = if variant == FeatureVariant::Lerf {
-        scans
-            .iter()
-            .map(|f| ViewInput::new(f, &ctx).map(|v| models.patch.prepare(&v)))
-            .collect::<perception::Result<Vec<_>>>()?
-    } else {
-        Vec::new()
+    let grasper = Table1Config {
+        geometry: config.geometry.clone(),
+        features: config.features.clone(),
+        ..Table1Config::default()
     };
-    let sup: Vec<ViewSupervision<'_>> = scans
-        .iter()
-        .enumerate()
-        .map(|(i, f)| ViewSupervision {
-            frame: f,
-            features: &outs[i].features,
-            patches: patches.get(i),
-        })
-        .collect();
-    let mut fc = config.features.clone();
-    fc.seed = config.seed;
-    let (ff, _) = train_features(&geometry.field, &sup, variant, &fc)?;
-    Ok(ff.field)
+    let capture = Capture {
+        scene: &captured.scene,
+        scene_index: 0,
+        scans,
+        models: &models,
+    };
+    let request = Request {
+        variants: config.variant.into_iter().collect(),
+        geometry: Step::Run,
+        seed: config.seed,
+        ..Request::default()
+    };
+    let fields = reconstruct(&capture, &request, &grasper, backend)?;
+    match config.variant {
+        Some(v) => Ok(fields.field(v)?.field.clone()),
+        None => Ok(fields.geometry()?.geometry.field.clone()),
+    }
 }

@@ -11,85 +11,21 @@
 //! count. A method whose training fails (NaN, bad input) is recorded as failed with the reason
 //! and the others go on.
 
-use std::time::Instant;
+use std::sync::Arc;
 
 use perception::{PatchFeatures, SceneContext, SimModels2d, ViewInput, ViewOutput2d, run_views};
 use scenes::camera::ViewRole;
 use scenes::frame::Frame;
 use scenes::scene::Scene;
 use serde::{Deserialize, Serialize};
+use splat::Backend;
 
-use crate::baselines::{back_project_measured, lseg_relevance, sam_clip_relevance};
 use crate::error::{GrasperError, Result};
-use crate::features::{
-    FeatureConfig, FeatureField, FeatureStats, FeatureVariant, Supervision, ViewSupervision,
-    train_features,
-};
-use crate::frames::camera_of;
-use crate::geometry::{GeometryConfig, GeometryStats, evaluate_geometry, train_geometry};
-use crate::query::{
-    QueryConfig, QueryEngine, RelevanceMap, canonical_embeddings, encode_query, localise_points,
-};
-
-/// A Table I method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Method {
-    /// GaussianGrasper (EFD).
-    Ours,
-    /// EFD without the contrastive loss.
-    OursNoContrastive,
-    /// EFD without the distillation module.
-    OursNoDistillModule,
-    /// LERF-style multi-scale patch field.
-    Lerf,
-    /// Per-view LSeg-like dense features.
-    Lseg,
-    /// Per-view SAM + CLIP pseudo-labels.
-    SamClip,
-}
-
-impl Method {
-    /// The method id used in results.
-    pub fn id(self) -> &'static str {
-        match self {
-            Self::Ours => "ours",
-            Self::OursNoContrastive => "ours-no-contrastive",
-            Self::OursNoDistillModule => "ours-no-distill-module",
-            Self::Lerf => "lerf",
-            Self::Lseg => "lseg",
-            Self::SamClip => "sam-clip",
-        }
-    }
-
-    /// Every Table I method, in table order.
-    pub fn all() -> [Self; 6] {
-        [
-            Self::Ours,
-            Self::Lerf,
-            Self::Lseg,
-            Self::SamClip,
-            Self::OursNoContrastive,
-            Self::OursNoDistillModule,
-        ]
-    }
-
-    /// The method with this id.
-    pub fn from_id(id: &str) -> Option<Self> {
-        Self::all().into_iter().find(|m| m.id() == id)
-    }
-
-    /// The feature variant of a field method (`None` for the per-view baselines).
-    pub fn feature_variant(self) -> Option<FeatureVariant> {
-        match self {
-            Self::Ours => Some(FeatureVariant::Ours),
-            Self::OursNoContrastive => Some(FeatureVariant::OursNoContrastive),
-            Self::OursNoDistillModule => Some(FeatureVariant::OursNoDistillModule),
-            Self::Lerf => Some(FeatureVariant::Lerf),
-            Self::Lseg | Self::SamClip => None,
-        }
-    }
-}
+use crate::features::{FeatureConfig, FeatureStats, FeatureVariant, Supervision};
+use crate::geometry::{GeometryConfig, GeometryStats};
+use crate::method::{ComponentState, EvalInputs, Method, MethodContext};
+use crate::pipeline::{Capture, Request, SceneFields, reconstruct};
+use crate::query::{QueryConfig, QueryEngine, RelevanceMap, canonical_embeddings};
 
 /// Table I settings.
 #[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
@@ -110,25 +46,6 @@ pub struct Table1Config {
 }
 
 impl Table1Config {
-    /// The feature variant of `method` under this configuration (`ours` trains
-    /// [`Table1Config::ours_variant`]); `None` for the per-view baselines.
-    pub fn variant_of(&self, method: Method) -> Option<FeatureVariant> {
-        match method {
-            Method::Ours => Some(self.ours_variant),
-            m => m.feature_variant(),
-        }
-    }
-
-    /// Whether any of `methods` needs the scan views' patch features (`lerf`, or an EFD
-    /// variant under [`Supervision::FixedPatches`]).
-    pub fn needs_patches(&self, methods: &[Method]) -> bool {
-        methods.iter().any(|m| match self.variant_of(*m) {
-            Some(FeatureVariant::Lerf) => true,
-            Some(_) => self.features.supervision == Supervision::FixedPatches,
-            None => false,
-        })
-    }
-
     /// The fewest ground-truth pixels for an object to be queried on an eval view
     /// (`min_visible_px`, 0 meaning 100).
     pub fn min_visible(&self) -> usize {
@@ -234,8 +151,8 @@ pub struct FieldTraining {
 /// A method's results on a scene.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MethodRecord {
-    /// The method.
-    pub method: Method,
+    /// The method id.
+    pub method: String,
     /// Training seconds: geometry + features for field methods, 0 for per-view baselines.
     pub train_seconds: f64,
     /// Feature-stage seconds alone (0 for per-view baselines).
@@ -258,19 +175,19 @@ pub enum MethodOutcome {
     Done(MethodRecord),
     /// It failed (the reason is the error's message).
     Failed {
-        /// The method.
-        method: Method,
+        /// The method id.
+        method: String,
         /// The reason.
         reason: String,
     },
 }
 
 impl MethodOutcome {
-    /// The method.
-    pub fn method(&self) -> Method {
+    /// The method id.
+    pub fn method(&self) -> &str {
         match self {
-            Self::Done(r) => r.method,
-            Self::Failed { method, .. } => *method,
+            Self::Done(r) => &r.method,
+            Self::Failed { method, .. } => method,
         }
     }
 }
@@ -359,32 +276,38 @@ pub fn patch_features(
         .collect::<perception::Result<_>>()?)
 }
 
-/// Runs Table I on one scene. `frames` holds every captured view (Scan and Eval are used);
-/// `scene_index` seeds the 2D models' streams (as in `perception::SceneContext`).
+/// What Table I built for one scene besides its records: the capture's fields (for the
+/// later stages of the same scene) and the eval views' 2D outputs (when a method read them).
+pub struct Table1Run<'f> {
+    /// The records.
+    pub table: Table1Scene,
+    /// The fields of the scene's capture ([`crate::pipeline::reconstruct`]).
+    pub fields: SceneFields<'f>,
+    /// The 2D-model outputs of the eval views (empty when no method read them).
+    pub eval_2d: Vec<ViewOutput2d>,
+}
+
+/// A query target of Table I: an object and the eval views where it is visible.
+struct Target {
+    name: String,
+    instance: u16,
+    views: Vec<usize>,
+}
+
+/// Runs Table I on one scene with the methods `methods` (each must have a Table I row).
+/// `frames` holds every captured view (Scan and Eval are used); `scene_index` seeds the 2D
+/// models' streams (as in `perception::SceneContext`).
+#[allow(clippy::too_many_arguments)]
 pub fn table1_scene(
     scene: &Scene,
     scene_index: u64,
     frames: &[Frame],
     models: &SimModels2d,
-    methods: &[Method],
+    methods: &[Arc<dyn Method>],
     config: &Table1Config,
     seed: u64,
+    backend: &Backend,
 ) -> Result<Table1Scene> {
-    table1_scene_with_fields(scene, scene_index, frames, models, methods, config, seed)
-        .map(|(t, _)| t)
-}
-
-/// [`table1_scene`], also returning the trained feature fields of the field methods that ran
-/// (in method order), so that later stages (grasping) can reuse them.
-pub fn table1_scene_with_fields(
-    scene: &Scene,
-    scene_index: u64,
-    frames: &[Frame],
-    models: &SimModels2d,
-    methods: &[Method],
-    config: &Table1Config,
-    seed: u64,
-) -> Result<(Table1Scene, Vec<FeatureField>)> {
     let scans: Vec<&Frame> = frames
         .iter()
         .filter(|f| f.camera.role == ViewRole::Scan)
@@ -393,21 +316,62 @@ pub fn table1_scene_with_fields(
         .iter()
         .filter(|f| f.camera.role == ViewRole::Eval)
         .collect();
+    let ctx = MethodContext {
+        config,
+        normal_filter: ComponentState::Enabled,
+    };
+    table1_with_fields(
+        scene,
+        scene_index,
+        scans,
+        &evals,
+        models,
+        methods,
+        &ctx,
+        seed,
+        backend,
+    )
+    .map(|r| r.table)
+}
+
+/// [`table1_scene`] on given scan and eval views, also returning the capture's fields and the
+/// eval views' 2D outputs ([`Table1Run`]) for later stages.
+///
+/// Per method: a field method ([`Method::trains`]) gets its field from the one
+/// [`reconstruct`] of the capture (one geometry, each variant trained once); every method
+/// prepares each eval view that shows a target ([`Method::prepare_view`]) and answers every
+/// visible target's canonical name there. Records are listed view by view for field methods
+/// and target by target for per-view methods. A method whose training or queries fail is
+/// recorded as failed with the reason; the others go on.
+#[allow(clippy::too_many_arguments)]
+pub fn table1_with_fields<'f>(
+    scene: &Scene,
+    scene_index: u64,
+    scans: Vec<&'f Frame>,
+    evals: &[&'f Frame],
+    models: &SimModels2d,
+    methods: &[Arc<dyn Method>],
+    ctx: &MethodContext<'_>,
+    seed: u64,
+    backend: &Backend,
+) -> Result<Table1Run<'f>> {
+    let config = ctx.config;
     if scans.is_empty() || evals.is_empty() {
         return Err(GrasperError::InvalidInput {
             input: format!("scene {}", scene.name),
             problem: format!("{} scan and {} eval views", scans.len(), evals.len()),
         });
     }
-    let ctx = SceneContext::from_scene(scene_index, scene, models.text.vocabulary())?;
+    let scene_ctx = SceneContext::from_scene(scene_index, scene, models.text.vocabulary())?;
     let canonical = canonical_embeddings(&models.text)?;
-    let thr = config.query.threshold;
     // Targets: every object, with the eval views where it is visible.
-    let targets: Vec<(String, u16, Vec<usize>)> = scene
+    let targets: Vec<Target> = scene
         .objects
         .iter()
-        .map(|o| {
-            let views = evals
+        .map(|o| Target {
+            name: o.type_name.clone(),
+            instance: o.instance_id,
+            views: evals
                 .iter()
                 .enumerate()
                 .filter(|(_, f)| {
@@ -415,10 +379,9 @@ pub fn table1_scene_with_fields(
                         >= config.min_visible()
                 })
                 .map(|(i, _)| i)
-                .collect();
-            (o.type_name.clone(), o.instance_id, views)
+                .collect(),
         })
-        .filter(|(_, _, v): &(String, u16, Vec<usize>)| !v.is_empty())
+        .filter(|t| !t.views.is_empty())
         .collect();
     if config.ours_variant == FeatureVariant::Lerf {
         return Err(GrasperError::InvalidConfig {
@@ -426,208 +389,174 @@ pub fn table1_scene_with_fields(
             problem: "lerf is not an EFD variant".into(),
         });
     }
-    let needs_field = methods.iter().any(|m| m.feature_variant().is_some());
-    let needs_eval_2d = methods.iter().any(|m| m.feature_variant().is_none());
-    let scan_2d = if needs_field {
-        perceive(&scans, &ctx, models)?
+    let variants: Vec<FeatureVariant> = methods.iter().filter_map(|m| m.trains(ctx)).collect();
+    let eval_2d = if methods.iter().any(|m| m.reads_eval_2d()) {
+        perceive(evals, &scene_ctx, models)?
     } else {
         Vec::new()
     };
-    let eval_2d = if needs_eval_2d {
-        perceive(&evals, &ctx, models)?
-    } else {
-        Vec::new()
+    let capture = Capture {
+        scene,
+        scene_index,
+        scans,
+        models,
     };
-    let patches: Vec<PatchFeatures> = if config.needs_patches(methods) {
-        patch_features(&scans, &ctx, models)?
-    } else {
-        Vec::new()
+    let request = Request {
+        variants,
+        quality_views: evals,
+        seed,
+        ..Request::default()
     };
-    let geometry = if needs_field {
-        let mut g = config.geometry.clone();
-        g.seed = seed;
-        Some(
-            train_geometry(&scans, &g)
-                .and_then(|geo| {
-                    let (psnr_db, depth_error_m) = evaluate_geometry(
-                        &geo.field,
-                        &evals,
-                        g.train_downsample,
-                        g.background_rgb,
-                    )?;
-                    let quality = GeometryQuality {
-                        psnr_db,
-                        depth_error_m,
-                    };
-                    Ok((geo, quality))
-                })
-                .map_err(|e| e.to_string()),
-        )
-    } else {
-        None
-    };
-    let sup = ViewSupervision::of_views(&scans, &scan_2d, &patches);
+    let fields = reconstruct(&capture, &request, config, backend)?;
     let mut outcomes = Vec::new();
-    let mut fields = Vec::new();
-    for &method in methods {
-        let outcome = match config.variant_of(method) {
-            Some(variant) => {
-                let geo = geometry.as_ref().expect("geometry for field methods");
-                match geo {
-                    Err(reason) => MethodOutcome::Failed {
-                        method,
-                        reason: format!("geometry: {reason}"),
-                    },
-                    Ok((geo, quality)) => {
-                        let mut fc = config.features.clone();
-                        fc.seed = seed;
-                        match run_field_method(
-                            method, variant, geo, *quality, &sup, &fc, config, models, &evals,
-                            &targets,
-                        ) {
-                            Ok((r, ff)) => {
-                                fields.push(ff);
-                                MethodOutcome::Done(r)
-                            }
-                            Err(e) => MethodOutcome::Failed {
-                                method,
-                                reason: e.to_string(),
-                            },
-                        }
-                    }
-                }
-            }
-            None => {
-                let mut queries = Vec::new();
-                // Bytes of the evaluated views' 2D features (what these methods hold).
-                let bytes: usize = eval_2d
-                    .iter()
-                    .map(|out| match method {
-                        Method::Lseg => out.dense.memory_bytes(),
-                        _ => {
-                            4 * (out.features.embeddings.len() * perception::EMBED_DIM
-                                + out.features.segmentation.mask_of_pixel.len())
-                        }
-                    })
-                    .sum();
-                for (name, id, views) in &targets {
-                    for &vi in views {
-                        let frame = evals[vi];
-                        let started = Instant::now();
-                        let q = encode_query(&models.text, name)?;
-                        let map = match method {
-                            Method::Lseg => lseg_relevance(
-                                &eval_2d[vi].dense,
-                                &q,
-                                &canonical,
-                                config.query.temperature,
-                            ),
-                            _ => sam_clip_relevance(
-                                &eval_2d[vi].features,
-                                &q,
-                                &canonical,
-                                config.query.temperature,
-                            ),
-                        };
-                        let pts = back_project_measured(frame, &map.mask(thr));
-                        let loc = localise_points(&pts, &config.query);
-                        let seconds = started.elapsed().as_secs_f64();
-                        queries.push(QueryRecord::scored(
-                            name,
-                            *id,
-                            frame,
-                            &map,
-                            thr,
-                            seconds,
-                            loc.empty_reason,
-                        ));
-                    }
-                }
-                MethodOutcome::Done(MethodRecord {
-                    method,
-                    train_seconds: 0.0,
-                    feature_seconds: 0.0,
-                    peak_memory_bytes: bytes,
-                    gaussians: 0,
-                    training: None,
-                    queries,
-                })
-            }
+    for method in methods {
+        let id = method.id().to_owned();
+        let outcome = match run_method(
+            method.as_ref(),
+            &fields,
+            evals,
+            &eval_2d,
+            models,
+            &canonical,
+            &targets,
+            ctx,
+            backend,
+        ) {
+            Ok(record) => MethodOutcome::Done(record),
+            Err(reason) => MethodOutcome::Failed { method: id, reason },
         };
         outcomes.push(outcome);
     }
-    Ok((
-        Table1Scene {
+    Ok(Table1Run {
+        table: Table1Scene {
             scene: scene.name.clone(),
-            geometry: geometry.and_then(|g| g.ok().map(|(g, _)| g.stats)),
+            geometry: fields
+                .geometry
+                .as_ref()
+                .and_then(|g| g.as_ref().ok().map(|g| g.geometry.stats.clone())),
             methods: outcomes,
         },
         fields,
-    ))
+        eval_2d,
+    })
 }
 
+/// One method's Table I record on one scene, or the reason it failed.
 #[allow(clippy::too_many_arguments)]
-fn run_field_method(
-    method: Method,
-    variant: FeatureVariant,
-    geo: &crate::geometry::Geometry,
-    geometry_quality: GeometryQuality,
-    sup: &[ViewSupervision<'_>],
-    fc: &FeatureConfig,
-    config: &Table1Config,
-    models: &SimModels2d,
+fn run_method(
+    method: &dyn Method,
+    fields: &SceneFields<'_>,
     evals: &[&Frame],
-    targets: &[(String, u16, Vec<usize>)],
-) -> Result<(MethodRecord, FeatureField)> {
-    let (ff, fstats) = train_features(&geo.field, sup, variant, fc)?;
-    let geo_stats = &geo.stats;
-    let engine = QueryEngine::new(&ff, &models.text, config.query.clone())?;
+    eval_2d: &[ViewOutput2d],
+    models: &SimModels2d,
+    canonical: &[perception::Embedding],
+    targets: &[Target],
+    ctx: &MethodContext<'_>,
+    backend: &Backend,
+) -> std::result::Result<MethodRecord, String> {
+    let config = ctx.config;
+    let variant = method.trains(ctx);
+    let trained = match variant {
+        Some(v) => match fields.features(v).map(|f| &f.outcome) {
+            Some(Ok(t)) => Some(t),
+            Some(Err(reason)) => return Err(reason.clone()),
+            None => return Err(format!("features {} were not trained", v.id())),
+        },
+        None => None,
+    };
+    let engine = trained
+        .map(|(ff, _)| QueryEngine::new(ff, &models.text, config.query.clone(), backend))
+        .transpose()
+        .map_err(|e| e.to_string())?;
+    let inputs = EvalInputs {
+        evals,
+        eval_2d,
+        engine: engine.as_ref(),
+        models,
+        canonical,
+        config,
+    };
     let thr = config.query.threshold;
-    let mut queries = Vec::new();
-    let mut cache_bytes = 0usize;
+    // (target index, view index, record)
+    let mut records: Vec<(usize, usize, QueryRecord)> = Vec::new();
+    let mut view_bytes = 0usize;
     for (vi, frame) in evals.iter().enumerate() {
-        let wanted: Vec<&(String, u16, Vec<usize>)> =
-            targets.iter().filter(|t| t.2.contains(&vi)).collect();
+        let wanted: Vec<(usize, &Target)> = targets
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.views.contains(&vi))
+            .collect();
         if wanted.is_empty() {
             continue;
         }
-        let cache = engine.view_cache(&camera_of(&frame.camera))?;
-        cache_bytes = cache_bytes.max(cache.memory_bytes());
-        for (name, id, _) in wanted {
-            let out = engine.query(&cache, name)?;
-            queries.push(QueryRecord::scored(
-                name,
-                *id,
-                frame,
-                &out.map,
-                thr,
-                out.seconds,
-                out.localisation.empty_reason,
+        let view = method
+            .prepare_view(&inputs, vi, 1)
+            .map_err(|e| e.to_string())?;
+        view_bytes = view_bytes.max(view.memory_bytes());
+        for (ti, t) in wanted {
+            let out = view.locate(&t.name).map_err(|e| e.to_string())?;
+            records.push((
+                ti,
+                vi,
+                QueryRecord::scored(
+                    &t.name,
+                    t.instance,
+                    frame,
+                    &out.map,
+                    thr,
+                    out.seconds,
+                    out.empty_reason,
+                ),
             ));
         }
     }
-    let record = MethodRecord {
-        method,
-        train_seconds: geo_stats.seconds + fstats.seconds,
-        feature_seconds: fstats.seconds,
-        peak_memory_bytes: geo_stats
-            .peak_memory_bytes
-            .max(fstats.peak_memory_bytes)
-            .max(cache_bytes),
-        gaussians: ff.field.len(),
-        training: Some(FieldTraining {
-            variant,
-            supervision: (variant != FeatureVariant::Lerf).then_some(fc.supervision),
-            feature_dim: ff.field.latent_dim,
-            decoder_parameters: ff.decoder.as_ref().map_or(0, |d| d.parameter_count()),
-            contrastive_weight: fc.contrastive_weight,
-            depth_weight: config.geometry.depth_weight,
-            normal_weight: config.geometry.normal_weight,
-            geometry: geo_stats.clone(),
-            geometry_quality,
-            features: fstats,
-        }),
-        queries,
+    if variant.is_none() {
+        // Per-view methods list their records target by target (stable: views ascending).
+        records.sort_by_key(|(ti, vi, _)| (*ti, *vi));
+    }
+    let queries = records.into_iter().map(|(_, _, r)| r).collect();
+    let resident = method.memory_bytes(&inputs);
+    let record = match (trained, fields.geometry.as_ref()) {
+        (Some((ff, fstats)), Some(Ok(geo))) => {
+            let geo_stats = &geo.geometry.stats;
+            let fc = &config.features;
+            MethodRecord {
+                method: method.id().to_owned(),
+                train_seconds: geo_stats.seconds + fstats.seconds,
+                feature_seconds: fstats.seconds,
+                peak_memory_bytes: geo_stats
+                    .peak_memory_bytes
+                    .max(fstats.peak_memory_bytes)
+                    .max(view_bytes)
+                    .max(resident),
+                gaussians: ff.field.len(),
+                training: Some(FieldTraining {
+                    variant: ff.variant,
+                    supervision: (ff.variant != FeatureVariant::Lerf).then_some(fc.supervision),
+                    feature_dim: ff.field.latent_dim,
+                    decoder_parameters: ff.decoder.as_ref().map_or(0, |d| d.parameter_count()),
+                    contrastive_weight: fc.contrastive_weight,
+                    depth_weight: config.geometry.depth_weight,
+                    normal_weight: config.geometry.normal_weight,
+                    geometry: geo_stats.clone(),
+                    geometry_quality: geo.quality.unwrap_or(GeometryQuality {
+                        psnr_db: f64::NAN,
+                        depth_error_m: f64::NAN,
+                    }),
+                    features: fstats.clone(),
+                }),
+                queries,
+            }
+        }
+        _ => MethodRecord {
+            method: method.id().to_owned(),
+            train_seconds: 0.0,
+            feature_seconds: 0.0,
+            peak_memory_bytes: resident.max(view_bytes),
+            gaussians: 0,
+            training: None,
+            queries,
+        },
     };
-    Ok((record, ff))
+    Ok(record)
 }

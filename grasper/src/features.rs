@@ -58,7 +58,7 @@ use serde::{Deserialize, Serialize};
 use splat::optim::{Adam, AdamConfig, GroupConfig, LrSchedule};
 use splat::sparse_adam::RowSparseAdam;
 use splat::{
-    Camera, Channel, ChannelSet, Contributions, CpuRasterizer, FieldGrad, ForwardState, FrozenView,
+    Backend, BackendState, Camera, Channel, ChannelSet, Contributions, FieldGrad, FrozenView,
     GaussianField, Param, Rasterizer, RenderOutput,
 };
 
@@ -541,7 +541,7 @@ fn sample_efd(
 
 /// What a feature step's render saved for its gradient.
 enum LatentState {
-    Full(Box<ForwardState>),
+    Full(Box<BackendState>),
     Contributions(Contributions),
 }
 
@@ -551,6 +551,7 @@ pub fn train_features(
     views: &[ViewSupervision<'_>],
     variant: FeatureVariant,
     config: &FeatureConfig,
+    backend: &Backend,
 ) -> Result<(FeatureField, FeatureStats)> {
     config.validate()?;
     if views.is_empty() {
@@ -712,7 +713,7 @@ pub fn train_features(
         NegativeTerm::Off => 0,
         NegativeTerm::PushApart { pairs, .. } => pairs,
     };
-    let rast = CpuRasterizer::default();
+    let rast = backend;
     let channels = ChannelSet::NONE.with(Channel::Latent);
     let contrib_path = config.latent_backward == LatentBackward::Contributions;
     // Contributions path: per view its frozen projection (built on first use), one latent
@@ -777,7 +778,17 @@ pub fn train_features(
             let view = match &mut frozen[vi] {
                 Some(view) => &*view,
                 slot @ None => {
-                    let view = FrozenView::new(&field, cam, &rast.config)?;
+                    // The frozen-geometry latent path is CPU code (`splat::contrib`).
+                    let raster_config =
+                        rast.cpu_config()
+                            .ok_or_else(|| GrasperError::InvalidConfig {
+                                name: "latent_backward",
+                                problem: format!(
+                                    "the contributions path needs the CPU rasterizer, not {}",
+                                    rast.name()
+                                ),
+                            })?;
+                    let view = FrozenView::new(&field, cam, raster_config)?;
                     frozen_bytes += view.memory_bytes();
                     &*slot.insert(view)
                 }
@@ -1058,6 +1069,7 @@ mod tests {
                 target_gaussians: 2000,
                 ..GeometryConfig::default()
             },
+            &Backend::CPU,
         )
         .unwrap()
     }
@@ -1122,19 +1134,32 @@ mod tests {
             ..FeatureConfig::default()
         };
         let no_patches = ViewSupervision::of_views(&refs, &outs, &[]);
-        let err = train_features(&geo.field, &no_patches, FeatureVariant::Ours, &fixed)
-            .map(|_| ())
-            .unwrap_err()
-            .to_string();
+        let err = train_features(
+            &geo.field,
+            &no_patches,
+            FeatureVariant::Ours,
+            &fixed,
+            &Backend::CPU,
+        )
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("fixed-patch") && err.contains("view"), "{err}");
         let sup = ViewSupervision::of_views(&refs, &outs, &patches);
-        let (_, fixed_stats) =
-            train_features(&geo.field, &sup, FeatureVariant::Ours, &fixed).unwrap();
+        let (_, fixed_stats) = train_features(
+            &geo.field,
+            &sup,
+            FeatureVariant::Ours,
+            &fixed,
+            &Backend::CPU,
+        )
+        .unwrap();
         let sam = FeatureConfig {
             supervision: Supervision::SamMasks,
             ..fixed.clone()
         };
-        let (_, sam_stats) = train_features(&geo.field, &sup, FeatureVariant::Ours, &sam).unwrap();
+        let (_, sam_stats) =
+            train_features(&geo.field, &sup, FeatureVariant::Ours, &sam, &Backend::CPU).unwrap();
         assert_ne!(fixed_stats.final_distill_loss, sam_stats.final_distill_loss);
         assert!(
             fixed_stats.final_contrastive_loss > 0.0,
@@ -1146,6 +1171,7 @@ mod tests {
             &sup,
             FeatureVariant::OursNoDistillModule,
             &fixed,
+            &Backend::CPU,
         )
         .unwrap();
         assert_eq!(ff.field.latent_dim, perception::EMBED_DIM);
@@ -1166,8 +1192,8 @@ mod tests {
                 latent_backward: LatentBackward::Contributions,
                 ..full.clone()
             };
-            let (a, sa) = train_features(&geo.field, &sup, variant, &full).unwrap();
-            let (b, sb) = train_features(&geo.field, &sup, variant, &fast).unwrap();
+            let (a, sa) = train_features(&geo.field, &sup, variant, &full, &Backend::CPU).unwrap();
+            let (b, sb) = train_features(&geo.field, &sup, variant, &fast, &Backend::CPU).unwrap();
             // Same losses and latents up to the float rounding of the gradient sums, which
             // Adam's normalisation can amplify for near-zero components: compare means.
             let rel = |x: f32, y: f32| (x - y).abs() / x.abs().max(1e-6);
@@ -1215,7 +1241,7 @@ mod tests {
                 latent_optimizer: LatentOptimizer::RowSparseAdam,
                 ..fast.clone()
             };
-            let (c, sc) = train_features(&geo.field, &sup, variant, &lazy).unwrap();
+            let (c, sc) = train_features(&geo.field, &sup, variant, &lazy, &Backend::CPU).unwrap();
             assert!(sc.final_distill_loss.is_finite());
             assert_ne!(
                 c.field.latents, b.field.latents,

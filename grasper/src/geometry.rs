@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use splat::init::{InitConfig, RgbdView, from_rgbd};
 use splat::loss::{NormalLossForm, SsimConfig, depth_l1, l1, normal_loss, ssim};
 use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig};
-use splat::{Camera, Channel, ChannelSet, CpuRasterizer, GaussianField, Rasterizer, RenderOutput};
+use splat::{Backend, Camera, Channel, ChannelSet, GaussianField, Rasterizer, RenderOutput};
 
 use crate::error::{GrasperError, Result};
 use crate::frames::{TrainView, check_frame, rgb_f32};
@@ -207,8 +207,12 @@ fn composite(out: &RenderOutput, bg: [f32; 3]) -> Vec<f32> {
     c
 }
 
-/// Trains the geometry from the scan frames.
-pub fn train_geometry(scans: &[&Frame], config: &GeometryConfig) -> Result<Geometry> {
+/// Trains the geometry from the scan frames with the run's rasterizer `backend`.
+pub fn train_geometry(
+    scans: &[&Frame],
+    config: &GeometryConfig,
+    backend: &Backend,
+) -> Result<Geometry> {
     config.validate()?;
     check_scans(scans)?;
     let started = Instant::now();
@@ -266,7 +270,7 @@ pub fn train_geometry(scans: &[&Frame], config: &GeometryConfig) -> Result<Geome
     }
     let mut adam = Adam::new(adam_cfg, &field);
     let mut densifier = Densifier::new(config.densify, field.len());
-    let rast = CpuRasterizer::default();
+    let rast = backend;
     let channels = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
     let ssim_cfg = SsimConfig::default();
     let view_bytes: usize = views
@@ -354,8 +358,9 @@ pub fn evaluate_geometry(
     frames: &[&Frame],
     downsample: u32,
     background_rgb: [f32; 3],
+    backend: &Backend,
 ) -> Result<(f64, f64)> {
-    let rast = CpuRasterizer::default();
+    let rast = backend;
     let channels = ChannelSet::of(&[Channel::Rgb, Channel::Depth]);
     let mut psnrs = Vec::new();
     let mut errors = Vec::new();

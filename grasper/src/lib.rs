@@ -7,6 +7,9 @@
 //! - [`query`]: LERF relevance per pixel and per Gaussian with text-independent caches, the
 //!   0.85 mask, 3D localisation (box, parry hull).
 //! - [`baselines`]: the per-view `lseg` and `sam-clip` methods.
+//! - [`method`]: the method trait, one file per method, the one registry of methods.
+//! - [`pipeline`]: [`pipeline::reconstruct`], a capture's fields built once (geometry, then
+//!   each method's features) for every table, figure and `bench reconstruct`.
 //! - [`eval`]: Table I per scene ([`eval::table1_scene`]).
 //! - [`clouds`]: object and scene clouds for grasping (Table II).
 //! - [`dataset`]: [`dataset::reconstruct_dataset`] from a captured folder.
@@ -24,6 +27,8 @@ pub mod features;
 pub mod fixtures;
 pub mod frames;
 pub mod geometry;
+pub mod method;
+pub mod pipeline;
 pub mod query;
 pub mod update;
 

@@ -24,7 +24,7 @@ use glam::Vec3;
 use perception::{CANONICAL_PHRASES, Embedding, TextEncoder};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use splat::{Camera, Channel, ChannelSet, CpuRasterizer, GaussianField, Rasterizer};
+use splat::{Backend, Camera, Channel, ChannelSet, GaussianField, Rasterizer};
 
 use crate::decoder::Decoder;
 use crate::error::{GrasperError, Result};
@@ -516,6 +516,7 @@ pub struct QueryOutput {
 pub struct QueryEngine<'a> {
     ff: &'a FeatureField,
     text: &'a dyn TextEncoder,
+    backend: &'a Backend,
     /// Settings.
     pub config: QueryConfig,
     canonical: Vec<Embedding>,
@@ -526,11 +527,12 @@ pub struct QueryEngine<'a> {
 }
 
 impl<'a> QueryEngine<'a> {
-    /// Precomputes the per-Gaussian cache of a feature field.
+    /// Precomputes the per-Gaussian cache of a feature field; renders with `backend`.
     pub fn new(
         ff: &'a FeatureField,
         text: &'a dyn TextEncoder,
         config: QueryConfig,
+        backend: &'a Backend,
     ) -> Result<Self> {
         let canonical = canonical_embeddings(text)?;
         let d = ff.field.latent_dim;
@@ -549,6 +551,7 @@ impl<'a> QueryEngine<'a> {
         Ok(Self {
             ff,
             text,
+            backend,
             config,
             canonical,
             dc,
@@ -562,11 +565,16 @@ impl<'a> QueryEngine<'a> {
         self.ff
     }
 
+    /// The rasterizer backend the engine renders with.
+    pub fn backend(&self) -> &'a Backend {
+        self.backend
+    }
+
     /// Renders the camera's latents and builds its text-independent cache.
     pub fn view_cache(&self, camera: &Camera) -> Result<ViewCache> {
         let field = &self.ff.field;
         let d = field.latent_dim;
-        let rast = CpuRasterizer::default();
+        let rast = self.backend;
         let ch = ChannelSet::NONE.with(Channel::Latent);
         match (&self.ff.decoder, &self.dc) {
             (Some(dec), Some(dc)) => {
@@ -659,11 +667,9 @@ impl<'a> QueryEngine<'a> {
             .par_chunks(d)
             .map(|l| l.iter().zip(&q.embedding).map(|(a, b)| a * b).sum())
             .collect();
-        let (out, _) = CpuRasterizer::default().forward(
-            &scalar,
-            camera,
-            ChannelSet::NONE.with(Channel::Latent),
-        )?;
+        let (out, _) =
+            self.backend
+                .forward(&scalar, camera, ChannelSet::NONE.with(Channel::Latent))?;
         Ok(out.latent)
     }
 

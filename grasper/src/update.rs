@@ -29,9 +29,7 @@ use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
 use splat::loss::{SsimConfig, depth_l1, l1, normal_loss, ssim};
 use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig};
-use splat::{
-    Camera, Channel, ChannelSet, CpuRasterizer, GaussianField, Param, Rasterizer, RenderOutput,
-};
+use splat::{Backend, Camera, Channel, ChannelSet, GaussianField, Param, Rasterizer, RenderOutput};
 
 use crate::error::{GrasperError, Result};
 use crate::features::FeatureField;
@@ -424,6 +422,7 @@ pub fn fine_tune(
     regions_world: &[&[Vec3]],
     config: &UpdateConfig,
     geometry: &GeometryConfig,
+    backend: &Backend,
 ) -> Result<UpdateStats> {
     config.validate()?;
     geometry.validate()?;
@@ -455,7 +454,7 @@ pub fn fine_tune(
     }
     let mut adam = Adam::new(adam_cfg, field);
     let mut densifier = Densifier::new(config.densify(), field.len());
-    let rast = CpuRasterizer::default();
+    let rast = backend;
     let channels = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
     let ssim_cfg = SsimConfig::default();
     let view_bytes: usize = views
@@ -556,6 +555,7 @@ pub fn update_field(
     update_frames: &[&Frame],
     config: &UpdateConfig,
     geometry: &GeometryConfig,
+    backend: &Backend,
 ) -> Result<(FeatureField, UpdateStats)> {
     let started = Instant::now();
     let hull = object_hull(object_points_world, config)?;
@@ -578,6 +578,7 @@ pub fn update_field(
         &[object_points_world, &after],
         config,
         geometry,
+        backend,
     )?;
     stats.moved = selected.len();
     stats.seconds = started.elapsed().as_secs_f64();
@@ -591,8 +592,9 @@ pub fn render_rgb_depth(
     field: &GaussianField,
     camera: &Camera,
     background_rgb: [f32; 3],
+    backend: &Backend,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
-    let (out, _) = CpuRasterizer::default().forward(
+    let (out, _) = backend.forward(
         field,
         camera,
         ChannelSet::of(&[Channel::Rgb, Channel::Depth]),
@@ -612,6 +614,7 @@ pub fn render_agreement(
     frames: &[&Frame],
     downsample: u32,
     background_rgb: [f32; 3],
+    backend: &Backend,
 ) -> Result<(f64, f64)> {
     if frames.is_empty() {
         return Err(GrasperError::InvalidInput {
@@ -623,8 +626,8 @@ pub fn render_agreement(
     let (mut depth_sum, mut depth_n) = (0.0f64, 0usize);
     for f in frames {
         let cam = camera_downsampled(&f.camera, downsample);
-        let (a_rgb, a_d) = render_rgb_depth(field, &cam, background_rgb)?;
-        let (b_rgb, b_d) = render_rgb_depth(reference, &cam, background_rgb)?;
+        let (a_rgb, a_d) = render_rgb_depth(field, &cam, background_rgb, backend)?;
+        let (b_rgb, b_d) = render_rgb_depth(reference, &cam, background_rgb, backend)?;
         let mse = a_rgb
             .iter()
             .zip(&b_rgb)
@@ -654,6 +657,7 @@ pub fn ground_truth_agreement(
     frames: &[&Frame],
     downsample: u32,
     background_rgb: [f32; 3],
+    backend: &Backend,
 ) -> Result<(f64, f64)> {
     if frames.is_empty() {
         return Err(GrasperError::InvalidInput {
@@ -666,7 +670,7 @@ pub fn ground_truth_agreement(
     let (mut depth_sum, mut depth_n) = (0.0f64, 0usize);
     for f in frames {
         let view = TrainView::new(f, downsample, f32::INFINITY)?;
-        let (rgb, depth) = render_rgb_depth(field, &view.camera, background_rgb)?;
+        let (rgb, depth) = render_rgb_depth(field, &view.camera, background_rgb, backend)?;
         let mse = rgb
             .iter()
             .zip(&view.rgb)

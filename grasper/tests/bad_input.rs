@@ -49,7 +49,7 @@ fn nan_in_geometry_training_is_an_error() {
         normal_weight: f32::MAX,
         ..tiny_geometry()
     };
-    match train_geometry(&scans, &cfg) {
+    match train_geometry(&scans, &cfg, &splat::Backend::CPU) {
         Err(GrasperError::NonFinite { stage, step, .. }) => {
             assert_eq!(stage, "geometry");
             assert!(step < cfg.iterations);
@@ -68,7 +68,7 @@ fn nan_in_feature_training_is_an_error() {
         .iter()
         .filter(|f| f.camera.role == ViewRole::Scan)
         .collect();
-    let geo = train_geometry(&scans, &tiny_geometry()).expect("geometry");
+    let geo = train_geometry(&scans, &tiny_geometry(), &splat::Backend::CPU).expect("geometry");
     let catalogue = Catalogue::standard();
     let models = SimModels2d::new(
         Vocabulary::from_catalogue(&catalogue),
@@ -92,9 +92,15 @@ fn nan_in_feature_training_is_an_error() {
         latent_lr: [f32::MAX / 2.0, f32::MAX / 2.0],
         ..FeatureConfig::default()
     };
-    let err = train_features(&geo.field, &sup, FeatureVariant::Ours, &cfg)
-        .map(|_| ())
-        .expect_err("NaN must fail");
+    let err = train_features(
+        &geo.field,
+        &sup,
+        FeatureVariant::Ours,
+        &cfg,
+        &splat::Backend::CPU,
+    )
+    .map(|_| ())
+    .expect_err("NaN must fail");
     assert!(
         matches!(&err, GrasperError::NonFinite { stage, .. } if stage == "features ours"),
         "{err}"
@@ -108,7 +114,7 @@ fn dataset_with_a_missing_view_is_refused_naming_it() {
     let path = dir.path().join("scene");
     write_scene(&path, &scene, &frames, WriteMode::CreateNew).expect("write");
     std::fs::remove_file(path.join("rgb/003.png")).expect("remove a view");
-    let err = reconstruct_dataset(&path, &ReconstructConfig::default())
+    let err = reconstruct_dataset(&path, &ReconstructConfig::default(), &splat::Backend::CPU)
         .map(|_| ())
         .expect_err("missing view must be refused");
     let msg = err.to_string();
@@ -132,7 +138,7 @@ fn scan_frames_of_different_sizes_are_refused_naming_the_view() {
     )
     .expect("scene");
     let scans: Vec<&Frame> = vec![&frames[0], &big[1]];
-    let err = train_geometry(&scans, &tiny_geometry())
+    let err = train_geometry(&scans, &tiny_geometry(), &splat::Backend::CPU)
         .map(|_| ())
         .expect_err("mismatched sizes");
     let msg = err.to_string();

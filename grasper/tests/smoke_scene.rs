@@ -13,12 +13,13 @@
 
 use std::sync::OnceLock;
 
-use grasper::eval::{Method, MethodOutcome, Table1Config, Table1Scene, table1_scene};
+use grasper::eval::{MethodOutcome, Table1Config, Table1Scene, table1_scene};
 use grasper::features::{
     FeatureConfig, FeatureVariant, LatentBackward, ViewSupervision, train_features,
 };
 use grasper::frames::camera_of;
 use grasper::geometry::{GeometryConfig, train_geometry};
+use grasper::method::MethodRegistry;
 use grasper::query::{QueryConfig, QueryEngine};
 use perception::{Models2dConfig, SceneContext, SimModels2d, Vocabulary};
 use scenes::camera::ViewRole;
@@ -108,9 +109,13 @@ fn ours() -> &'static Table1Scene {
             0,
             &f.frames,
             &f.models,
-            &[Method::Ours],
+            &[MethodRegistry::builtin()
+                .check("ours")
+                .expect("ours")
+                .clone()],
             &f.config,
             SEED,
+            &splat::Backend::CPU,
         )
         .expect("table 1")
     })
@@ -162,7 +167,7 @@ fn field() -> &'static grasper::features::FeatureField {
         let mut g = f.config.geometry.clone();
         g.seed = SEED;
         g.iterations = 150;
-        let geo = train_geometry(&scans, &g).expect("geometry");
+        let geo = train_geometry(&scans, &g, &splat::Backend::CPU).expect("geometry");
         let ctx = SceneContext::from_scene(0, &f.scene, f.models.text.vocabulary()).expect("ctx");
         let outs = grasper::eval::perceive(&scans, &ctx, &f.models).expect("2d");
         let sup: Vec<ViewSupervision<'_>> = scans
@@ -178,9 +183,15 @@ fn field() -> &'static grasper::features::FeatureField {
             iterations: 150,
             ..FeatureConfig::default()
         };
-        train_features(&geo.field, &sup, FeatureVariant::Ours, &features)
-            .expect("features")
-            .0
+        train_features(
+            &geo.field,
+            &sup,
+            FeatureVariant::Ours,
+            &features,
+            &splat::Backend::CPU,
+        )
+        .expect("features")
+        .0
     })
 }
 
@@ -188,7 +199,13 @@ fn field() -> &'static grasper::features::FeatureField {
 fn absent_object_gives_no_mask_and_an_empty_result_with_a_reason() {
     let f = fixture();
     let ff = field();
-    let engine = QueryEngine::new(ff, &f.models.text, QueryConfig::default()).expect("engine");
+    let engine = QueryEngine::new(
+        ff,
+        &f.models.text,
+        QueryConfig::default(),
+        &splat::Backend::CPU,
+    )
+    .expect("engine");
     let present: Vec<&str> = f
         .scene
         .objects
@@ -229,7 +246,13 @@ fn absent_object_gives_no_mask_and_an_empty_result_with_a_reason() {
 fn synonyms_find_the_same_object() {
     let f = fixture();
     let ff = field();
-    let engine = QueryEngine::new(ff, &f.models.text, QueryConfig::default()).expect("engine");
+    let engine = QueryEngine::new(
+        ff,
+        &f.models.text,
+        QueryConfig::default(),
+        &splat::Backend::CPU,
+    )
+    .expect("engine");
     let vocab = f.models.text.vocabulary();
     let mut checked = 0;
     for o in &f.scene.objects {
@@ -268,7 +291,13 @@ fn synonyms_find_the_same_object() {
 fn object_cloud_lies_on_the_queried_object() {
     let f = fixture();
     let ff = field();
-    let engine = QueryEngine::new(ff, &f.models.text, QueryConfig::default()).expect("engine");
+    let engine = QueryEngine::new(
+        ff,
+        &f.models.text,
+        QueryConfig::default(),
+        &splat::Backend::CPU,
+    )
+    .expect("engine");
     let cams: Vec<splat::Camera> = f
         .frames
         .iter()

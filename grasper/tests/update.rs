@@ -120,7 +120,7 @@ fn the_updated_field_renders_the_new_scene_better_than_the_old_field() {
         ..GeometryConfig::default()
     };
     let scan_refs: Vec<&Frame> = scans.iter().collect();
-    let geo = train_geometry(&scan_refs, &geometry).unwrap();
+    let geo = train_geometry(&scan_refs, &geometry, &splat::Backend::CPU).unwrap();
 
     // Move the first graspable object 8 cm away from the objects' centroid.
     let target = scene
@@ -190,22 +190,35 @@ fn the_updated_field_renders_the_new_scene_better_than_the_old_field() {
         &[&pts, &pts_after],
         &config,
         &geometry,
+        &splat::Backend::CPU,
     )
     .unwrap();
     let whole_config = UpdateConfig {
         loss_region: LossRegion::Whole,
         ..config.clone()
     };
-    fine_tune(&mut whole, &update_refs, &[], &whole_config, &geometry).unwrap();
+    fine_tune(
+        &mut whole,
+        &update_refs,
+        &[],
+        &whole_config,
+        &geometry,
+        &splat::Backend::CPU,
+    )
+    .unwrap();
     assert_eq!(stats.iterations, 60);
     assert_eq!(stats.views, 5);
     assert!(stats.peak_memory_bytes > 0);
 
     let bg = geometry.background_rgb;
-    let (psnr_old, depth_old) = ground_truth_agreement(&geo.field, &eval_refs, 1, bg).unwrap();
-    let (psnr_moved, _) = ground_truth_agreement(&moved_only, &eval_refs, 1, bg).unwrap();
-    let (psnr_new, depth_new) = ground_truth_agreement(&field, &eval_refs, 1, bg).unwrap();
-    let (psnr_whole, depth_whole) = ground_truth_agreement(&whole, &eval_refs, 1, bg).unwrap();
+    let (psnr_old, depth_old) =
+        ground_truth_agreement(&geo.field, &eval_refs, 1, bg, &splat::Backend::CPU).unwrap();
+    let (psnr_moved, _) =
+        ground_truth_agreement(&moved_only, &eval_refs, 1, bg, &splat::Backend::CPU).unwrap();
+    let (psnr_new, depth_new) =
+        ground_truth_agreement(&field, &eval_refs, 1, bg, &splat::Backend::CPU).unwrap();
+    let (psnr_whole, depth_whole) =
+        ground_truth_agreement(&whole, &eval_refs, 1, bg, &splat::Backend::CPU).unwrap();
     eprintln!(
         "eval PSNR old {psnr_old:.2} dB / moved {psnr_moved:.2} / updated {psnr_new:.2} \
          (whole-image loss {psnr_whole:.2}); depth error old {depth_old:.4} m / updated \

@@ -8,15 +8,17 @@ use metrics::{Tables, Tolerances, compare};
 use scenes::dataset::WriteMode;
 use scenes::sensor::SensorModel;
 
+use grasper::method::MethodRegistry;
+use splat::{Backend, BackendChoice};
+
 use crate::config::{BenchConfig, ConfigFile, Shard, set_ablations};
-use crate::registry::TableId;
 use crate::run::{
     CONFIG_FILE, OutMode, REPORT_FILE, RESULTS_FILE, RunOptions, TABLES_FILE, merge, run_benchmark,
+    table_stages,
 };
 use crate::scenes_cmd::{
     Resolution, ScenesOptions, inspect, progress_bar, run_scenes, sensor_config,
 };
-use crate::stages::table_stages;
 
 /// ggbench: a simulation-backed benchmark of GaussianGrasper.
 ///
@@ -79,6 +81,10 @@ pub enum Command {
         /// Seed of the 2D models and the training.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Rasterizer backend: auto (the GPU backend where built in and found, else the CPU),
+        /// cpu or wgpu.
+        #[arg(long, default_value = "auto", value_parser = ["auto", "cpu", "wgpu"])]
+        backend: String,
     },
     /// Print the registry: methods per table, ablations and presets, with descriptions.
     List,
@@ -218,12 +224,26 @@ pub struct RunArgs {
     /// Sensor model [default: d455]; a `[sensor]` table in --config overrides it.
     #[arg(long, value_enum)]
     pub sensor: Option<SensorArg>,
+    /// Rasterizer backend: auto (the GPU backend where one is built in and found, else the
+    /// CPU), cpu or wgpu [default: auto].
+    #[arg(long, value_parser = ["auto", "cpu", "wgpu"])]
+    pub backend: Option<String>,
 }
 
 impl RunArgs {
-    /// Resolves the arguments over the defaults and the config file; the default output
-    /// folder is named after `now_secs`. Returns the options and the thread count asked for.
+    /// [`Self::options_with`] the built-in methods.
     pub fn options(&self, now_secs: u64) -> anyhow::Result<(RunOptions, Option<u16>)> {
+        self.options_with(now_secs, &MethodRegistry::builtin())
+    }
+
+    /// Resolves the arguments over the defaults and the config file against `registry`; the
+    /// default output folder is named after `now_secs`. Returns the options and the thread
+    /// count asked for.
+    pub fn options_with(
+        &self,
+        now_secs: u64,
+        registry: &MethodRegistry,
+    ) -> anyhow::Result<(RunOptions, Option<u16>)> {
         let file = self.config.as_deref().map(ConfigFile::read).transpose()?;
         // The preset (flag, else file, else the default) decides the budget the file and the
         // flags then override.
@@ -258,7 +278,7 @@ impl RunArgs {
         if let Some(v) = &self.tables {
             c.tables = v
                 .iter()
-                .map(|t| TableId::from_name(t))
+                .map(|t| crate::registry::parse_table(t))
                 .collect::<anyhow::Result<_>>()?;
         }
         if let Some(v) = &self.ablate {
@@ -267,6 +287,9 @@ impl RunArgs {
         if let Some(v) = self.sensor {
             c.sensor = SensorModel::from(v).config();
         }
+        if let Some(v) = &self.backend {
+            c.backend = BackendChoice::from_name(v)?;
+        }
         threads = self.threads.or(threads);
         let out = self
             .out
@@ -274,7 +297,8 @@ impl RunArgs {
             .unwrap_or_else(|| PathBuf::from(RESULTS_DIR).join(format!("run-{now_secs}")));
         Ok((
             RunOptions {
-                config: c.resolve()?,
+                config: c.resolve_with(registry)?,
+                registry: registry.clone(),
                 out,
                 shard: self.shard,
                 mode: if self.force {
@@ -288,14 +312,14 @@ impl RunArgs {
     }
 }
 
-/// Runs `bench run` (or bare `bench`): sizes the global rayon pool, runs the pipeline with
-/// the registered stages and prints where the results are.
-pub fn run_command(args: &RunArgs) -> anyhow::Result<()> {
+/// Runs `bench run` (or bare `bench`) with the methods of `registry`: sizes the global rayon
+/// pool, runs the pipeline with the registered stages and prints where the results are.
+pub fn run_command(args: &RunArgs, registry: &MethodRegistry) -> anyhow::Result<()> {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
         .unwrap_or_default();
-    let (opts, threads) = args.options(secs)?;
+    let (opts, threads) = args.options_with(secs, registry)?;
     if let Some(n) = threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(usize::from(n))
@@ -373,8 +397,14 @@ pub fn compare_command(baseline: &Path, results: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs a parsed command line.
+/// Runs a parsed command line with the built-in methods.
 pub fn run(cli: &Cli) -> anyhow::Result<()> {
+    run_with(cli, &MethodRegistry::builtin())
+}
+
+/// Runs a parsed command line with the methods of `registry` (the built-in ones plus any a
+/// program registered: `bench list`, `--methods` and every table see them).
+pub fn run_with(cli: &Cli, registry: &MethodRegistry) -> anyhow::Result<()> {
     match &cli.command {
         Some(Command::Scenes(args)) => scenes(&args.options()?),
         Some(Command::Inspect { dir }) => {
@@ -383,9 +413,9 @@ pub fn run(cli: &Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Some(Command::Run(args)) => run_command(args),
+        Some(Command::Run(args)) => run_command(args, registry),
         Some(Command::List) => {
-            print!("{}", crate::registry::list_text());
+            print!("{}", crate::registry::list_text(registry));
             Ok(())
         }
         Some(Command::Reconstruct {
@@ -393,7 +423,8 @@ pub fn run(cli: &Cli) -> anyhow::Result<()> {
             out,
             features,
             seed,
-        }) => reconstruct_command(dataset, out, features, *seed),
+            backend,
+        }) => reconstruct_command(dataset, out, features, *seed, backend),
         Some(Command::Compare { baseline, results }) => compare_command(baseline, results),
         Some(Command::Merge { out, shards }) => {
             let r = merge(out, shards)?;
@@ -405,7 +436,7 @@ pub fn run(cli: &Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        None => run_command(&RunArgs::default()),
+        None => run_command(&RunArgs::default(), registry),
     }
 }
 
@@ -467,7 +498,9 @@ fn reconstruct_command(
     out: &Path,
     features: &str,
     seed: u64,
+    backend: &str,
 ) -> anyhow::Result<()> {
+    let backend = Backend::select(BackendChoice::from_name(backend)?)?;
     use grasper::features::FeatureVariant;
     let config = grasper::dataset::ReconstructConfig {
         variant: match features {
@@ -479,11 +512,11 @@ fn reconstruct_command(
         ..grasper::dataset::ReconstructConfig::default()
     };
     let started = std::time::Instant::now();
-    let field = grasper::dataset::reconstruct_dataset(dataset, &config)
+    let field = grasper::dataset::reconstruct_dataset(dataset, &config, &backend)
         .with_context(|| format!("reconstructing {}", dataset.display()))?;
     let bytes = splat::ply::to_bytes(&field)
         .with_context(|| format!("encoding the field for {}", out.display()))?;
-    crate::scenes_cmd::write_atomic(out, &bytes)?;
+    crate::capture::write_atomic(out, &bytes)?;
     eprintln!(
         "wrote {} ({} Gaussians, latent dimension {}) in {:.1} s",
         out.display(),

@@ -12,8 +12,13 @@ use scenes::rig::SCAN_VIEWS;
 use scenes::sensor::SensorConfig;
 use serde::{Deserialize, Serialize};
 
+use grasper::eval::Table1Config;
+use grasper::features::{FeatureVariant, Supervision};
+use grasper::method::{Method, MethodContext, MethodRegistry};
+use splat::BackendChoice;
+
+use crate::capture::Resolution;
 use crate::registry::{self, Ablation, ComponentState, TableId};
-use crate::scenes_cmd::Resolution;
 
 /// Default preset of `bench run`.
 pub const DEFAULT_PRESET: &str = "paper";
@@ -46,8 +51,8 @@ pub struct BenchConfig {
     /// Bootstrap of the tables' CIs (default: B = 2000, 95%, seed 0).
     pub bootstrap: BootstrapConfig,
     /// Reconstruction, feature distillation and query (default: `grasper`'s documented
-    /// defaults; the ablations are applied on top, see `crate::table1::grasper_config`).
-    pub grasper: grasper::eval::Table1Config,
+    /// defaults; the ablations are applied on top, see [`BenchConfig::grasper_config`]).
+    pub grasper: Table1Config,
     /// Grasp proposals (default: `grasp`'s documented defaults).
     pub proposals: grasp::ProposalConfig,
     /// The normal-guided filter (default: theta_thre 25 degrees, see `grasp`).
@@ -61,6 +66,15 @@ pub struct BenchConfig {
     /// The Table III scene update (default: `grasper::update::UpdateConfig`'s documented
     /// defaults: 60 fine-tuning iterations at 160 x 120 on the 5 update views).
     pub update: grasper::update::UpdateConfig,
+    /// The rasterizer backend (default: `auto`, the GPU backend where one is built in and
+    /// found, else the CPU; recorded only when not the default, so it changes the hash only
+    /// then).
+    #[serde(default, skip_serializing_if = "is_default_backend")]
+    pub backend: BackendChoice,
+}
+
+fn is_default_backend(b: &BackendChoice) -> bool {
+    *b == BackendChoice::default()
 }
 
 /// What differs between the Table II grasp trials of one object.
@@ -95,13 +109,14 @@ impl Default for BenchConfig {
             sensor: SensorConfig::d455(),
             models_2d: Models2dConfig::default(),
             bootstrap: BootstrapConfig::default(),
-            grasper: grasper::eval::Table1Config::default(),
+            grasper: Table1Config::default(),
             proposals: grasp::ProposalConfig::default(),
             filter: grasp::FilterConfig::default(),
             execution: robots::ExecConfig::default(),
             grasp_trials: 3,
             trial_variation: TrialVariation::default(),
             update: grasper::update::UpdateConfig::default(),
+            backend: BackendChoice::default(),
         }
     }
 }
@@ -114,8 +129,98 @@ impl BenchConfig {
             preset: preset.to_owned(),
             ..Self::default()
         };
-        crate::presets::apply_budget(preset, &mut c);
+        c.apply_budget(preset);
         c
+    }
+
+    /// The training and trial budget a preset sets before `--config` and the flags: `paper`
+    /// keeps every component's documented default (640 x 480, the reconstruction and feature
+    /// iteration counts of `grasper`, 3 grasp trials); `quick` and `smoke` trade quality for
+    /// time so that the whole run (every table) finishes in minutes (`quick`) or under a
+    /// minute (`smoke`) on a 2-core laptop. Their numbers are a pipeline check, not the
+    /// paper's protocol.
+    ///
+    /// | preset | resolution | geometry iterations | Gaussians | feature iterations | grasp trials | update iterations |
+    /// |---|---|---:|---:|---:|---:|---:|
+    /// | paper | 640 x 480 | 150 | 100 000 | 100 | 3 | 60 |
+    /// | quick | 320 x 240 | 100 | 40 000 | 60 | 1 | 40 |
+    /// | smoke | 320 x 240 | 40 | 20 000 | 30 | 1 | 20 |
+    ///
+    /// Geometry and the update train at half the capture resolution for quick and smoke (160
+    /// x 120, as the paper preset's quarter of 640 x 480), and their feature stage takes the
+    /// frozen-geometry latent path ([`grasper::features::LatentBackward::Contributions`]: the
+    /// same latents and gradients as the full rasterizer to float rounding, about 2x faster
+    /// for `ours` and 4x for the 512-d ablation, for somewhat more memory); the paper preset
+    /// keeps the default full-rasterizer path, which `results/baseline.json` was measured
+    /// with.
+    pub fn apply_budget(&mut self, preset: &str) {
+        let (resolution, geometry_iters, gaussians, feature_iters, trials, update_iters) =
+            match preset {
+                "quick" => ((320, 240), 100, 40_000, 60, 1, 40),
+                "smoke" => ((320, 240), 40, 20_000, 30, 1, 20),
+                _ => return,
+            };
+        self.resolution = Resolution {
+            width: resolution.0,
+            height: resolution.1,
+        };
+        self.grasper.geometry.train_downsample = 2;
+        self.grasper.geometry.iterations = geometry_iters;
+        self.grasper.geometry.target_gaussians = gaussians;
+        self.grasper.features.iterations = feature_iters;
+        self.grasper.features.latent_backward = grasper::features::LatentBackward::Contributions;
+        self.grasp_trials = trials;
+        self.update.iterations = update_iters;
+        self.update.train_downsample = 2;
+    }
+
+    /// The grasper configuration of a run: `grasper` with the ablations applied
+    /// (`depth-loss`/`normal-loss`: geometry weights 0; `contrastive`: weight and pairs 0;
+    /// `sam-prior`: fixed-patch supervision; `distill-module`: `ours` trains the 512-d
+    /// variant).
+    pub fn grasper_config(&self) -> Table1Config {
+        let mut c = self.grasper.clone();
+        if self.is_ablated(Ablation::DepthLoss) {
+            c.geometry.depth_weight = 0.0;
+        }
+        if self.is_ablated(Ablation::NormalLoss) {
+            c.geometry.normal_weight = 0.0;
+        }
+        if self.is_ablated(Ablation::Contrastive) {
+            // No pairs are drawn at all, so the recorded contrastive loss is 0 (the
+            // distillation pixels stay as configured; the `ours-no-contrastive` row gives it
+            // the pair pixels).
+            c.features.contrastive_weight = 0.0;
+            c.features.contrastive_pairs = 0;
+        }
+        if self.is_ablated(Ablation::SamPrior) {
+            c.features.supervision = Supervision::FixedPatches;
+        }
+        c.ours_variant = self.ours_variant();
+        c
+    }
+
+    /// The feature variant that trains the `ours` rows of every table: `ours`, or
+    /// `ours-no-distill-module` when `distill-module` is ablated (otherwise the configured
+    /// `grasper.ours_variant`).
+    pub fn ours_variant(&self) -> FeatureVariant {
+        if self.is_ablated(Ablation::DistillModule) {
+            FeatureVariant::OursNoDistillModule
+        } else {
+            self.grasper.ours_variant
+        }
+    }
+
+    /// The method context of a run under `grasper` (see [`Self::grasper_config`]).
+    pub fn method_context<'a>(&self, grasper: &'a Table1Config) -> MethodContext<'a> {
+        MethodContext {
+            config: grasper,
+            normal_filter: self
+                .ablations
+                .get(&Ablation::NormalFilter)
+                .copied()
+                .unwrap_or_default(),
+        }
     }
 
     /// Whether `ablation` is switched off.
@@ -123,20 +228,31 @@ impl BenchConfig {
         self.ablations.get(&ablation) == Some(&ComponentState::Ablated)
     }
 
-    /// The requested methods of a table, in row order.
-    pub fn methods_of(&self, table: TableId) -> Vec<&str> {
+    /// The requested methods of a table, in `registry`'s row order.
+    pub fn methods_of<'r>(
+        &self,
+        registry: &'r MethodRegistry,
+        table: TableId,
+    ) -> Vec<&'r std::sync::Arc<dyn Method>> {
         if !self.tables.contains(&table) {
             return Vec::new();
         }
-        registry::methods_of(table)
+        registry
+            .rows(table)
             .into_iter()
-            .filter(|m| self.methods.iter().any(|x| x == m))
+            .filter(|m| self.methods.iter().any(|x| x == m.id()))
             .collect()
     }
 
-    /// Checks names and ranges; fills `methods` with every method of the requested tables
-    /// when empty; sorts tables and methods into registry order.
-    pub fn resolve(mut self) -> anyhow::Result<Self> {
+    /// [`Self::resolve_with`] the built-in methods.
+    pub fn resolve(self) -> anyhow::Result<Self> {
+        self.resolve_with(&MethodRegistry::builtin())
+    }
+
+    /// Checks names and ranges against `registry` and the ablations and presets; fills
+    /// `methods` with every method of the requested tables when empty; sorts tables and
+    /// methods into registry order.
+    pub fn resolve_with(mut self, registry: &MethodRegistry) -> anyhow::Result<Self> {
         registry::check_preset(&self.preset)?;
         if !(1..=SCAN_VIEWS as u32).contains(&self.views) {
             bail!(
@@ -150,20 +266,18 @@ impl BenchConfig {
         self.tables.sort_unstable();
         self.tables.dedup();
         for m in &self.methods {
-            registry::check_method(m)?;
+            registry.check(m).map_err(|_| unknown_method(m, registry))?;
         }
         if self.methods.is_empty() {
-            self.methods = registry::method_ids()
+            self.methods = registry
+                .ids()
                 .into_iter()
-                .filter(|m| {
-                    self.tables
-                        .iter()
-                        .any(|t| registry::methods_of(*t).contains(m))
-                })
+                .filter(|m| self.tables.iter().any(|t| registry.row_ids(*t).contains(m)))
                 .map(str::to_owned)
                 .collect();
         } else {
-            self.methods = registry::method_ids()
+            self.methods = registry
+                .ids()
                 .into_iter()
                 .filter(|m| self.methods.iter().any(|x| x == m))
                 .map(str::to_owned)
@@ -181,6 +295,14 @@ impl BenchConfig {
         let text = serde_json::to_string(&(self, stages)).context("serialising the config")?;
         Ok(format!("{:016x}", metrics::stats::stable_hash(&text)))
     }
+}
+
+/// The one-line refusal of an unknown method id, with every registered id.
+fn unknown_method(name: &str, registry: &MethodRegistry) -> anyhow::Error {
+    anyhow::anyhow!(
+        "unknown method {name:?}; valid methods: {}",
+        registry.ids().join(", ")
+    )
 }
 
 /// `--shard I/N`: the scenes whose preset position p (0-based) has p mod N = I - 1.
@@ -253,8 +375,8 @@ pub struct ConfigFile {
     pub models_2d: Option<Models2dConfig>,
     /// Bootstrap settings (`resamples`, `confidence`, `seed`).
     pub bootstrap: Option<BootstrapConfig>,
-    /// Reconstruction / features / query settings (any fields of `grasper::eval::Table1Config`).
-    pub grasper: Option<grasper::eval::Table1Config>,
+    /// Reconstruction / features / query settings (any fields of `Table1Config`).
+    pub grasper: Option<Table1Config>,
     /// Grasp-proposal settings (any fields of `grasp::ProposalConfig`).
     pub proposals: Option<grasp::ProposalConfig>,
     /// Normal-filter settings (any fields of `grasp::FilterConfig`).
@@ -267,6 +389,8 @@ pub struct ConfigFile {
     pub trial_variation: Option<TrialVariation>,
     /// Scene-update settings (any fields of `grasper::update::UpdateConfig`).
     pub update: Option<grasper::update::UpdateConfig>,
+    /// Rasterizer backend (`auto`, `cpu` or `wgpu`).
+    pub backend: Option<BackendChoice>,
 }
 
 /// The first key of `input` (dotted path) that `known` lacks.
@@ -345,7 +469,7 @@ impl ConfigFile {
         if let Some(v) = &self.tables {
             c.tables = v
                 .iter()
-                .map(|t| TableId::from_name(&t.to_string()))
+                .map(|t| registry::parse_table(&t.to_string()))
                 .collect::<anyhow::Result<_>>()?;
         }
         if let Some(v) = &self.methods {
@@ -383,6 +507,9 @@ impl ConfigFile {
         }
         if let Some(v) = &self.update {
             merge_section(&mut c.update, self.raw.get("update"), v, "update")?;
+        }
+        if let Some(v) = self.backend {
+            c.backend = v;
         }
         Ok(())
     }
@@ -486,7 +613,10 @@ mod tests {
         .unwrap();
         assert_eq!(c.tables, [TableId::Table3]);
         assert_eq!(c.methods, ["ours-full", "ours-update", "lerf-full"]);
-        assert!(c.methods_of(TableId::Table1).is_empty());
+        assert!(
+            c.methods_of(&MethodRegistry::builtin(), TableId::Table1)
+                .is_empty()
+        );
         let bad = BenchConfig {
             methods: vec!["nope".into()],
             ..BenchConfig::default()

@@ -2,7 +2,7 @@
 //! the proposals on the cloud, and their order under the normal-guided filter.
 
 use anyhow::Context as _;
-use grasp::{Aabb, Grasp, PointCloud, Selection, normal_filter, propose};
+use grasp::{Aabb, FilterOutcome, Grasp, PointCloud, Selection, normal_filter, propose};
 use grasper::clouds::ObjectCloud;
 use grasper::frames::camera_downsampled;
 use robots::FailureReason;
@@ -25,7 +25,7 @@ pub fn cloud_cameras(frames: &[&Frame]) -> Vec<splat::Camera> {
 
 /// Seed of Table II's proposal sampler for grasp `trial` of object `target` (Fig. 5 uses
 /// trial 0's, so it shows what Table II's `ours` chose from).
-pub fn proposal_seed(input: &SceneInput<'_>, trial: u32, target: u16) -> u64 {
+pub fn proposal_seed(input: &SceneInput<'_, '_>, trial: u32, target: u16) -> u64 {
     derive_seed(
         input.seed,
         "table2-proposals",
@@ -34,7 +34,7 @@ pub fn proposal_seed(input: &SceneInput<'_>, trial: u32, target: u16) -> u64 {
 }
 
 /// Whether the catalogue type `name` fits the 2F-85 (the objects Tables II and III grasp).
-pub fn is_graspable(input: &SceneInput<'_>, name: &str) -> bool {
+pub fn is_graspable(input: &SceneInput<'_, '_>, name: &str) -> bool {
     input
         .catalogue
         .get(name)
@@ -42,7 +42,7 @@ pub fn is_graspable(input: &SceneInput<'_>, name: &str) -> bool {
 }
 
 /// The scene's graspable objects (instance id, type name), in scene order.
-pub fn graspable_objects<'s>(input: &SceneInput<'s>) -> Vec<(u16, &'s str)> {
+pub fn graspable_objects<'s>(input: &SceneInput<'s, '_>) -> Vec<(u16, &'s str)> {
     input
         .scene
         .objects
@@ -54,6 +54,7 @@ pub fn graspable_objects<'s>(input: &SceneInput<'s>) -> Vec<(u16, &'s str)> {
 
 /// An object cloud's points (with its normals when every point has one) and the
 /// proposals on it, best first.
+#[derive(Clone, Debug)]
 pub struct CloudProposals {
     /// The object's points and normals.
     pub cloud: PointCloud,
@@ -64,7 +65,7 @@ pub struct CloudProposals {
 /// The proposals of `cloud` (restricted to its box, the scene cloud for collisions), or why
 /// there are none: `no_target_found` without a box, `no_proposal` when the generator gives none.
 pub fn cloud_proposals(
-    input: &SceneInput<'_>,
+    input: &SceneInput<'_, '_>,
     cloud: &ObjectCloud,
     target: u16,
     seed: u64,
@@ -103,9 +104,17 @@ pub fn cloud_proposals(
 /// `p`'s proposals in the order `ours` tries them: feasible ones under the normal filter by
 /// score (proposals are best first), then the infeasible ones by angle sum; unchanged when the
 /// cloud has no normals.
-pub fn filter_order(input: &SceneInput<'_>, p: &CloudProposals) -> anyhow::Result<Vec<Grasp>> {
+pub fn filter_order(input: &SceneInput<'_, '_>, p: &CloudProposals) -> anyhow::Result<Vec<Grasp>> {
+    filter_order_with_verdicts(input, p).map(|(order, _)| order)
+}
+
+/// [`filter_order`] and the filter's output (`None` when the cloud has no normals).
+pub fn filter_order_with_verdicts(
+    input: &SceneInput<'_, '_>,
+    p: &CloudProposals,
+) -> anyhow::Result<(Vec<Grasp>, Option<FilterOutcome>)> {
     if p.cloud.normals.is_none() {
-        return Ok(p.grasps.clone());
+        return Ok((p.grasps.clone(), None));
     }
     let f = normal_filter(&p.grasps, &p.cloud.points, &p.cloud, &input.config.filter)
         .context("normal filter")?;
@@ -123,5 +132,5 @@ pub fn filter_order(input: &SceneInput<'_>, p: &CloudProposals) -> anyhow::Resul
         feasible.clear();
     }
     feasible.extend(rest);
-    Ok(feasible.into_iter().map(|i| p.grasps[i]).collect())
+    Ok((feasible.into_iter().map(|i| p.grasps[i]).collect(), Some(f)))
 }

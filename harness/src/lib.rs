@@ -4,6 +4,7 @@
 //! The binary (`src/main.rs`) only parses arguments and calls [`cli::run`]; all logic lives
 //! in this library so that tests drive it directly.
 
+pub mod capture;
 pub mod cli;
 pub mod config;
 pub mod figures;
@@ -11,6 +12,7 @@ pub mod grasping;
 pub mod presets;
 pub mod registry;
 pub mod report;
+pub mod results;
 pub mod run;
 pub mod scenes_cmd;
 pub mod stages;

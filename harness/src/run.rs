@@ -3,7 +3,7 @@
 //! For each scene of the run (preset order, `--scenes` subset, `--shard I/N` subset) the
 //! pipeline captures every rig view (dataset folder `OUT/scenes/SCENE/`, as `bench scenes`),
 //! runs the built-in 2D-model statistics stage, then every registered table stage
-//! ([`crate::stages::table_stages`]) of a requested table, and writes
+//! ([`table_stages`]) of a requested table, and writes
 //! `OUT/per_scene/SCENE.json` ([`SceneResult`]) atomically. A failing stage is recorded in
 //! the scene's `failures` and the run goes on.
 //!
@@ -20,8 +20,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context as _, bail};
+use grasper::method::MethodRegistry;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use metrics::{MethodCost, QueryRecord, SceneFailure, Tables, TrialRecord, UpdateRecord};
 use perception::stats::{ConfigStats, default_band_px};
 use perception::{SceneContext, SimModels2d, ViewInput, Vocabulary};
 use scenes::camera::{Intrinsics, ViewRole};
@@ -32,32 +32,16 @@ use scenes::rig::{EVAL_VIEWS, SCAN_VIEWS, UPDATE_VIEWS};
 use scenes::scene::Scene;
 use scenes::sensor::Sensor;
 use serde::{Deserialize, Serialize};
+use splat::Backend;
 
 use crate::config::{BenchConfig, Shard};
 use crate::registry::TableId;
+pub use crate::results::*;
 use crate::scenes_cmd::{
     ScenesOptions, capture_scene, check_unique_names, write_atomic, write_manifest,
 };
-use crate::stages::{Figure, SceneInput, SceneResult, SceneStage, Stash, built_tables};
+use crate::stages::{SceneInput, SceneProducts, SceneResult, SceneStage, built_tables};
 
-/// The `schema` value of `results.json`.
-pub const RESULTS_SCHEMA: &str = "ggbench-results/v1";
-/// File name of the resolved configuration.
-pub const CONFIG_FILE: &str = "config.json";
-/// File name of the results.
-pub const RESULTS_FILE: &str = "results.json";
-/// File name of the markdown tables.
-pub const TABLES_FILE: &str = "tables.md";
-/// File name of the HTML report.
-pub const REPORT_FILE: &str = "report.html";
-/// Sub-folder of the output holding the rendered dataset.
-pub const SCENES_DIR: &str = "scenes";
-/// Sub-folder of the per-scene result files.
-pub const PER_SCENE_DIR: &str = "per_scene";
-/// Sub-folder of the figures (one folder per scene).
-pub const FIGURES_DIR: &str = "figures";
-/// Name of the built-in 2D statistics stage.
-pub const PERCEPTION_STAGE: &str = "perception_2d";
 /// Bytes written (and removed) at start to prove the output folder is writable and the
 /// disk is not (nearly) full: 16 MiB.
 pub const PROBE_BYTES: usize = 16 << 20;
@@ -71,181 +55,30 @@ pub enum OutMode {
     StartOver,
 }
 
+/// The stages that fill Tables I-III, in run order. THE registration point of stages: a
+/// table with no stage here is reported "not built".
+pub fn table_stages() -> Vec<Box<dyn SceneStage>> {
+    vec![
+        Box::new(crate::table1::Table1Stage),
+        Box::new(crate::figures::FiguresStage),
+        Box::new(crate::table2::Table2Stage),
+        Box::new(crate::table3::Table3Stage),
+    ]
+}
+
 /// Everything a run needs besides the stages.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
-    /// The resolved configuration.
+    /// The resolved configuration (resolved against [`Self::registry`]).
     pub config: BenchConfig,
+    /// The methods the run may use (default: [`MethodRegistry::builtin`]).
+    pub registry: MethodRegistry,
     /// Output folder.
     pub out: PathBuf,
     /// Subset of scenes (`--shard I/N`), or all.
     pub shard: Option<Shard>,
     /// Resume or start over.
     pub mode: OutMode,
-}
-
-/// The machine a run ran on.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Machine {
-    /// `std::env::consts::OS`.
-    pub os: String,
-    /// `std::env::consts::ARCH`.
-    pub arch: String,
-    /// Available parallelism.
-    pub cpus: usize,
-}
-
-impl Machine {
-    /// This machine.
-    pub fn this() -> Self {
-        Self {
-            os: std::env::consts::OS.into(),
-            arch: std::env::consts::ARCH.into(),
-            cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
-        }
-    }
-}
-
-/// `config.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RunConfig {
-    /// The resolved configuration (hashed).
-    pub config: BenchConfig,
-    /// Stages of this build, in run order (hashed with `config`).
-    pub stages: Vec<String>,
-    /// Tables that have a registered stage in this build.
-    pub tables_built: Vec<TableId>,
-    /// [`BenchConfig::hash`] of `config` and `stages`.
-    pub config_hash: String,
-    /// Scenes of the run in preset order (before sharding).
-    pub scene_order: Vec<String>,
-    /// The shard this folder holds, if any.
-    pub shard: Option<Shard>,
-    /// Band width (px) of the boundary IoU (2% of the image diagonal, Cheng et al. 2021).
-    pub boundary_band_px: u32,
-    /// Threads of the rayon pool (results do not depend on it).
-    pub threads: usize,
-    /// `git rev-parse HEAD` of the working directory, or "unknown".
-    pub git_revision: String,
-    /// The machine.
-    pub machine: Machine,
-}
-
-/// One row of the 2D statistics: a scene, or all scenes pooled.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PerceptionRow {
-    /// Scene name ("overall" for the pooled row).
-    pub scene: String,
-    /// Scan views the models ran on.
-    pub views: u32,
-    /// Masks evaluated for top-1 accuracy (masks owning mostly one object's pixels).
-    pub masks: u32,
-    /// Fraction of evaluated masks whose top-1 label among the scene's object names is
-    /// their dominant object's type, in \[0, 1\].
-    pub top1_accuracy: f32,
-    /// Fraction of same-object view pairs with different top-1 labels, in \[0, 1\].
-    pub cross_view_pair_disagreement: f32,
-    /// Mean boundary IoU of the SAM + CLIP label map against ground truth, in \[0, 1\].
-    pub boundary_iou_sam: f32,
-    /// Mean boundary IoU of the LSeg-like label map against ground truth, in \[0, 1\].
-    pub boundary_iou_lseg: f32,
-    /// Wall time of the 2D models on these views (s).
-    pub seconds: f64,
-}
-
-impl PerceptionRow {
-    fn new(scene: String, views: u32, s: &ConfigStats, seconds: f64) -> Self {
-        Self {
-            scene,
-            views,
-            masks: s.mask_accuracy.evaluated,
-            top1_accuracy: s.mask_accuracy.fraction(),
-            cross_view_pair_disagreement: s.cross_view.pair_disagreement(),
-            boundary_iou_sam: s.sam_boundary_iou,
-            boundary_iou_lseg: s.lseg_boundary_iou,
-            seconds,
-        }
-    }
-}
-
-/// The `perception` section of `results.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PerceptionResults {
-    /// One row per scene, in preset order.
-    pub per_scene: Vec<PerceptionRow>,
-    /// All scenes pooled (counts summed, boundary IoUs weighted by views); absent without
-    /// scenes.
-    pub overall: Option<PerceptionRow>,
-}
-
-/// Per-record detail of `results.json`, for drill-down.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Detail {
-    /// Every Table I record.
-    pub query_records: Vec<QueryRecord>,
-    /// Every Table I cost record.
-    pub method_costs: Vec<MethodCost>,
-    /// Every Table II record.
-    pub trial_records: Vec<TrialRecord>,
-    /// Every Table III record.
-    pub update_records: Vec<UpdateRecord>,
-}
-
-/// Wall times (s).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Timings {
-    /// Sum of the scenes' wall times.
-    pub total_seconds: f64,
-    /// Wall time per scene.
-    pub per_scene: BTreeMap<String, f64>,
-    /// Wall time per stage, summed over scenes.
-    pub per_stage: BTreeMap<String, f64>,
-}
-
-/// `results.json` (schema [`RESULTS_SCHEMA`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RunResults {
-    /// Always [`RESULTS_SCHEMA`].
-    pub schema: String,
-    /// The run's `config_hash`.
-    pub config_hash: String,
-    /// Preset name.
-    pub preset: String,
-    /// Run seed.
-    pub seed: u64,
-    /// Scenes with results, in preset order.
-    pub scenes: Vec<String>,
-    /// Stages that ran (perception and table stages).
-    pub stages_built: Vec<String>,
-    /// Requested tables with no registered stage (`table1`, ...).
-    pub stages_not_built: Vec<String>,
-    /// Table I rows.
-    pub table1: Vec<metrics::Table1Row>,
-    /// Table II rows.
-    pub table2: Vec<metrics::Table2Row>,
-    /// Table III rows.
-    pub table3: Vec<metrics::Table3Row>,
-    /// 2D statistics.
-    pub perception: PerceptionResults,
-    /// Every failure, scene by scene.
-    pub failures: Vec<SceneFailure>,
-    /// Every figure, scene by scene.
-    pub figures: Vec<Figure>,
-    /// Per-record detail.
-    pub detail: Detail,
-    /// Wall times.
-    pub timings: Timings,
-}
-
-impl RunResults {
-    /// The three tables.
-    pub fn tables(&self) -> Tables {
-        Tables {
-            table1: self.table1.clone(),
-            table2: self.table2.clone(),
-            table3: self.table3.clone(),
-        }
-    }
 }
 
 /// The git revision of the working directory, or "unknown".
@@ -386,6 +219,8 @@ pub fn run_benchmark(
     let hash = config.hash(&stage_names)?;
     let resume = prepare_out(&opts.out, &hash, opts.mode)?;
 
+    let backend = Backend::select(config.backend).context("rasterizer backend")?;
+    let grasper = config.grasper_config();
     let catalogue = Catalogue::standard();
     let sensor = Sensor::new(config.sensor.clone()).context("invalid sensor config")?;
     let intrinsics =
@@ -433,6 +268,14 @@ pub fn run_benchmark(
         threads: rayon::current_num_threads(),
         git_revision: git_revision(),
         machine: Machine::this(),
+        backend: backend.name().to_owned(),
+        method_rows: TableId::ALL
+            .into_iter()
+            .map(|t| {
+                let ids = opts.registry.row_ids(t);
+                (t, ids.into_iter().map(str::to_owned).collect())
+            })
+            .collect(),
     };
     write_json(&opts.out.join(CONFIG_FILE), &run_config)?;
     let per_scene_dir = opts.out.join(PER_SCENE_DIR);
@@ -483,6 +326,9 @@ pub fn run_benchmark(
             models: &models,
             vocabulary: &vocabulary,
             config,
+            grasper: &grasper,
+            registry: &opts.registry,
+            backend: &backend,
             band_px,
             out: &opts.out,
         };
@@ -526,6 +372,9 @@ struct SceneCtx<'a> {
     models: &'a SimModels2d,
     vocabulary: &'a Vocabulary,
     config: &'a BenchConfig,
+    grasper: &'a grasper::eval::Table1Config,
+    registry: &'a MethodRegistry,
+    backend: &'a Backend,
     band_px: u32,
     out: &'a Path,
 }
@@ -639,7 +488,7 @@ fn run_scene(
     });
     perception_bar.inc(1);
     let figures_dir = ctx.out.join(FIGURES_DIR).join(&ctx.scene.name);
-    let stash = Stash::default();
+    let products = SceneProducts::default();
     for (stage, bar) in stages.iter().zip(bars) {
         bar.set_message(ctx.scene.name.clone());
         detail.reset();
@@ -658,10 +507,13 @@ fn run_scene(
                 vocabulary: ctx.vocabulary,
                 config: ctx.config,
                 seed: ctx.config.seed,
+                grasper: ctx.grasper,
+                registry: ctx.registry,
+                backend: ctx.backend,
                 out_dir: ctx.out,
                 figures_dir: &figures_dir,
                 progress: detail,
-                stash: &stash,
+                products: &products,
                 earlier,
             };
             stage.run(&input, out)
@@ -719,8 +571,22 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
             pooled_seconds += row.seconds;
         }
     }
-    let order =
-        |t: TableId| -> Vec<String> { c.methods_of(t).into_iter().map(str::to_owned).collect() };
+    // Row order: the registry's rows of each table as config.json recorded them (the
+    // built-in registry's for folders written before they were recorded), requested ones only.
+    let builtin = MethodRegistry::builtin();
+    let order = |t: TableId| -> Vec<String> {
+        if !c.tables.contains(&t) {
+            return Vec::new();
+        }
+        let rows: Vec<String> = config
+            .method_rows
+            .get(&t)
+            .cloned()
+            .unwrap_or_else(|| builtin.row_ids(t).into_iter().map(str::to_owned).collect());
+        rows.into_iter()
+            .filter(|m| c.methods.iter().any(|x| x == m))
+            .collect()
+    };
     let b = &c.bootstrap;
     let built = &config.tables_built;
     let results = RunResults {

@@ -2,70 +2,22 @@
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
 use anyhow::{Context as _, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use rayon::prelude::*;
 use scenes::camera::Intrinsics;
 use scenes::camera::ViewRole;
 use scenes::catalogue::Catalogue;
 use scenes::dataset::{WriteMode, read_scene, write_scene};
-use scenes::frame::Frame;
-use scenes::rig::{EVAL_VIEWS, RigConfig, SCAN_VIEWS, UPDATE_VIEWS, fov_y_rad};
+use scenes::rig::{EVAL_VIEWS, SCAN_VIEWS, UPDATE_VIEWS};
 use scenes::scene::Scene;
-use scenes::sensor::{RenderScene, Sensor, SensorConfig, SensorModel};
-use serde::{Deserialize, Serialize};
+use scenes::sensor::{Sensor, SensorConfig, SensorModel};
+use serde::Serialize;
+
+pub use crate::capture::{MAX_SIDE_PX, Resolution, capture_scene, write_atomic};
 
 /// Name of the manifest written last into the output folder.
 pub const MANIFEST_FILE: &str = "scenes.json";
-
-/// Image size `WIDTH x HEIGHT` in pixels, parsed from "640x480".
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Resolution {
-    /// Width (px).
-    pub width: u32,
-    /// Height (px).
-    pub height: u32,
-}
-
-impl Default for Resolution {
-    fn default() -> Self {
-        Self {
-            width: 640,
-            height: 480,
-        }
-    }
-}
-
-impl std::fmt::Display for Resolution {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}x{}", self.width, self.height)
-    }
-}
-
-/// Largest accepted image side (px).
-pub const MAX_SIDE_PX: u32 = scenes::sensor::MAX_IMAGE_SIDE_PX;
-
-impl FromStr for Resolution {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let err = || {
-            format!("expected WIDTHxHEIGHT like 640x480 (each 16..={MAX_SIDE_PX} px), got {s:?}")
-        };
-        let (w, h) = s.split_once(['x', 'X']).ok_or_else(err)?;
-        let w: u32 = w.trim().parse().map_err(|_| err())?;
-        let h: u32 = h.trim().parse().map_err(|_| err())?;
-        if !(16..=MAX_SIDE_PX).contains(&w) || !(16..=MAX_SIDE_PX).contains(&h) {
-            return Err(err());
-        }
-        Ok(Self {
-            width: w,
-            height: h,
-        })
-    }
-}
 
 /// Everything `bench scenes` needs.
 #[derive(Clone, Debug)]
@@ -190,37 +142,6 @@ pub fn check_unique_names(scene_list: &[Scene], preset: &str) -> anyhow::Result<
     Ok(())
 }
 
-/// Captures every rig view of one scene (scan, update, eval; in rig order) with the sensor,
-/// in parallel, advancing `progress` by one per view.
-pub fn capture_scene(
-    scene: &Scene,
-    catalogue: &Catalogue,
-    sensor: &Sensor,
-    intrinsics: Intrinsics,
-    seed: u64,
-    progress: &ProgressBar,
-) -> anyhow::Result<Vec<Frame>> {
-    let positions: Vec<_> = scene
-        .objects
-        .iter()
-        .map(|o| o.world_from_object.w_axis.truncate())
-        .collect();
-    let views = RigConfig::for_objects(&positions, fov_y_rad(&intrinsics))
-        .views(intrinsics, seed)
-        .with_context(|| format!("camera rig of scene {}", scene.name))?;
-    let render = RenderScene::from_scene(scene, catalogue)
-        .with_context(|| format!("scene {}", scene.name))?;
-    views
-        .par_iter()
-        .map(|v| {
-            let f = sensor.capture(&render, v, seed);
-            progress.inc(1);
-            f
-        })
-        .collect::<Result<Vec<_>, _>>()
-        .with_context(|| format!("rendering scene {}", scene.name))
-}
-
 /// Writes `opts.out/scenes.json` (atomically) listing the scenes and the capture settings.
 pub fn write_manifest(scene_list: &[Scene], opts: &ScenesOptions) -> anyhow::Result<()> {
     let manifest = Manifest {
@@ -235,17 +156,6 @@ pub fn write_manifest(scene_list: &[Scene], opts: &ScenesOptions) -> anyhow::Res
         &opts.out.join(MANIFEST_FILE),
         (serde_json::to_string_pretty(&manifest)? + "\n").as_bytes(),
     )
-}
-
-/// Writes a file atomically: into a hidden `.NAME.partial` beside it, then renamed over it,
-/// so a reader sees either no file or the whole file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let name = path
-        .file_name()
-        .with_context(|| format!("cannot write {}: no file name", path.display()))?;
-    let tmp = path.with_file_name(format!(".{}.partial", name.to_string_lossy()));
-    fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// The progress bar style of `bench scenes`.

@@ -2,24 +2,29 @@
 //!
 //! A run captures each scene once and hands every stage a [`SceneInput`] (the scene, all
 //! captured frames, the catalogue, the simulated 2D models, the resolved configuration, the
-//! seed, a figures folder and a progress bar). A stage appends records, figures and
+//! run's method registry and rasterizer backend, the seed, a figures folder, a progress bar
+//! and the typed products earlier stages of the scene left, [`SceneProducts`]). A stage appends records, figures and
 //! per-method failures to a fresh [`SceneResult`]; the run merges it into the scene's result
 //! when the stage returns `Ok`. When a stage returns `Err` (or panics), everything it added
 //! is discarded and one [`SceneFailure`] with the error is recorded; the run goes on with the
 //! next stage and scene.
 //!
-//! Table stages are registered in ONE place, [`table_stages`]; a table without a registered
-//! stage is reported "not built".
+//! Table stages are registered in ONE place, `crate::run::table_stages`; a table without a
+//! registered stage is reported "not built". This module holds only the types stages share:
+//! it imports no stage and no orchestration module.
 
-use std::any::Any;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, OnceLock};
 
+use grasper::clouds::ObjectCloud;
+use grasper::eval::Table1Config;
+use grasper::method::{Method, MethodContext, MethodRegistry};
+use grasper::pipeline::SceneFields;
 use indicatif::ProgressBar;
 use metrics::{MethodCost, QueryRecord, SceneFailure, TrialRecord, UpdateRecord};
 use perception::stats::ConfigStats;
-use perception::{SimModels2d, Vocabulary};
+use perception::{SimModels2d, ViewOutput2d, Vocabulary};
 use scenes::camera::{Intrinsics, ViewRole};
 use scenes::catalogue::Catalogue;
 use scenes::frame::Frame;
@@ -27,9 +32,11 @@ use scenes::scene::Scene;
 use scenes::sensor::Sensor;
 use serde::{Deserialize, Serialize};
 
+use splat::Backend;
+
 use crate::config::BenchConfig;
 use crate::registry::TableId;
-use crate::run::PerceptionRow;
+use crate::results::PerceptionRow;
 
 /// What a figure shows; the report groups figures by kind (the paper's figures).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -186,36 +193,47 @@ impl SceneResult {
     }
 }
 
-/// Values one stage leaves for a later stage of the same scene (e.g. a reconstructed field
-/// for the grasp stage), keyed by name; dropped when the scene is done.
+/// What Table I built for a scene, for the later stages of the same scene.
+pub struct Table1Products<'a> {
+    /// The capture's fields: the shared geometry and every Table I field method's features.
+    pub fields: SceneFields<'a>,
+    /// The eval views' 2D outputs (empty when no Table I method read them).
+    pub eval_2d: Vec<ViewOutput2d>,
+    /// The Table I methods that got a row on this scene, in row order.
+    pub ran: Vec<String>,
+}
+
+/// One grasp target's proposals on the field the pick and Fig. 5 use (`ours`' field), as
+/// Table II built them for its first trial.
+pub struct TargetProposals {
+    /// Target instance id.
+    pub target: u16,
+    /// Its type name.
+    pub type_name: String,
+    /// The object cloud.
+    pub cloud: ObjectCloud,
+    /// The proposals, or why there are none.
+    pub proposals: Result<crate::grasping::CloudProposals, robots::FailureReason>,
+    /// The normal filter's output on them, when Table II ran the filter.
+    pub filter: Option<grasp::FilterOutcome>,
+}
+
+/// Typed values the stages of one scene hand each other; dropped when the scene is done.
 #[derive(Default)]
-pub struct Stash {
-    items: Mutex<BTreeMap<String, Arc<dyn Any + Send + Sync>>>,
+pub struct SceneProducts<'a> {
+    /// Table I's fields and eval-view 2D outputs, once Table I ran.
+    pub table1: OnceLock<Table1Products<'a>>,
 }
 
-impl Stash {
-    /// Stores `value` under `key` (replacing any earlier value).
-    pub fn insert<T: Any + Send + Sync>(&self, key: &str, value: T) {
-        if let Ok(mut m) = self.items.lock() {
-            m.insert(key.to_owned(), Arc::new(value));
-        }
-    }
-
-    /// The value under `key`, if one of type `T` is there.
-    pub fn get<T: Any + Send + Sync>(&self, key: &str) -> Option<Arc<T>> {
-        let m = self.items.lock().ok()?;
-        m.get(key).cloned()?.downcast::<T>().ok()
-    }
-}
-
-/// Everything a stage gets for one scene.
-pub struct SceneInput<'a> {
+/// Everything a stage gets for one scene (`'p`: the scene's captured frames and the products
+/// built from them, alive for every stage of the scene; `'a`: this stage's call).
+pub struct SceneInput<'a, 'p> {
     /// Index of the scene in the preset.
     pub index: u32,
     /// The scene.
     pub scene: &'a Scene,
     /// Every captured view in rig order: 16 scan, 5 update, 6 eval (see [`Self::scan`]).
-    pub frames: &'a [Frame],
+    pub frames: &'p [Frame],
     /// The object catalogue.
     pub catalogue: &'a Catalogue,
     /// The run's sensor (for fresh captures, e.g. per grasp trial or after a scene update;
@@ -231,43 +249,55 @@ pub struct SceneInput<'a> {
     pub config: &'a BenchConfig,
     /// The run seed.
     pub seed: u64,
+    /// The grasper configuration with the run's ablations applied
+    /// ([`BenchConfig::grasper_config`]).
+    pub grasper: &'a Table1Config,
+    /// The run's methods.
+    pub registry: &'a MethodRegistry,
+    /// The run's rasterizer backend.
+    pub backend: &'a Backend,
     /// The run folder.
     pub out_dir: &'a Path,
     /// This scene's figure folder, `OUT/figures/<scene>/` (exists).
     pub figures_dir: &'a Path,
     /// A progress bar for the stage's own steps: set its length and message, `inc` it.
     pub progress: &'a ProgressBar,
-    /// Values earlier stages of this scene left.
-    pub stash: &'a Stash,
+    /// Typed values earlier stages of this scene left.
+    pub products: &'a SceneProducts<'p>,
     /// What earlier stages of this scene produced.
     pub earlier: &'a SceneResult,
 }
 
-impl SceneInput<'_> {
-    fn role(&self, role: ViewRole) -> impl Iterator<Item = &Frame> {
+impl<'a, 'p> SceneInput<'a, 'p> {
+    fn role(&self, role: ViewRole) -> impl Iterator<Item = &'p Frame> + use<'p> {
         self.frames.iter().filter(move |f| f.camera.role == role)
     }
 
     /// The scan views the run uses (the first `config.views` of the 16).
-    pub fn scan(&self) -> Vec<&Frame> {
+    pub fn scan(&self) -> Vec<&'p Frame> {
         self.role(ViewRole::Scan)
             .take(self.config.views as usize)
             .collect()
     }
 
     /// The 5 update views.
-    pub fn update(&self) -> Vec<&Frame> {
+    pub fn update(&self) -> Vec<&'p Frame> {
         self.role(ViewRole::Update).collect()
     }
 
     /// The held-out eval views.
-    pub fn eval(&self) -> Vec<&Frame> {
+    pub fn eval(&self) -> Vec<&'p Frame> {
         self.role(ViewRole::Eval).collect()
     }
 
     /// The requested methods of a table, in row order.
-    pub fn methods(&self, table: TableId) -> Vec<&str> {
-        self.config.methods_of(table)
+    pub fn methods(&self, table: TableId) -> Vec<&'a Arc<dyn Method>> {
+        self.config.methods_of(self.registry, table)
+    }
+
+    /// The run's method context (grasper configuration and ablation switches).
+    pub fn method_context(&self) -> MethodContext<'a> {
+        self.config.method_context(self.grasper)
     }
 
     /// Declares a figure: returns the absolute path to write the file to and the entry to
@@ -293,19 +323,7 @@ pub trait SceneStage: Send + Sync {
     /// The table the stage fills, if any (it runs only when that table is requested).
     fn table(&self) -> Option<TableId>;
     /// Runs the stage on one scene, appending to `out` (a fresh, empty result).
-    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()>;
-}
-
-/// The stages that fill Tables I-III, in run order. THE registration point: add
-/// `Box::new(crate::table1::Table1Stage)` etc. here. A table with no stage here is reported
-/// "not built".
-pub fn table_stages() -> Vec<Box<dyn SceneStage>> {
-    vec![
-        Box::new(crate::table1::Table1Stage),
-        Box::new(crate::figures::FiguresStage),
-        Box::new(crate::table2::Table2Stage),
-        Box::new(crate::table3::Table3Stage),
-    ]
+    fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()>;
 }
 
 /// Tables that have a registered stage.

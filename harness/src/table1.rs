@@ -4,73 +4,31 @@
 //! Methods: `ours`, `lerf`, `lseg`, `sam-clip`, `ours-no-contrastive`,
 //! `ours-no-distill-module` (whichever `--methods` keeps). The field methods share one
 //! geometry per capture (`grasper` trains features on the frozen geometry). Ablations change
-//! the configuration before anything runs ([`grasper_config`]): `depth-loss` and `normal-loss`
+//! the configuration before anything runs (`crate::config::BenchConfig::grasper_config`): `depth-loss` and `normal-loss`
 //! switch off the reconstruction's depth or normal term (for every field method, since the
 //! geometry is shared); `contrastive` the contrastive term (and its pairs) of the EFD
 //! variants; `sam-prior` replaces the SAM-mask supervision of the EFD variants by CLIP
 //! features of a fixed grid of patches (`grasper::features::Supervision::FixedPatches`);
 //! `distill-module` makes the `ours` row train the 512-d-per-Gaussian variant
-//! ([`ours_variant`]). Every field method's cost record carries its
+//! (`crate::config::BenchConfig::ours_variant`). Every field method's cost record carries its
 //! [`metrics::TrainingDiagnostics`] (variant, supervision, feature size, loss weights used,
 //! final losses, geometry quality), which is how a run shows what an ablation changed. The
-//! trained fields of `ours` and `lerf` are left in the stash under [`FIELDS_KEY`] for the
-//! grasping stage.
+//! capture's fields (geometry and every field method's features) are left in
+//! [`crate::stages::SceneProducts::table1`] for the later stages.
+
+use std::sync::Arc;
 
 use anyhow::Context as _;
-use grasper::eval::{FieldTraining, Method, MethodOutcome, Table1Config, table1_scene_with_fields};
-use grasper::features::{FeatureField, FeatureVariant, Supervision};
+use grasper::eval::{FieldTraining, MethodOutcome, table1_with_fields};
+use grasper::features::Supervision;
+use grasper::method::Method;
 use metrics::{MethodCost, QueryRecord, TrainingDiagnostics};
 
-use crate::config::BenchConfig;
-use crate::registry::{Ablation, TableId};
-use crate::stages::{SceneInput, SceneResult, SceneStage};
-
-/// Stash key under which Table I leaves its trained feature fields (`Vec<FeatureField>`).
-pub const FIELDS_KEY: &str = "table1.fields";
-
-/// The field of `variant` Table I stashed for this scene, if that stage ran and trained it.
-pub fn stashed_field(input: &SceneInput<'_>, variant: FeatureVariant) -> Option<FeatureField> {
-    input
-        .stash
-        .get::<Vec<FeatureField>>(FIELDS_KEY)
-        .and_then(|f| f.iter().find(|ff| ff.variant == variant).cloned())
-}
+use crate::registry::TableId;
+use crate::stages::{SceneInput, SceneResult, SceneStage, Table1Products};
 
 /// The Table I stage.
 pub struct Table1Stage;
-
-/// The grasper configuration of a run: `config.grasper` with the ablations applied.
-pub fn grasper_config(config: &BenchConfig) -> Table1Config {
-    let mut c = config.grasper.clone();
-    if config.is_ablated(Ablation::DepthLoss) {
-        c.geometry.depth_weight = 0.0;
-    }
-    if config.is_ablated(Ablation::NormalLoss) {
-        c.geometry.normal_weight = 0.0;
-    }
-    if config.is_ablated(Ablation::Contrastive) {
-        // No pairs are drawn at all, so the recorded contrastive loss is 0 (the distillation
-        // pixels stay as configured; the `ours-no-contrastive` row gives it the pair pixels).
-        c.features.contrastive_weight = 0.0;
-        c.features.contrastive_pairs = 0;
-    }
-    if config.is_ablated(Ablation::SamPrior) {
-        c.features.supervision = Supervision::FixedPatches;
-    }
-    c.ours_variant = ours_variant(config);
-    c
-}
-
-/// The feature variant that trains the `ours` rows of every table: `ours`, or
-/// `ours-no-distill-module` when `distill-module` is ablated (otherwise the configured
-/// `grasper.ours_variant`).
-pub fn ours_variant(config: &BenchConfig) -> FeatureVariant {
-    if config.is_ablated(Ablation::DistillModule) {
-        FeatureVariant::OursNoDistillModule
-    } else {
-        config.grasper.ours_variant
-    }
-}
 
 /// The diagnostics record of a field method's training.
 pub fn diagnostics(t: &FieldTraining) -> TrainingDiagnostics {
@@ -93,15 +51,6 @@ pub fn diagnostics(t: &FieldTraining) -> TrainingDiagnostics {
     }
 }
 
-/// The Table I methods of the run, in row order.
-pub fn table1_methods(input: &SceneInput<'_>) -> anyhow::Result<Vec<Method>> {
-    input
-        .methods(TableId::Table1)
-        .into_iter()
-        .map(|id| Method::from_id(id).with_context(|| format!("unknown Table I method {id}")))
-        .collect()
-}
-
 impl SceneStage for Table1Stage {
     fn name(&self) -> &'static str {
         "table1"
@@ -111,39 +60,40 @@ impl SceneStage for Table1Stage {
         Some(TableId::Table1)
     }
 
-    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
-        let methods = table1_methods(input)?;
+    fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
+        let methods: Vec<Arc<dyn Method>> = input
+            .methods(TableId::Table1)
+            .into_iter()
+            .cloned()
+            .collect();
         if methods.is_empty() {
             return Ok(());
         }
-        let config = grasper_config(input.config);
-        let frames: Vec<scenes::frame::Frame> = input
-            .scan()
-            .into_iter()
-            .chain(input.eval())
-            .cloned()
-            .collect();
         input.progress.set_length(methods.len() as u64);
         input
             .progress
             .set_message(format!("table1 {}", input.scene.name));
-        let (result, fields) = table1_scene_with_fields(
+        let evals = input.eval();
+        let run = table1_with_fields(
             input.scene,
             u64::from(input.index),
-            &frames,
+            input.scan(),
+            &evals,
             input.models,
             &methods,
-            &config,
+            &input.method_context(),
             input.seed,
+            input.backend,
         )
         .with_context(|| format!("Table I on scene {}", input.scene.name))?;
-        input.stash.insert::<Vec<FeatureField>>(FIELDS_KEY, fields);
         let scene = &input.scene.name;
-        for outcome in result.methods {
+        let mut ran = Vec::new();
+        for outcome in run.table.methods {
             input.progress.inc(1);
             match outcome {
                 MethodOutcome::Done(r) => {
-                    let method = r.method.id();
+                    let method = r.method.as_str();
+                    ran.push(method.to_owned());
                     out.method_costs.push(MethodCost {
                         scene: scene.clone(),
                         method: method.to_owned(),
@@ -173,10 +123,16 @@ impl SceneStage for Table1Stage {
                     }
                 }
                 MethodOutcome::Failed { method, reason } => {
-                    out.fail("table1", Some(method.id()), reason);
+                    out.fail("table1", Some(&method), reason);
                 }
             }
         }
+        // Set once per scene (a fresh product set per scene); a second set cannot happen.
+        let _ = input.products.table1.set(Table1Products {
+            fields: run.fields,
+            eval_2d: run.eval_2d,
+            ran,
+        });
         Ok(())
     }
 }

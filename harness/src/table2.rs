@@ -8,44 +8,46 @@
 //! seed, the scene, the trial and the object; with `recapture`, trial t > 0 re-renders the same
 //! scan cameras with new sensor noise and new 2D-model noise and retrains the field methods.
 //!
-//! Per capture, the field methods train once (geometry, then `ours` and `lerf` features on it,
-//! as Table I does). Per object and method:
-//!
-//! - `lseg+depth`: the LSeg-like mask of every scan view back-projected with the measured depth;
-//! - `lerf+grasp`: the LERF-style field's >= 0.85 mask of every scan view with rendered depth;
-//! - `ours-no-normal-filter` and `ours`: the EFD field's mask with rendered depth and normals.
-//!
-//! Then the same proposal generator (`grasp::propose`, restricted to the object's box, the scene
-//! cloud for collisions) for every method. `ours` orders the proposals by the normal-guided
-//! filter (feasible ones by score, then the infeasible ones by their angle sum); the others by
-//! score. The robot executes the first proposal of that order that plans (IK within limits, no
+//! Per capture, the field methods' fields are built once by `grasper::pipeline::reconstruct`
+//! (geometry, then each method's features on it, as Table I does; trial 0 takes Table I's when
+//! they cover the methods). Per object and method, the method's own object cloud
+//! (`grasper::method::Method::object_cloud`; built in: `lseg+depth` the LSeg-like mask of
+//! every scan view back-projected with the measured depth, `lerf+grasp` the LERF-style field's
+//! >= 0.85 mask of every scan view with rendered depth, `ours-no-normal-filter` and `ours` the
+//! EFD field's mask with rendered depth and normals), then the same proposal generator
+//! (`grasp::propose`, restricted to the object's box, the scene cloud for collisions) for every
+//! method, ordered by the method's `grasp_ordering` (`ours`: the normal-guided filter, feasible
+//! ones by score, then the infeasible ones by their angle sum; the others by score). The robot executes the first proposal of that order that plans (IK within limits, no
 //! collision of arm or gripper), the same rule for every method
 //! (`robots::execute_first_feasible`). Outcome reasons: `success` or one of the failure reasons
 //! of `robots::FailureReason`; `no_target_found` when the query leaves no object point.
-//! `--ablate normal-filter` runs `ours` without the filter.
+//! `--ablate normal-filter` runs `ours` without the filter. The first trial's proposals on the
+//! `ours` field are kept for Fig. 5, which this stage draws (see `crate::figures::fig5`).
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use anyhow::Context as _;
-use grasper::clouds::{
-    CloudView, ObjectCloud, cloud_views, field_object_cloud_cached, lseg_object_cloud,
-};
-use grasper::eval::{Method, patch_features, perceive};
-use grasper::features::{FeatureVariant, ViewSupervision, train_features};
-use grasper::geometry::train_geometry;
+use grasper::clouds::{CloudView, ObjectCloud, cloud_views};
+use grasper::features::FeatureVariant;
+use grasper::method::{GraspInputs, GraspOrdering, Method};
+use grasper::pipeline::{Capture, Request, SceneFields, Step, reconstruct};
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use metrics::TrialRecord;
-use perception::{PatchFeatures, SceneContext, SimModels2d};
+use perception::SimModels2d;
 use robots::{FailureReason, RobotModel, execute_first_feasible};
 use scenes::frame::Frame;
 use scenes::rng::derive_seed;
 use scenes::sensor::RenderScene;
 
 use crate::config::TrialVariation;
+use crate::figures::{STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, table2_draws_fig5};
 use crate::grasping::{
-    cloud_cameras, cloud_proposals, filter_order, graspable_objects, proposal_seed,
+    CloudProposals, cloud_cameras, cloud_proposals, filter_order_with_verdicts, graspable_objects,
+    proposal_seed,
 };
-use crate::registry::{Ablation, TableId};
-use crate::stages::{SceneInput, SceneResult, SceneStage};
-use crate::table1::{grasper_config, stashed_field};
+use crate::registry::TableId;
+use crate::stages::{SceneInput, SceneResult, SceneStage, TargetProposals};
 
 /// The Table II stage.
 pub struct Table2Stage;
@@ -58,48 +60,41 @@ fn reason_name(r: FailureReason) -> String {
         .unwrap_or_else(|| format!("{r:?}"))
 }
 
-/// How a method picks among its proposals.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Ordering {
-    /// By proposal score.
-    Score,
-    /// The normal-guided filter first.
-    NormalFilter,
-}
-
-/// What one grasp attempt gives: (success, reason, lift height m).
+/// What one grasp attempt gives.
 struct Attempt {
     success: bool,
     reason: String,
     lift_m: f64,
-}
-
-impl Attempt {
-    fn failed(reason: FailureReason) -> Self {
-        Self {
-            success: false,
-            reason: reason_name(reason),
-            lift_m: 0.0,
-        }
-    }
+    /// The proposals on the cloud, or why there are none.
+    proposals: Result<CloudProposals, FailureReason>,
+    /// The normal filter's output, when the ordering ran it.
+    filter: Option<grasp::FilterOutcome>,
 }
 
 /// Proposals on `cloud`, ordered by `ordering`, executed on the scene.
 fn attempt(
-    input: &SceneInput<'_>,
+    input: &SceneInput<'_, '_>,
     model: &RobotModel,
     cloud: &ObjectCloud,
     target: u16,
-    ordering: Ordering,
+    ordering: GraspOrdering,
     seed: u64,
 ) -> anyhow::Result<Attempt> {
     let proposals = match cloud_proposals(input, cloud, target, seed) {
         Ok(p) => p,
-        Err(reason) => return Ok(Attempt::failed(reason)),
+        Err(reason) => {
+            return Ok(Attempt {
+                success: false,
+                reason: reason_name(reason),
+                lift_m: 0.0,
+                proposals: Err(reason),
+                filter: None,
+            });
+        }
     };
-    let ordered = match ordering {
-        Ordering::NormalFilter => filter_order(input, &proposals)?,
-        Ordering::Score => proposals.grasps,
+    let (ordered, filter) = match ordering {
+        GraspOrdering::NormalFilter => filter_order_with_verdicts(input, &proposals)?,
+        GraspOrdering::Score => (proposals.grasps.clone(), None),
     };
     let (_, outcome) = execute_first_feasible(
         model,
@@ -116,11 +111,13 @@ fn attempt(
             .failure
             .map_or_else(|| "success".to_owned(), reason_name),
         lift_m: f64::from(outcome.lift_height_m),
+        proposals: Ok(proposals),
+        filter,
     })
 }
 
 /// The scan frames of trial `trial`: the run's capture for 0, a re-render with new noise else.
-fn trial_scans(input: &SceneInput<'_>, trial: u32) -> anyhow::Result<Vec<Frame>> {
+fn trial_scans(input: &SceneInput<'_, '_>, trial: u32) -> anyhow::Result<Vec<Frame>> {
     let scans = input.scan();
     if trial == 0 || input.config.trial_variation == TrialVariation::ProposalSeed {
         return Ok(scans.into_iter().cloned().collect());
@@ -140,6 +137,12 @@ fn trial_scans(input: &SceneInput<'_>, trial: u32) -> anyhow::Result<Vec<Frame>>
         .with_context(|| format!("re-capturing scene {} for trial {trial}", input.scene.name))
 }
 
+/// A trained field ready for object clouds: its query engine and per-camera views.
+struct GraspField<'f> {
+    engine: QueryEngine<'f>,
+    views: Vec<CloudView>,
+}
+
 impl SceneStage for Table2Stage {
     fn name(&self) -> &'static str {
         "table2"
@@ -149,8 +152,12 @@ impl SceneStage for Table2Stage {
         Some(TableId::Table2)
     }
 
-    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
-        let methods: Vec<&str> = input.methods(TableId::Table2);
+    fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
+        let methods: Vec<Arc<dyn Method>> = input
+            .methods(TableId::Table2)
+            .into_iter()
+            .cloned()
+            .collect();
         if methods.is_empty() {
             return Ok(());
         }
@@ -159,18 +166,20 @@ impl SceneStage for Table2Stage {
         if targets.is_empty() {
             return Ok(());
         }
-        let config = grasper_config(input.config);
+        let config = input.grasper;
+        let ctx = input.method_context();
         let model = RobotModel::ur5_2f85().context("loading the UR5 + 2F-85 description")?;
-        let need_ours = methods
-            .iter()
-            .any(|m| *m == "ours" || *m == "ours-no-normal-filter");
-        let need_lerf = methods.contains(&"lerf+grasp");
-        let filter_on = !input.config.is_ablated(Ablation::NormalFilter);
         let trials = input.config.grasp_trials;
         let recapture = input.config.trial_variation == TrialVariation::Recapture;
         input
             .progress
             .set_length(u64::from(trials) * (targets.len() * methods.len()) as u64);
+        let variants: Vec<FeatureVariant> = methods.iter().filter_map(|m| m.trains(&ctx)).collect();
+        // Fig. 5's method: the first one on the `ours` field (its trial-0 proposals are kept).
+        let fig5_method = methods
+            .iter()
+            .position(|m| m.trains(&ctx) == Some(config.ours_variant));
+        let mut fig5_products: BTreeMap<u16, TargetProposals> = BTreeMap::new();
         // One capture per trial with `recapture`; one capture (the run's) for every trial with
         // `proposal-seed`.
         let captures: Vec<(u32, Vec<u32>)> = if recapture {
@@ -183,7 +192,6 @@ impl SceneStage for Table2Stage {
                 .progress
                 .set_message(format!("table2 {} capture {}", scene.name, capture + 1));
             let scans_owned = trial_scans(input, capture)?;
-            let scans: Vec<&Frame> = scans_owned.iter().collect();
             let capture_models;
             let models: &SimModels2d = if capture == 0 {
                 input.models
@@ -196,122 +204,91 @@ impl SceneStage for Table2Stage {
                 .context("2D models of a grasp capture")?;
                 &capture_models
             };
-            let ctx = SceneContext::from_scene(u64::from(input.index), scene, input.vocabulary)?;
-            let outs2d = perceive(&scans, &ctx, models)?;
-            let canonical = canonical_embeddings(&models.text)?;
-            let field_methods: Vec<Method> = [(need_ours, Method::Ours), (need_lerf, Method::Lerf)]
-                .into_iter()
-                .filter_map(|(needed, m)| needed.then_some(m))
-                .collect();
-            let patches: Vec<PatchFeatures> = if config.needs_patches(&field_methods) {
-                patch_features(&scans, &ctx, models)?
-            } else {
-                Vec::new()
-            };
-            let capture_seed = derive_seed(
-                input.seed,
-                "table2-fields",
-                &[u64::from(input.index), u64::from(capture)],
-            );
             // Trial 0 trains with the run seed, exactly as Table I does, and reuses Table I's
-            // fields when that stage ran: the results do not depend on `--tables`.
+            // fields when they cover the methods: the results do not depend on `--tables`.
             let field_seed = if capture == 0 {
                 input.seed
             } else {
-                capture_seed
+                derive_seed(
+                    input.seed,
+                    "table2-fields",
+                    &[u64::from(input.index), u64::from(capture)],
+                )
             };
-            let from_stash = |v: FeatureVariant| {
-                if capture == 0 {
-                    stashed_field(input, v)
-                } else {
-                    None
+            let from_table1 = input
+                .products
+                .table1
+                .get()
+                .filter(|p| capture == 0 && p.fields.covers(&variants));
+            let built: SceneFields<'_>;
+            let fields: &SceneFields<'_> = match from_table1 {
+                Some(p) => &p.fields,
+                None => {
+                    let capture = Capture {
+                        scene,
+                        scene_index: u64::from(input.index),
+                        scans: scans_owned.iter().collect(),
+                        models,
+                    };
+                    let request = Request {
+                        variants: variants.clone(),
+                        scan_2d: Step::Run,
+                        seed: field_seed,
+                        ..Request::default()
+                    };
+                    built = reconstruct(&capture, &request, config, input.backend)
+                        .context("fields of a grasp capture")?;
+                    &built
                 }
             };
-            let mut ours_ff = if need_ours {
-                from_stash(config.ours_variant)
-            } else {
-                None
-            };
-            let mut lerf_ff = if need_lerf {
-                from_stash(FeatureVariant::Lerf)
-            } else {
-                None
-            };
-            if (need_ours && ours_ff.is_none()) || (need_lerf && lerf_ff.is_none()) {
-                let mut g = config.geometry.clone();
-                g.seed = field_seed;
-                let geo = train_geometry(&scans, &g).context("geometry of a grasp capture")?;
-                let sup = ViewSupervision::of_views(&scans, &outs2d, &patches);
-                let mut fc = config.features.clone();
-                fc.seed = field_seed;
-                if need_ours && ours_ff.is_none() {
-                    ours_ff = Some(train_features(&geo.field, &sup, config.ours_variant, &fc)?.0);
-                }
-                if need_lerf && lerf_ff.is_none() {
-                    lerf_ff = Some(train_features(&geo.field, &sup, FeatureVariant::Lerf, &fc)?.0);
-                }
-            }
-            let ours_engine = ours_ff
-                .as_ref()
-                .map(|ff| QueryEngine::new(ff, &models.text, config.query.clone()))
-                .transpose()?;
-            let lerf_engine = lerf_ff
-                .as_ref()
-                .map(|ff| QueryEngine::new(ff, &models.text, config.query.clone()))
-                .transpose()?;
+            let canonical = canonical_embeddings(&models.text)?;
             // Object clouds are rendered at half resolution (the proposals voxelise at 4 mm).
-            let cameras = cloud_cameras(&scans);
-            let ours_views: Option<Vec<CloudView>> = ours_engine
-                .as_ref()
-                .map(|e| cloud_views(e, &cameras))
-                .transpose()?;
-            let lerf_views: Option<Vec<CloudView>> = lerf_engine
-                .as_ref()
-                .map(|e| cloud_views(e, &cameras))
-                .transpose()?;
-            let dense_pairs: Vec<(&Frame, &perception::DenseFeatures)> = scans
-                .iter()
-                .zip(&outs2d)
-                .map(|(f, o)| (*f, &o.dense))
-                .collect();
+            let cameras = cloud_cameras(&fields.scans);
+            let mut grasp_fields: BTreeMap<FeatureVariant, GraspField<'_>> = BTreeMap::new();
+            for v in &variants {
+                if grasp_fields.contains_key(v) {
+                    continue;
+                }
+                let engine = QueryEngine::new(
+                    fields.field(*v).context("a grasp capture's field")?,
+                    &models.text,
+                    config.query.clone(),
+                    input.backend,
+                )?;
+                let views = cloud_views(&engine, &cameras)?;
+                grasp_fields.insert(*v, GraspField { engine, views });
+            }
             for (target, type_name) in &targets {
                 let q = encode_query(&models.text, type_name)?;
-                let ours_cloud = match (&ours_engine, &ours_views) {
-                    (Some(e), Some(v)) => Some(field_object_cloud_cached(e, v, &q)?),
-                    _ => None,
-                };
-                for (&trial, method) in capture_trials
+                // Each method's object cloud, once per object.
+                let mut clouds: Vec<Option<ObjectCloud>> = vec![None; methods.len()];
+                for (&trial, (mi, method)) in capture_trials
                     .iter()
-                    .flat_map(|t| methods.iter().map(move |m| (t, m)))
+                    .flat_map(|t| methods.iter().enumerate().map(move |m| (t, m)))
                 {
                     let seed = proposal_seed(input, trial, *target);
                     let started = std::time::Instant::now();
-                    let a = match *method {
-                        "lseg+depth" => {
-                            let cloud =
-                                lseg_object_cloud(&dense_pairs, &q, &canonical, &config.query);
-                            attempt(input, &model, &cloud, *target, Ordering::Score, seed)?
-                        }
-                        "lerf+grasp" => {
-                            let engine = lerf_engine.as_ref().context("lerf field")?;
-                            let views = lerf_views.as_ref().context("lerf views")?;
-                            let cloud = field_object_cloud_cached(engine, views, &q)?;
-                            attempt(input, &model, &cloud, *target, Ordering::Score, seed)?
-                        }
-                        "ours-no-normal-filter" | "ours" => {
-                            let cloud = ours_cloud.as_ref().context("ours field")?;
-                            let ordering = if *method == "ours" && filter_on {
-                                Ordering::NormalFilter
-                            } else {
-                                Ordering::Score
-                            };
-                            attempt(input, &model, cloud, *target, ordering, seed)?
-                        }
-                        other => anyhow::bail!("unknown Table II method {other}"),
-                    };
+                    if clouds[mi].is_none() {
+                        let field = method.trains(&ctx).and_then(|v| grasp_fields.get(&v));
+                        let inputs = GraspInputs {
+                            scans: &fields.scans,
+                            scan_2d: &fields.scan_2d,
+                            engine: field.map(|f| &f.engine),
+                            cloud_views: field.map(|f| f.views.as_slice()),
+                            canonical: &canonical,
+                            config,
+                        };
+                        let cloud = method.object_cloud(&inputs, &q)?.with_context(|| {
+                            format!("method {} builds no object cloud", method.id())
+                        })?;
+                        clouds[mi] = Some(cloud);
+                    }
+                    let cloud = clouds[mi].as_ref().context("object cloud")?;
+                    let ordering = method.grasp_ordering(&ctx);
+                    let a = attempt(input, &model, cloud, *target, ordering, seed)?;
                     out.trial_records.push(TrialRecord {
                         scene: scene.name.clone(),
-                        method: (*method).to_owned(),
+                        method: method.id().to_owned(),
                         target_type: (*type_name).to_owned(),
                         target_instance: *target,
                         trial,
@@ -320,10 +297,78 @@ impl SceneStage for Table2Stage {
                         lift_m: a.lift_m,
                         seconds: started.elapsed().as_secs_f64(),
                     });
+                    if capture == 0
+                        && trial == 0
+                        && (fig5_method == Some(mi)
+                            || (ordering == GraspOrdering::NormalFilter
+                                && method.trains(&ctx) == Some(config.ours_variant)))
+                    {
+                        let entry =
+                            fig5_products
+                                .entry(*target)
+                                .or_insert_with(|| TargetProposals {
+                                    target: *target,
+                                    type_name: (*type_name).to_owned(),
+                                    cloud: cloud.clone(),
+                                    proposals: a.proposals.clone(),
+                                    filter: None,
+                                });
+                        if entry.filter.is_none() {
+                            entry.filter = a.filter;
+                        }
+                    }
                     input.progress.inc(1);
                 }
             }
         }
+        draw_fig5(input, out, fig5_products.into_values().collect());
         Ok(())
+    }
+}
+
+/// Fig. 5 from this stage's trial-0 proposals on the `ours` field, when the figures stage
+/// runs and left it to Table II (its errors are failures of stage `figures`).
+fn draw_fig5(input: &SceneInput<'_, '_>, out: &mut SceneResult, products: Vec<TargetProposals>) {
+    if !input.config.tables.contains(&TableId::Table1) || !table2_draws_fig5(input) {
+        return;
+    }
+    let Some(table1) = input.products.table1.get() else {
+        return;
+    };
+    let ctx = input.method_context();
+    let ours_ran = input
+        .methods(TableId::Table1)
+        .iter()
+        .filter(|m| table1.ran.iter().any(|r| r == m.id()))
+        .any(|m| m.trains(&ctx) == Some(input.grasper.ours_variant));
+    let Ok(field) = table1.fields.field(input.grasper.ours_variant) else {
+        return;
+    };
+    let evals = input.eval();
+    let Some(view) = chosen_eval_view(&evals, input) else {
+        return;
+    };
+    if !ours_ran {
+        return;
+    }
+    // In scene order (the products are keyed by instance id).
+    let order: Vec<u16> = graspable_objects(input).iter().map(|(t, _)| *t).collect();
+    let mut products = products;
+    products.sort_by_key(|p| order.iter().position(|t| *t == p.target));
+    let figs = QueryEngine::new(
+        field,
+        &input.models.text,
+        input.grasper.query.clone(),
+        input.backend,
+    )
+    .map_err(anyhow::Error::from)
+    .and_then(|engine| fig5::from_products(input, &view, &engine, &products));
+    match figs {
+        Ok(f) => out.figures.extend(f),
+        Err(e) => out.fail(
+            FIGURES_STAGE,
+            None,
+            format!("Fig. 5 (grasp proposals): {e:#}"),
+        ),
     }
 }

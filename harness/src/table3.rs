@@ -5,7 +5,7 @@
 //!
 //! 1. **Pick and place.** The receptacle is the scene's plate, else its bowl, else none. The
 //!    target is the first graspable object in scene order (the receptacle excluded) that `ours`
-//!    picks: its query on the Table I `ours` field (from the stash, trained with the run seed
+//!    picks: its query on the Table I `ours` field (Table I's product, built with the run seed
 //!    when absent, as Table II does) gives the object cloud, the one proposal generator and the
 //!    normal-guided filter order the proposals, and the first that plans is executed by
 //!    `robots::pick_and_place`. With a receptacle, the place target is named by language
@@ -18,29 +18,33 @@
 //!    naming each object's outcome.
 //! 2. **New scene.** The target at `world_from_object_final`, captured with the run's sensor
 //!    from the same cameras (all roles, new noise), the 2D models run on its scan views.
-//! 3. **Rows.** `ours-full` (geometry + EFD features from the 16 new scan views), `lerf-full`
-//!    (the same geometry + LERF features; its time is geometry + features), `ours-update` (the
-//!    old `ours` field moved and fine-tuned on the 5 update views, `grasper::update`). Quality
-//!    of `ours-update` against `ours-full` on the eval views (PSNR, mean absolute depth
-//!    difference); the moved object's mask IoU on the eval views for every row; a second grasp
-//!    of the moved object on the new scene with the updated field and with `ours-full`.
+//! 3. **Rows**, by each method's `UpdateRole`: a full-rebuild row (`ours-full`, `lerf-full`)
+//!    trains its field on one geometry from the 16 new scan views (`grasper::pipeline`; its
+//!    time is geometry + features); an update row (`ours-update`) is the old `ours` field moved
+//!    and fine-tuned on the 5 update views (`grasper::update`), with its quality against the
+//!    full rebuild's geometry on the eval views (PSNR, mean absolute depth difference). Every
+//!    row has the moved object's mask IoU on the eval views, and a second grasp of the moved
+//!    object on the new scene when the method grasps (builds an object cloud: `ours-full` and
+//!    `ours-update`, not `lerf-full`), in the method's own proposal ordering.
 //! 4. **Fig. 6.** One eval view rendered from the field before the update, after it, from the
 //!    full rebuild, and the ground truth, side by side; the caption gives each one's PSNR and
 //!    depth error against the ground truth.
 
+use std::sync::Arc;
+
 use anyhow::Context as _;
 use glam::{Mat4, Vec2, Vec3};
 use grasper::clouds::{ObjectCloud, cloud_views, field_object_cloud_cached};
-use grasper::eval::{Method, patch_features, perceive};
-use grasper::features::{FeatureField, FeatureVariant, ViewSupervision, train_features};
+use grasper::features::{FeatureField, FeatureVariant};
 use grasper::frames::TrainView;
-use grasper::geometry::train_geometry;
-use grasper::query::QueryEngine;
+use grasper::method::{GraspInputs, GraspOrdering, Method, UpdateRole};
+use grasper::pipeline::{Capture, Request, SceneFields, Step, reconstruct};
+use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use grasper::update::{
     ground_truth_agreement, moved_object_iou, render_agreement, render_rgb_depth, update_field,
 };
 use metrics::UpdateRecord;
-use perception::{PatchFeatures, SceneContext};
+use perception::{Embedding, ViewOutput2d};
 use robots::{
     FailureReason, PlaceTarget, RobotModel, check_grasp, execute_first_feasible, pick_and_place,
 };
@@ -50,10 +54,10 @@ use scenes::rng::derive_seed;
 use scenes::scene::Scene;
 use scenes::sensor::RenderScene;
 
+use crate::figures::save_png_small;
 use crate::grasping::{cloud_cameras, cloud_proposals, filter_order, is_graspable};
 use crate::registry::TableId;
 use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
-use crate::table1::{grasper_config, stashed_field};
 
 /// The Table III stage.
 pub struct Table3Stage;
@@ -65,22 +69,26 @@ pub const GRASPS_PER_OBJECT: usize = 2;
 /// An object counts as moved when its origin moved at least this far (m).
 const MIN_MOVE_M: f32 = 0.02;
 
-/// The proposals of `cloud` in the order `ours` tries them (normal filter: feasible by score,
-/// then the rest by angle sum), or why there are none.
+/// The proposals of `cloud` in `ordering` (the normal filter: feasible by score, then the
+/// rest by angle sum), or why there are none.
 fn ordered_proposals(
-    input: &SceneInput<'_>,
+    input: &SceneInput<'_, '_>,
     cloud: &ObjectCloud,
     target: u16,
     seed: u64,
+    ordering: GraspOrdering,
 ) -> anyhow::Result<Result<Vec<grasp::Grasp>, FailureReason>> {
     match cloud_proposals(input, cloud, target, seed) {
-        Ok(p) => Ok(Ok(filter_order(input, &p)?)),
+        Ok(p) => Ok(Ok(match ordering {
+            GraspOrdering::NormalFilter => filter_order(input, &p)?,
+            GraspOrdering::Score => p.grasps,
+        })),
         Err(reason) => Ok(Err(reason)),
     }
 }
 
 /// Footprint radius of an object type (half the diagonal of its box's xy) (m).
-fn footprint_m(input: &SceneInput<'_>, type_name: &str) -> f32 {
+fn footprint_m(input: &SceneInput<'_, '_>, type_name: &str) -> f32 {
     input
         .catalogue
         .get(type_name)
@@ -88,7 +96,7 @@ fn footprint_m(input: &SceneInput<'_>, type_name: &str) -> f32 {
 }
 
 /// Free table spots for `target`, nearest to it first (see the module docs).
-fn free_spots(input: &SceneInput<'_>, scene: &Scene, target: u16) -> Vec<Vec2> {
+fn free_spots(input: &SceneInput<'_, '_>, scene: &Scene, target: u16) -> Vec<Vec2> {
     let Some(obj) = scene.object(target) else {
         return Vec::new();
     };
@@ -139,7 +147,7 @@ struct Moved {
 
 /// Finds the target and moves it (module docs, step 1); `Err(reason)` when nothing moved.
 fn pick_and_move(
-    input: &SceneInput<'_>,
+    input: &SceneInput<'_, '_>,
     model: &RobotModel,
     engine: &QueryEngine<'_>,
     scan_cameras: &[splat::Camera],
@@ -183,7 +191,8 @@ fn pick_and_move(
             "table3-proposals",
             &[u64::from(input.index), u64::from(obj.instance_id)],
         );
-        let ordered = match ordered_proposals(input, &cloud, obj.instance_id, seed)? {
+        let ordering = GraspOrdering::NormalFilter;
+        let ordered = match ordered_proposals(input, &cloud, obj.instance_id, seed, ordering)? {
             Ok(o) => o,
             Err(r) => {
                 reasons.push(format!("{}: {r:?}", obj.type_name));
@@ -276,27 +285,55 @@ fn pick_and_move(
     }))
 }
 
-/// Second grasp of `target` on `scene` with `engine`'s field: query, cloud, proposals, filter,
-/// first plannable executed.
+/// The new scene's scan views as a grasping method sees them.
+struct NewScans<'a> {
+    scans: &'a [&'a Frame],
+    scan_2d: &'a [ViewOutput2d],
+    cameras: &'a [splat::Camera],
+    canonical: &'a [Embedding],
+}
+
+/// Second grasp of `target` on `scene` by `method` with field `field`: its object cloud on the
+/// new scan views, proposals, its ordering, the first plannable executed. `None` when the
+/// method builds no object cloud.
+#[allow(clippy::too_many_arguments)]
 fn second_grasp(
-    input: &SceneInput<'_>,
+    input: &SceneInput<'_, '_>,
     model: &RobotModel,
-    engine: &QueryEngine<'_>,
+    method: &dyn Method,
+    field: &FeatureField,
     scene: &Scene,
-    scan_cameras: &[splat::Camera],
+    new: &NewScans<'_>,
     target: u16,
     type_name: &str,
-) -> anyhow::Result<bool> {
-    let views = cloud_views(engine, scan_cameras)?;
-    let q = engine.encode(type_name)?;
-    let cloud = field_object_cloud_cached(engine, &views, &q)?;
+) -> anyhow::Result<Option<bool>> {
+    let engine = QueryEngine::new(
+        field,
+        &input.models.text,
+        input.grasper.query.clone(),
+        input.backend,
+    )?;
+    let views = cloud_views(&engine, new.cameras)?;
+    let q = encode_query(&input.models.text, type_name)?;
+    let inputs = GraspInputs {
+        scans: new.scans,
+        scan_2d: new.scan_2d,
+        engine: Some(&engine),
+        cloud_views: Some(&views),
+        canonical: new.canonical,
+        config: input.grasper,
+    };
+    let Some(cloud) = method.object_cloud(&inputs, &q)? else {
+        return Ok(None);
+    };
     let seed = derive_seed(
         input.seed,
         "table3-second-grasp",
         &[u64::from(input.index), u64::from(target)],
     );
-    let Ok(ordered) = ordered_proposals(input, &cloud, target, seed)? else {
-        return Ok(false);
+    let ordering = method.grasp_ordering(&input.method_context());
+    let Ok(ordered) = ordered_proposals(input, &cloud, target, seed, ordering)? else {
+        return Ok(Some(false));
     };
     let (_, outcome) = execute_first_feasible(
         model,
@@ -307,7 +344,7 @@ fn second_grasp(
         &input.config.execution,
     )
     .context("second grasp")?;
-    Ok(outcome.success)
+    Ok(Some(outcome.success))
 }
 
 /// `[P, 3]` colour in [0, 1] to an RGB image.
@@ -329,14 +366,19 @@ impl SceneStage for Table3Stage {
         Some(TableId::Table3)
     }
 
-    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
-        let methods: Vec<&str> = input.methods(TableId::Table3);
+    fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
+        let methods: Vec<Arc<dyn Method>> = input
+            .methods(TableId::Table3)
+            .into_iter()
+            .cloned()
+            .collect();
         if methods.is_empty() {
             return Ok(());
         }
-        let want = |m: &str| methods.contains(&m);
         let scene = input.scene;
-        let config = grasper_config(input.config);
+        let config = input.grasper;
+        let ctx = input.method_context();
+        let backend = input.backend;
         let update_cfg = &input.config.update;
         update_cfg.validate().context("update config")?;
         let bg = config.geometry.background_rgb;
@@ -345,28 +387,37 @@ impl SceneStage for Table3Stage {
         progress.set_message(format!("table3 {} pick", scene.name));
         let model = RobotModel::ur5_2f85().context("loading the UR5 + 2F-85 description")?;
         let scans = input.scan();
-        // The field before the move: Table I's `ours`, else trained as Table I would.
-        let old_ours = match stashed_field(input, config.ours_variant) {
-            Some(ff) => ff,
+        // The field the pick runs on: Table I's `ours` field, else built as Table I would.
+        let built_old: SceneFields<'_>;
+        let old_fields: &SceneFields<'_> = match input
+            .products
+            .table1
+            .get()
+            .filter(|p| p.fields.features(config.ours_variant).is_some())
+        {
+            Some(p) => &p.fields,
             None => {
-                let ctx =
-                    SceneContext::from_scene(u64::from(input.index), scene, input.vocabulary)?;
-                let outs2d = perceive(&scans, &ctx, input.models)?;
-                let mut g = config.geometry.clone();
-                g.seed = input.seed;
-                let geo = train_geometry(&scans, &g).context("geometry before the move")?;
-                let patches: Vec<PatchFeatures> = if config.needs_patches(&[Method::Ours]) {
-                    patch_features(&scans, &ctx, input.models)?
-                } else {
-                    Vec::new()
+                let capture = Capture {
+                    scene,
+                    scene_index: u64::from(input.index),
+                    scans: scans.clone(),
+                    models: input.models,
                 };
-                let sup = ViewSupervision::of_views(&scans, &outs2d, &patches);
-                let mut fc = config.features.clone();
-                fc.seed = input.seed;
-                train_features(&geo.field, &sup, config.ours_variant, &fc)?.0
+                let request = Request {
+                    variants: vec![config.ours_variant],
+                    seed: input.seed,
+                    ..Request::default()
+                };
+                built_old = reconstruct(&capture, &request, config, backend)
+                    .context("fields before the move")?;
+                &built_old
             }
         };
-        let old_engine = QueryEngine::new(&old_ours, &input.models.text, config.query.clone())?;
+        let old_ours = old_fields
+            .field(config.ours_variant)
+            .context("the field before the move")?;
+        let old_engine =
+            QueryEngine::new(old_ours, &input.models.text, config.query.clone(), backend)?;
         let scan_cameras = cloud_cameras(&scans);
         let moved = match pick_and_move(input, &model, &old_engine, &scan_cameras)? {
             Ok(m) => m,
@@ -408,62 +459,46 @@ impl SceneStage for Table3Stage {
         let new_evals = role(ViewRole::Eval);
         progress.inc(1);
 
-        // 2D models on the new scan views.
-        progress.set_message(format!("table3 {} 2D models", scene.name));
-        let ctx = SceneContext::from_scene(u64::from(input.index), &new_scene, input.vocabulary)?;
-        let outs2d = perceive(&new_scans, &ctx, input.models)?;
-        let rebuilt: Vec<Method> = [("ours-full", Method::Ours), ("lerf-full", Method::Lerf)]
-            .into_iter()
-            .filter_map(|(id, m)| want(id).then_some(m))
-            .collect();
-        let patches: Vec<PatchFeatures> = if config.needs_patches(&rebuilt) {
-            patch_features(&new_scans, &ctx, input.models)?
-        } else {
-            Vec::new()
-        };
-        progress.inc(1);
-
-        // Full rebuilds of the new scene.
+        // Full rebuilds of the new scene: one geometry from the new scan views (with the 2D
+        // models on them), each full-rebuild row's features on it.
         progress.set_message(format!("table3 {} full rebuild", scene.name));
-        let mut g = config.geometry.clone();
-        g.seed = derive_seed(input.seed, "table3-full", &[u64::from(input.index)]);
-        let full_geo = train_geometry(&new_scans, &g).context("geometry of the moved scene")?;
-        let sup = ViewSupervision::of_views(&new_scans, &outs2d, &patches);
-        let mut fc = config.features.clone();
-        fc.seed = g.seed;
-        let full_ours = if want("ours-full") {
-            Some(train_features(
-                &full_geo.field,
-                &sup,
-                config.ours_variant,
-                &fc,
-            )?)
-        } else {
-            None
+        let rebuilt: Vec<FeatureVariant> = methods
+            .iter()
+            .filter(|m| m.update_role() == Some(UpdateRole::FullRebuild))
+            .filter_map(|m| m.trains(&ctx))
+            .collect();
+        let capture = Capture {
+            scene: &new_scene,
+            scene_index: u64::from(input.index),
+            scans: new_scans.clone(),
+            models: input.models,
         };
-        progress.inc(1);
-        let full_lerf = if want("lerf-full") {
-            Some(train_features(
-                &full_geo.field,
-                &sup,
-                FeatureVariant::Lerf,
-                &fc,
-            )?)
-        } else {
-            None
+        let request = Request {
+            variants: rebuilt,
+            scan_2d: Step::Run,
+            geometry: Step::Run,
+            seed: derive_seed(input.seed, "table3-full", &[u64::from(input.index)]),
+            ..Request::default()
         };
-        progress.inc(1);
+        let full = reconstruct(&capture, &request, config, backend)
+            .context("fields of the moved scene")?;
+        let full_geo = &full
+            .geometry()
+            .context("geometry of the moved scene")?
+            .geometry;
+        progress.inc(2);
 
         // The update.
         progress.set_message(format!("table3 {} update", scene.name));
         let (updated, ustats) = update_field(
-            &old_ours,
+            old_ours,
             &moved.object_points,
             moved.ee_before,
             moved.ee_after,
             &new_updates,
             update_cfg,
             &config.geometry,
+            backend,
         )
         .context("scene update")?;
         progress.inc(1);
@@ -472,7 +507,7 @@ impl SceneStage for Table3Stage {
         progress.set_message(format!("table3 {} quality", scene.name));
         let ds = update_cfg.eval_downsample;
         let iou_of = |ff: &FeatureField| -> anyhow::Result<Option<f64>> {
-            let e = QueryEngine::new(ff, &input.models.text, config.query.clone())?;
+            let e = QueryEngine::new(ff, &input.models.text, config.query.clone(), backend)?;
             Ok(moved_object_iou(
                 &e,
                 &moved.type_name,
@@ -482,27 +517,41 @@ impl SceneStage for Table3Stage {
             )?)
         };
         let new_scan_cameras = cloud_cameras(&new_scans);
-        let grasp_with = |ff: &FeatureField| -> anyhow::Result<bool> {
-            let e = QueryEngine::new(ff, &input.models.text, config.query.clone())?;
+        let canonical = canonical_embeddings(&input.models.text)?;
+        let new = NewScans {
+            scans: &new_scans,
+            scan_2d: &full.scan_2d,
+            cameras: &new_scan_cameras,
+            canonical: &canonical,
+        };
+        let grasp_with = |method: &dyn Method, ff: &FeatureField| -> anyhow::Result<Option<bool>> {
             second_grasp(
                 input,
                 &model,
-                &e,
+                method,
+                ff,
                 &new_scene,
-                &new_scan_cameras,
+                &new,
                 moved.target,
                 &moved.type_name,
             )
         };
-        let gt_full = ground_truth_agreement(&full_geo.field, &new_evals, ds, bg)?;
-        let gt_updated = ground_truth_agreement(&updated.field, &new_evals, ds, bg)?;
-        let gt_old = ground_truth_agreement(&old_ours.field, &new_evals, ds, bg)?;
-        let ref_old = render_agreement(&old_ours.field, &full_geo.field, &new_evals, ds, bg)?;
+        let gt_full = ground_truth_agreement(&full_geo.field, &new_evals, ds, bg, backend)?;
+        let gt_updated = ground_truth_agreement(&updated.field, &new_evals, ds, bg, backend)?;
+        let gt_old = ground_truth_agreement(&old_ours.field, &new_evals, ds, bg, backend)?;
+        let ref_old = render_agreement(
+            &old_ours.field,
+            &full_geo.field,
+            &new_evals,
+            ds,
+            bg,
+            backend,
+        )?;
         progress.inc(1);
         for method in &methods {
             let record = |viewpoints: usize, time_s: f64, bytes: usize| UpdateRecord {
                 scene: scene.name.clone(),
-                method: (*method).to_owned(),
+                method: method.id().to_owned(),
                 viewpoints: viewpoints as u32,
                 time_s,
                 peak_memory_bytes: bytes as u64,
@@ -511,12 +560,22 @@ impl SceneStage for Table3Stage {
                 moved_object_iou: None,
                 second_grasp_success: None,
             };
-            let r = match *method {
-                "ours-full" => {
-                    let (ff, st) = full_ours.as_ref().context("ours-full field")?;
+            let r = match method.update_role() {
+                Some(UpdateRole::FullRebuild) => {
+                    let variant = method.trains(&ctx).with_context(|| {
+                        format!("full-rebuild method {} trains no field", method.id())
+                    })?;
+                    let trained = full.features(variant).map(|f| &f.outcome);
+                    let (ff, st) = match trained {
+                        Some(Ok(t)) => t,
+                        Some(Err(reason)) => {
+                            anyhow::bail!("{} features of the moved scene: {reason}", method.id())
+                        }
+                        None => anyhow::bail!("{} field was not rebuilt", method.id()),
+                    };
                     UpdateRecord {
                         moved_object_iou: iou_of(ff)?,
-                        second_grasp_success: Some(grasp_with(ff)?),
+                        second_grasp_success: grasp_with(method.as_ref(), ff)?,
                         ..record(
                             new_scans.len(),
                             full_geo.stats.seconds + st.seconds,
@@ -524,29 +583,24 @@ impl SceneStage for Table3Stage {
                         )
                     }
                 }
-                "lerf-full" => {
-                    let (ff, st) = full_lerf.as_ref().context("lerf-full field")?;
-                    UpdateRecord {
-                        moved_object_iou: iou_of(ff)?,
-                        ..record(
-                            new_scans.len(),
-                            full_geo.stats.seconds + st.seconds,
-                            full_geo.stats.peak_memory_bytes.max(st.peak_memory_bytes),
-                        )
-                    }
-                }
-                "ours-update" => {
-                    let (psnr, depth) =
-                        render_agreement(&updated.field, &full_geo.field, &new_evals, ds, bg)?;
+                Some(UpdateRole::Update) => {
+                    let (psnr, depth) = render_agreement(
+                        &updated.field,
+                        &full_geo.field,
+                        &new_evals,
+                        ds,
+                        bg,
+                        backend,
+                    )?;
                     UpdateRecord {
                         psnr_db: Some(psnr),
                         depth_error_m: Some(depth),
                         moved_object_iou: iou_of(&updated)?,
-                        second_grasp_success: Some(grasp_with(&updated)?),
+                        second_grasp_success: grasp_with(method.as_ref(), &updated)?,
                         ..record(new_updates.len(), ustats.seconds, ustats.peak_memory_bytes)
                     }
                 }
-                other => anyhow::bail!("unknown Table III method {other}"),
+                None => anyhow::bail!("method {} has no Table III role", method.id()),
             };
             out.update_records.push(r);
         }
@@ -563,9 +617,9 @@ impl SceneStage for Table3Stage {
         let gt = TrainView::new(view, ds, f32::INFINITY)?;
         let cam = gt.camera;
         let panels = [
-            render_rgb_depth(&old_ours.field, &cam, bg)?.0,
-            render_rgb_depth(&updated.field, &cam, bg)?.0,
-            render_rgb_depth(&full_geo.field, &cam, bg)?.0,
+            render_rgb_depth(&old_ours.field, &cam, bg, backend)?.0,
+            render_rgb_depth(&updated.field, &cam, bg, backend)?.0,
+            render_rgb_depth(&full_geo.field, &cam, bg, backend)?.0,
             gt.rgb.clone(),
         ];
         let (w, h) = (cam.width, cam.height);
@@ -602,7 +656,7 @@ impl SceneStage for Table3Stage {
             &caption,
             FigureKind::UpdateBeforeAfter,
         );
-        crate::figures::save_png_small(&canvas, &path)?;
+        save_png_small(&canvas, &path)?;
         out.figures.push(figure);
         Ok(())
     }

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::Command;
 
 use harness::config::BenchConfig;
-use harness::figures::{FiguresStage, PANEL_GAP_PX};
+use harness::figures::{FiguresStage, draw::PANEL_GAP_PX};
 use harness::registry::TableId;
 use harness::run::{OutMode, RunOptions, run_benchmark};
 use harness::scenes_cmd::Resolution;
@@ -222,6 +222,7 @@ fn library_run(
     config.grasper.features.iterations = 4;
     let opts = RunOptions {
         config: config.resolve().unwrap(),
+        registry: grasper::method::MethodRegistry::builtin(),
         out: dir.to_path_buf(),
         shard: None,
         mode: OutMode::Resume,
@@ -274,7 +275,7 @@ impl SceneStage for BlockFig4 {
     fn table(&self) -> Option<TableId> {
         None
     }
-    fn run(&self, input: &SceneInput<'_>, _: &mut SceneResult) -> anyhow::Result<()> {
+    fn run(&self, input: &SceneInput<'_, '_>, _: &mut SceneResult) -> anyhow::Result<()> {
         std::fs::create_dir_all(input.figures_dir.join("fig4_depth_normals.png"))?;
         Ok(())
     }

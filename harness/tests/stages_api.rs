@@ -20,7 +20,7 @@ impl SceneStage for OracleTable1 {
     fn table(&self) -> Option<TableId> {
         Some(TableId::Table1)
     }
-    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
+    fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
         assert_eq!(input.scan().len(), input.config.views as usize);
         assert_eq!(input.update().len(), 5);
         for method in input.methods(TableId::Table1) {
@@ -41,7 +41,7 @@ impl SceneStage for OracleTable1 {
                         .collect();
                     out.query_records.push(QueryRecord {
                         scene: input.scene.name.clone(),
-                        method: method.to_owned(),
+                        method: method.id().to_owned(),
                         query: o.type_name.clone(),
                         target_type: o.type_name.clone(),
                         target_instance: o.instance_id,
@@ -60,7 +60,6 @@ impl SceneStage for OracleTable1 {
         );
         std::fs::write(path, "x")?;
         out.figures.push(fig);
-        input.stash.insert("objects", input.scene.objects.len());
         Ok(())
     }
 }
@@ -74,10 +73,10 @@ impl SceneStage for Failing {
     fn table(&self) -> Option<TableId> {
         Some(TableId::Table2)
     }
-    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
-        assert_eq!(
-            input.stash.get::<usize>("objects").as_deref(),
-            Some(&input.scene.objects.len())
+    fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
+        assert!(
+            input.products.table1.get().is_none(),
+            "no Table I products without the Table I stage"
         );
         assert_eq!(input.earlier.figures.len(), 1, "earlier stages are visible");
         out.fail("table2", Some("ours"), "recorded by the stage itself");
@@ -95,7 +94,7 @@ impl SceneStage for NanStage {
     fn table(&self) -> Option<TableId> {
         Some(TableId::Table1)
     }
-    fn run(&self, input: &SceneInput<'_>, out: &mut SceneResult) -> anyhow::Result<()> {
+    fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
         out.query_records.push(QueryRecord {
             scene: input.scene.name.clone(),
             method: "lerf".into(),
@@ -120,7 +119,7 @@ impl SceneStage for Panicking {
     fn table(&self) -> Option<TableId> {
         Some(TableId::Table3)
     }
-    fn run(&self, _: &SceneInput<'_>, _: &mut SceneResult) -> anyhow::Result<()> {
+    fn run(&self, _: &SceneInput<'_, '_>, _: &mut SceneResult) -> anyhow::Result<()> {
         panic!("index out of bounds")
     }
 }
@@ -141,6 +140,7 @@ fn registered_stages_fill_tables_and_failures_are_recorded() {
     .unwrap();
     let opts = RunOptions {
         config,
+        registry: grasper::method::MethodRegistry::builtin(),
         out: tmp.path().join("run"),
         shard: None,
         mode: OutMode::Resume,

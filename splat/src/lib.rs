@@ -31,7 +31,7 @@ pub mod reference;
 pub mod sh;
 pub mod sparse_adam;
 
-pub use backend::{CpuRasterizer, Rasterizer};
+pub use backend::{Backend, BackendChoice, BackendState, CpuRasterizer, Rasterizer};
 pub use camera::Camera;
 pub use channels::{Channel, ChannelSet, RenderOutput};
 pub use contrib::{Contributions, FrozenView, RowGrad};

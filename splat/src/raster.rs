@@ -48,13 +48,18 @@ pub struct RasterConfig {
     pub check: CheckMode,
 }
 
+impl RasterConfig {
+    /// The documented defaults, as a constant.
+    pub const DEFAULT: Self = Self {
+        near_m: 0.01,
+        blur_px2: 0.3,
+        check: CheckMode::Off,
+    };
+}
+
 impl Default for RasterConfig {
     fn default() -> Self {
-        Self {
-            near_m: 0.01,
-            blur_px2: 0.3,
-            check: CheckMode::Off,
-        }
+        Self::DEFAULT
     }
 }
 

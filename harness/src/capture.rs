@@ -1,0 +1,106 @@
+//! What every part of a run shares to capture scenes and write files: the image size, the
+//! capture of a scene's rig views, and atomic file writes.
+
+use std::fs;
+use std::path::Path;
+use std::str::FromStr;
+
+use anyhow::Context as _;
+use indicatif::ProgressBar;
+use rayon::prelude::*;
+use scenes::camera::Intrinsics;
+use scenes::catalogue::Catalogue;
+use scenes::frame::Frame;
+use scenes::rig::{RigConfig, fov_y_rad};
+use scenes::scene::Scene;
+use scenes::sensor::{RenderScene, Sensor};
+use serde::{Deserialize, Serialize};
+
+/// Image size `WIDTH x HEIGHT` in pixels, parsed from "640x480".
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Resolution {
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+}
+
+impl Default for Resolution {
+    fn default() -> Self {
+        Self {
+            width: 640,
+            height: 480,
+        }
+    }
+}
+
+impl std::fmt::Display for Resolution {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.width, self.height)
+    }
+}
+
+/// Largest accepted image side (px).
+pub const MAX_SIDE_PX: u32 = scenes::sensor::MAX_IMAGE_SIDE_PX;
+
+impl FromStr for Resolution {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let err = || {
+            format!("expected WIDTHxHEIGHT like 640x480 (each 16..={MAX_SIDE_PX} px), got {s:?}")
+        };
+        let (w, h) = s.split_once(['x', 'X']).ok_or_else(err)?;
+        let w: u32 = w.trim().parse().map_err(|_| err())?;
+        let h: u32 = h.trim().parse().map_err(|_| err())?;
+        if !(16..=MAX_SIDE_PX).contains(&w) || !(16..=MAX_SIDE_PX).contains(&h) {
+            return Err(err());
+        }
+        Ok(Self {
+            width: w,
+            height: h,
+        })
+    }
+}
+
+/// Captures every rig view of one scene (scan, update, eval; in rig order) with the sensor,
+/// in parallel, advancing `progress` by one per view.
+pub fn capture_scene(
+    scene: &Scene,
+    catalogue: &Catalogue,
+    sensor: &Sensor,
+    intrinsics: Intrinsics,
+    seed: u64,
+    progress: &ProgressBar,
+) -> anyhow::Result<Vec<Frame>> {
+    let positions: Vec<_> = scene
+        .objects
+        .iter()
+        .map(|o| o.world_from_object.w_axis.truncate())
+        .collect();
+    let views = RigConfig::for_objects(&positions, fov_y_rad(&intrinsics))
+        .views(intrinsics, seed)
+        .with_context(|| format!("camera rig of scene {}", scene.name))?;
+    let render = RenderScene::from_scene(scene, catalogue)
+        .with_context(|| format!("scene {}", scene.name))?;
+    views
+        .par_iter()
+        .map(|v| {
+            let f = sensor.capture(&render, v, seed);
+            progress.inc(1);
+            f
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("rendering scene {}", scene.name))
+}
+
+/// Writes a file atomically: into a hidden `.NAME.partial` beside it, then renamed over it,
+/// so a reader sees either no file or the whole file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let name = path
+        .file_name()
+        .with_context(|| format!("cannot write {}: no file name", path.display()))?;
+    let tmp = path.with_file_name(format!(".{}.partial", name.to_string_lossy()));
+    fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}

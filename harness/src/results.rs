@@ -1,0 +1,202 @@
+//! The shared result types of a run: `config.json` ([`RunConfig`]), `results.json`
+//! ([`RunResults`]) and their parts, and the run folder's file names.
+
+use std::collections::BTreeMap;
+
+use metrics::{MethodCost, QueryRecord, SceneFailure, Tables, TrialRecord, UpdateRecord};
+use perception::stats::ConfigStats;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{BenchConfig, Shard};
+use crate::registry::TableId;
+use crate::stages::Figure;
+
+/// The `schema` value of `results.json`.
+pub const RESULTS_SCHEMA: &str = "ggbench-results/v1";
+/// File name of the resolved configuration.
+pub const CONFIG_FILE: &str = "config.json";
+/// File name of the results.
+pub const RESULTS_FILE: &str = "results.json";
+/// File name of the markdown tables.
+pub const TABLES_FILE: &str = "tables.md";
+/// File name of the HTML report.
+pub const REPORT_FILE: &str = "report.html";
+/// Sub-folder of the output holding the rendered dataset.
+pub const SCENES_DIR: &str = "scenes";
+/// Sub-folder of the per-scene result files.
+pub const PER_SCENE_DIR: &str = "per_scene";
+/// Sub-folder of the figures (one folder per scene).
+pub const FIGURES_DIR: &str = "figures";
+/// Name of the built-in 2D statistics stage.
+pub const PERCEPTION_STAGE: &str = "perception_2d";
+/// The machine a run ran on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Machine {
+    /// `std::env::consts::OS`.
+    pub os: String,
+    /// `std::env::consts::ARCH`.
+    pub arch: String,
+    /// Available parallelism.
+    pub cpus: usize,
+}
+
+impl Machine {
+    /// This machine.
+    pub fn this() -> Self {
+        Self {
+            os: std::env::consts::OS.into(),
+            arch: std::env::consts::ARCH.into(),
+            cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+}
+
+/// `config.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// The resolved configuration (hashed).
+    pub config: BenchConfig,
+    /// Stages of this build, in run order (hashed with `config`).
+    pub stages: Vec<String>,
+    /// Tables that have a registered stage in this build.
+    pub tables_built: Vec<TableId>,
+    /// [`BenchConfig::hash`] of `config` and `stages`.
+    pub config_hash: String,
+    /// Scenes of the run in preset order (before sharding).
+    pub scene_order: Vec<String>,
+    /// The shard this folder holds, if any.
+    pub shard: Option<Shard>,
+    /// Band width (px) of the boundary IoU (2% of the image diagonal, Cheng et al. 2021).
+    pub boundary_band_px: u32,
+    /// Threads of the rayon pool (results do not depend on it).
+    pub threads: usize,
+    /// `git rev-parse HEAD` of the working directory, or "unknown".
+    pub git_revision: String,
+    /// The machine.
+    pub machine: Machine,
+    /// The rasterizer backend the run used (`cpu`; absent in runs before it was recorded).
+    #[serde(default)]
+    pub backend: String,
+    /// Each table's method rows in order, as the run's registry had them (how `results.json`
+    /// orders its rows; absent in runs before they were recorded: the built-in order).
+    #[serde(default)]
+    pub method_rows: BTreeMap<TableId, Vec<String>>,
+}
+
+/// One row of the 2D statistics: a scene, or all scenes pooled.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PerceptionRow {
+    /// Scene name ("overall" for the pooled row).
+    pub scene: String,
+    /// Scan views the models ran on.
+    pub views: u32,
+    /// Masks evaluated for top-1 accuracy (masks owning mostly one object's pixels).
+    pub masks: u32,
+    /// Fraction of evaluated masks whose top-1 label among the scene's object names is
+    /// their dominant object's type, in \[0, 1\].
+    pub top1_accuracy: f32,
+    /// Fraction of same-object view pairs with different top-1 labels, in \[0, 1\].
+    pub cross_view_pair_disagreement: f32,
+    /// Mean boundary IoU of the SAM + CLIP label map against ground truth, in \[0, 1\].
+    pub boundary_iou_sam: f32,
+    /// Mean boundary IoU of the LSeg-like label map against ground truth, in \[0, 1\].
+    pub boundary_iou_lseg: f32,
+    /// Wall time of the 2D models on these views (s).
+    pub seconds: f64,
+}
+
+impl PerceptionRow {
+    /// The row of one scene's statistics `s` over `views` scan views.
+    pub fn new(scene: String, views: u32, s: &ConfigStats, seconds: f64) -> Self {
+        Self {
+            scene,
+            views,
+            masks: s.mask_accuracy.evaluated,
+            top1_accuracy: s.mask_accuracy.fraction(),
+            cross_view_pair_disagreement: s.cross_view.pair_disagreement(),
+            boundary_iou_sam: s.sam_boundary_iou,
+            boundary_iou_lseg: s.lseg_boundary_iou,
+            seconds,
+        }
+    }
+}
+
+/// The `perception` section of `results.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PerceptionResults {
+    /// One row per scene, in preset order.
+    pub per_scene: Vec<PerceptionRow>,
+    /// All scenes pooled (counts summed, boundary IoUs weighted by views); absent without
+    /// scenes.
+    pub overall: Option<PerceptionRow>,
+}
+
+/// Per-record detail of `results.json`, for drill-down.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Detail {
+    /// Every Table I record.
+    pub query_records: Vec<QueryRecord>,
+    /// Every Table I cost record.
+    pub method_costs: Vec<MethodCost>,
+    /// Every Table II record.
+    pub trial_records: Vec<TrialRecord>,
+    /// Every Table III record.
+    pub update_records: Vec<UpdateRecord>,
+}
+
+/// Wall times (s).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timings {
+    /// Sum of the scenes' wall times.
+    pub total_seconds: f64,
+    /// Wall time per scene.
+    pub per_scene: BTreeMap<String, f64>,
+    /// Wall time per stage, summed over scenes.
+    pub per_stage: BTreeMap<String, f64>,
+}
+
+/// `results.json` (schema [`RESULTS_SCHEMA`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunResults {
+    /// Always [`RESULTS_SCHEMA`].
+    pub schema: String,
+    /// The run's `config_hash`.
+    pub config_hash: String,
+    /// Preset name.
+    pub preset: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Scenes with results, in preset order.
+    pub scenes: Vec<String>,
+    /// Stages that ran (perception and table stages).
+    pub stages_built: Vec<String>,
+    /// Requested tables with no registered stage (`table1`, ...).
+    pub stages_not_built: Vec<String>,
+    /// Table I rows.
+    pub table1: Vec<metrics::Table1Row>,
+    /// Table II rows.
+    pub table2: Vec<metrics::Table2Row>,
+    /// Table III rows.
+    pub table3: Vec<metrics::Table3Row>,
+    /// 2D statistics.
+    pub perception: PerceptionResults,
+    /// Every failure, scene by scene.
+    pub failures: Vec<SceneFailure>,
+    /// Every figure, scene by scene.
+    pub figures: Vec<Figure>,
+    /// Per-record detail.
+    pub detail: Detail,
+    /// Wall times.
+    pub timings: Timings,
+}
+
+impl RunResults {
+    /// The three tables.
+    pub fn tables(&self) -> Tables {
+        Tables {
+            table1: self.table1.clone(),
+            table2: self.table2.clone(),
+            table3: self.table3.clone(),
+        }
+    }
+}
