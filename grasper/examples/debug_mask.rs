@@ -90,8 +90,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .expect("eval");
     let cam = camera_of(&eval.camera);
     let cache = engine.view_cache(&cam)?;
-    let (rgb, _) =
-        Backend::CPU.forward(&ff.field, &cam, ChannelSet::NONE.with(Channel::Rgb))?;
+    let (rgb, _) = Backend::CPU.forward(&ff.field, &cam, ChannelSet::NONE.with(Channel::Rgb))?;
     for o in &scene.objects {
         let out = engine.query(&cache, &o.type_name)?;
         let mut img = image::RgbImage::new(cam.width, cam.height);
@@ -155,19 +154,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 opacity_logits: f.opacity_logits.clone(),
                 sh: f.sh.clone(),
             };
-            let (o2, _) = Backend::CPU.forward(
-                &scalar,
-                &cam,
-                ChannelSet::NONE.with(Channel::Latent),
-            )?;
+            let (o2, _) =
+                Backend::CPU.forward(&scalar, &cam, ChannelSet::NONE.with(Channel::Latent))?;
             o2.latent
         };
         if let Some(dec) = &ff.decoder {
-            let (lat_img, _) = Backend::CPU.forward(
-                &ff.field,
-                &cam,
-                ChannelSet::NONE.with(Channel::Latent),
-            )?;
+            let (lat_img, _) =
+                Backend::CPU.forward(&ff.field, &cam, ChannelSet::NONE.with(Channel::Latent))?;
             let d = ff.field.latent_dim;
             let (w, h) = (cam.width as i64, cam.height as i64);
             let inst = |x: i64, y: i64| {

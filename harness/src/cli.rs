@@ -397,6 +397,33 @@ pub fn compare_command(baseline: &Path, results: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The whole `bench` program over `std::env::args` with the methods of `registry`: parse
+/// (one line and exit code 2 for a bad command line; `--help` and `--version` print and
+/// succeed), run, print `error: ...` and exit 1 on failure. `bench` itself is
+/// `main(&MethodRegistry::builtin())`; a program with its own methods registers them first.
+pub fn main(registry: &MethodRegistry) -> std::process::ExitCode {
+    let argv: Vec<String> = std::env::args().collect();
+    let cli = match Cli::try_parse_from(&argv) {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            // --help, --version.
+            let _ = e.print();
+            return std::process::ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            eprintln!("{}", one_line_error(&e, &argv));
+            return std::process::ExitCode::from(2);
+        }
+    };
+    match run_with(&cli, registry) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Runs a parsed command line with the built-in methods.
 pub fn run(cli: &Cli) -> anyhow::Result<()> {
     run_with(cli, &MethodRegistry::builtin())

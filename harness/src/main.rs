@@ -1,26 +1,5 @@
 //! `bench`: the ggbench command line. See `bench --help`.
 
-use clap::Parser as _;
-
 fn main() -> std::process::ExitCode {
-    let argv: Vec<String> = std::env::args().collect();
-    let cli = match harness::cli::Cli::try_parse_from(&argv) {
-        Ok(cli) => cli,
-        Err(e) if !e.use_stderr() => {
-            // --help, --version.
-            let _ = e.print();
-            return std::process::ExitCode::SUCCESS;
-        }
-        Err(e) => {
-            eprintln!("{}", harness::cli::one_line_error(&e, &argv));
-            return std::process::ExitCode::from(2);
-        }
-    };
-    match harness::cli::run(&cli) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    harness::cli::main(&grasper::method::MethodRegistry::builtin())
 }
