@@ -5,9 +5,15 @@
 //! them by volume (rapier's default density of 1 kg/m^3 is never used) and the catalogue
 //! friction. The world is stepped single-threaded with a fixed time step, so the same
 //! inputs give the same poses bit for bit.
+//!
+//! [`insert_table`] and [`insert_object`] build those bodies in a rapier world; they are shared
+//! with the grasp simulation in `robots` (its rapier backend), so that settling and grasping
+//! see the same table and the same objects.
 
 use glam::{Mat4, Quat, Vec3};
-use rapier3d::prelude::{ColliderBuilder, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle};
+use rapier3d::prelude::{
+    ColliderBuilder, ColliderHandle, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::scene::Table;
@@ -158,18 +164,17 @@ impl SettleConfig {
     }
 }
 
-/// Drops the objects onto the table and steps until all are at rest (or the time limit).
-pub fn settle(
-    objects: &[DropObject<'_>],
-    table: &Table,
-    config: &SettleConfig,
-) -> Result<SettleOutcome, SettleError> {
-    config.validate()?;
-    let mut world = PhysicsWorld::new();
-    world.gravity = Vec3::new(0.0, 0.0, -9.81);
-    world.integration_parameters.dt = config.timestep_secs;
-    world.integration_parameters.num_solver_iterations = config.solver_iterations;
+/// Gravity, world frame (m/s^2): 9.81 down world z.
+pub const GRAVITY_WORLD_MPS2: Vec3 = Vec3::new(0.0, 0.0, -9.81);
 
+/// Inserts the table as a fixed cuboid whose top face is the table top, with friction
+/// coefficient `friction` (rapier averages it with the other collider's). Returns the body
+/// and its collider.
+pub fn insert_table(
+    world: &mut PhysicsWorld,
+    table: &Table,
+    friction: f32,
+) -> (RigidBodyHandle, ColliderHandle) {
     let half = Vec3::new(
         0.5 * table.size_m.x,
         0.5 * table.size_m.y,
@@ -178,8 +183,71 @@ pub fn settle(
     let table_centre = table.top_centre_world - Vec3::new(0.0, 0.0, half.z);
     world.insert(
         RigidBodyBuilder::fixed().translation(table_centre),
-        ColliderBuilder::cuboid(half.x, half.y, half.z).friction(config.table_friction),
+        ColliderBuilder::cuboid(half.x, half.y, half.z).friction(friction),
+    )
+}
+
+/// One dynamic object for [`insert_object`]: its convex pieces with the mass each carries,
+/// its friction, velocity damping and pose.
+#[derive(Clone, Debug)]
+pub struct RigidObject<'a> {
+    /// Convex collision pieces as hull vertices (object frame, m).
+    pub hulls: &'a [Vec<Vec3>],
+    /// Mass carried by each piece (kg), `[hulls]`; a piece gets at least 1e-6 kg (rapier's
+    /// default density of 1 kg/m^3 is never used).
+    pub piece_masses_kg: &'a [f32],
+    /// Friction coefficient of every piece (rapier's default `Average` combination).
+    pub friction: f32,
+    /// Linear velocity damping (1/s).
+    pub linear_damping: f32,
+    /// Angular velocity damping (1/s).
+    pub angular_damping: f32,
+    /// Pose of the object frame (rigid; a scale is ignored).
+    pub world_from_object: Mat4,
+}
+
+/// Inserts a dynamic body for `object` and one convex-hull collider per piece, in piece
+/// order. Pieces from which rapier builds no convex hull are skipped; `None` when none could
+/// be built (the body stays in the world, without colliders).
+pub fn insert_object(
+    world: &mut PhysicsWorld,
+    object: &RigidObject<'_>,
+) -> Option<RigidBodyHandle> {
+    let (_, rotation, translation) = object.world_from_object.to_scale_rotation_translation();
+    let body = world.bodies.insert(
+        RigidBodyBuilder::dynamic()
+            .translation(translation)
+            .rotation(rotation.to_scaled_axis())
+            .linear_damping(object.linear_damping)
+            .angular_damping(object.angular_damping),
     );
+    let mut any = false;
+    for (hull, mass) in object.hulls.iter().zip(object.piece_masses_kg) {
+        if let Some(collider) = ColliderBuilder::convex_hull(hull) {
+            world.colliders.insert_with_parent(
+                collider.mass(mass.max(1e-6)).friction(object.friction),
+                body,
+                &mut world.bodies,
+            );
+            any = true;
+        }
+    }
+    any.then_some(body)
+}
+
+/// Drops the objects onto the table and steps until all are at rest (or the time limit).
+pub fn settle(
+    objects: &[DropObject<'_>],
+    table: &Table,
+    config: &SettleConfig,
+) -> Result<SettleOutcome, SettleError> {
+    config.validate()?;
+    let mut world = PhysicsWorld::new();
+    world.gravity = GRAVITY_WORLD_MPS2;
+    world.integration_parameters.dt = config.timestep_secs;
+    world.integration_parameters.num_solver_iterations = config.solver_iterations;
+
+    insert_table(&mut world, table, config.table_friction);
 
     let mut handles: Vec<RigidBodyHandle> = Vec::with_capacity(objects.len());
     for (index, object) in objects.iter().enumerate() {
@@ -194,34 +262,31 @@ pub fn settle(
             return Err(SettleError::NoCollider { index });
         }
         let density = object.mass_kg / volume;
-        let (_, rotation, translation) = object.world_from_object.to_scale_rotation_translation();
-        let body = world.bodies.insert(
-            RigidBodyBuilder::dynamic()
-                .translation(translation)
-                .rotation(rotation.to_scaled_axis())
-                .linear_damping(config.linear_damping)
-                .angular_damping(config.angular_damping),
-        );
         let by_fraction = object.mass_fractions.len() == object.hulls.len();
-        let mut any = false;
-        for (k, hull) in object.hulls.iter().enumerate() {
-            let mass = if by_fraction {
-                object.mass_kg * object.mass_fractions[k]
-            } else {
-                density * hull_volume_m3(hull)
-            };
-            if let Some(collider) = ColliderBuilder::convex_hull(hull) {
-                world.colliders.insert_with_parent(
-                    collider.mass(mass.max(1e-6)).friction(object.friction),
-                    body,
-                    &mut world.bodies,
-                );
-                any = true;
-            }
-        }
-        if !any {
-            return Err(SettleError::NoCollider { index });
-        }
+        let piece_masses_kg: Vec<f32> = object
+            .hulls
+            .iter()
+            .enumerate()
+            .map(|(k, hull)| {
+                if by_fraction {
+                    object.mass_kg * object.mass_fractions[k]
+                } else {
+                    density * hull_volume_m3(hull)
+                }
+            })
+            .collect();
+        let body = insert_object(
+            &mut world,
+            &RigidObject {
+                hulls: object.hulls,
+                piece_masses_kg: &piece_masses_kg,
+                friction: object.friction,
+                linear_damping: config.linear_damping,
+                angular_damping: config.angular_damping,
+                world_from_object: object.world_from_object,
+            },
+        )
+        .ok_or(SettleError::NoCollider { index })?;
         handles.push(body);
     }
 
