@@ -23,7 +23,8 @@ pub mod reach;
 
 pub use execute::{
     ExecConfig, ExecError, FailureReason, PlaceOutcome, PlaceTarget, TrialOutcome, check_grasp,
-    execute_first_feasible, execute_grasp, execute_grasp_with, pick_and_place,
+    execute_first_feasible, execute_first_feasible_on, execute_grasp, execute_grasp_on,
+    execute_grasp_with, pick_and_place, pick_and_place_on,
 };
 pub use model::RobotModel;
 pub use physics::PhysicsBackend;

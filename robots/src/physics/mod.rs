@@ -174,3 +174,18 @@ pub trait GraspPhysics: Sized {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::PhysicsBackend;
+
+    #[test]
+    fn backend_names_are_kebab_case_and_rapier_is_the_default() {
+        assert_eq!(PhysicsBackend::default(), PhysicsBackend::Rapier);
+        for b in PhysicsBackend::ALL {
+            let json = serde_json::to_string(&b).unwrap();
+            assert_eq!(json, format!("\"{}\"", b.name()));
+            assert_eq!(serde_json::from_str::<PhysicsBackend>(&json).unwrap(), b);
+        }
+    }
+}
