@@ -2,9 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use metrics::{Tables, Tolerances, compare};
 use scenes::dataset::WriteMode;
 use scenes::sensor::SensorModel;
 
@@ -82,17 +81,10 @@ pub enum Command {
     },
     /// Print the registry: methods per table, ablations and presets, with descriptions.
     List,
-    /// Compare a results.json against a baseline: per metric baseline, now, difference,
-    /// whether outside the baseline's 95% CI (or tolerance), verdict. Exits non-zero on a
-    /// regression.
-    Compare {
-        /// Baseline results.json (e.g. results/baseline.json).
-        #[arg(value_name = "BASELINE.json")]
-        baseline: PathBuf,
-        /// New results.json.
-        #[arg(value_name = "RESULTS.json")]
-        results: PathBuf,
-    },
+    /// Compare a run against a baseline, record by record (see results/README.md): checks
+    /// schema, preset, seed, config_hash, views, resolution and methods first; exits 0 with
+    /// no regression, 1 on a regression, 2 when the inputs are refused.
+    Compare(crate::compare_cmd::CompareArgs),
     /// Combine the folders of `bench run --shard I/N` runs (same configuration) into one
     /// results folder and aggregate it.
     Merge {
@@ -321,58 +313,6 @@ pub fn run_command(args: &RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Reads the tables of a results file, naming the file when it is not one.
-pub fn read_tables(path: &Path) -> anyhow::Result<Tables> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| metrics::MetricsError::BadResults {
-            path: path.display().to_string(),
-            problem: e.to_string(),
-        })?;
-    if !value.is_object() || value.get("schema").is_none() {
-        return Err(metrics::MetricsError::BadResults {
-            path: path.display().to_string(),
-            problem: "no `schema` field".into(),
-        }
-        .into());
-    }
-    serde_json::from_value(value).map_err(|e| {
-        metrics::MetricsError::BadResults {
-            path: path.display().to_string(),
-            problem: e.to_string(),
-        }
-        .into()
-    })
-}
-
-/// `bench compare`: prints the report; an error when there are regressions.
-pub fn compare_command(baseline: &Path, results: &Path) -> anyhow::Result<()> {
-    let b = read_tables(baseline)?;
-    let n = read_tables(results)?;
-    let c = compare(&b, &n, &Tolerances::default());
-    println!(
-        "# Regression report: {} against baseline {}\n\n{}",
-        results.display(),
-        baseline.display(),
-        c.report()
-    );
-    let r = c.regressions();
-    if !r.is_empty() {
-        bail!(
-            "{} regression{} against {}: {}",
-            r.len(),
-            if r.len() == 1 { "" } else { "s" },
-            baseline.display(),
-            r.iter()
-                .map(|d| format!("{} {} {}", d.table, d.method, d.metric))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
-    Ok(())
-}
-
 /// Runs a parsed command line.
 pub fn run(cli: &Cli) -> anyhow::Result<()> {
     match &cli.command {
@@ -394,7 +334,7 @@ pub fn run(cli: &Cli) -> anyhow::Result<()> {
             features,
             seed,
         }) => reconstruct_command(dataset, out, features, *seed),
-        Some(Command::Compare { baseline, results }) => compare_command(baseline, results),
+        Some(Command::Compare(args)) => crate::compare_cmd::compare_command(args),
         Some(Command::Merge { out, shards }) => {
             let r = merge(out, shards)?;
             eprintln!(

@@ -5,6 +5,7 @@
 //! in this library so that tests drive it directly.
 
 pub mod cli;
+pub mod compare_cmd;
 pub mod config;
 pub mod figures;
 pub mod grasping;

@@ -1,4 +1,7 @@
 //! `bench`: the ggbench command line. See `bench --help`.
+//!
+//! Exit status: 0 success, 1 failure (or a regression found by `bench compare`), 2 a
+//! command-line error or input `bench compare` refuses.
 
 use clap::Parser as _;
 
@@ -20,7 +23,11 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            if e.is::<harness::compare_cmd::Refused>() {
+                std::process::ExitCode::from(2)
+            } else {
+                std::process::ExitCode::FAILURE
+            }
         }
     }
 }

@@ -1,6 +1,6 @@
 //! `bench run` through the binary on the smoke and quick presets (small images): output
-//! files, determinism across thread counts, resume after a kill, shard + merge, compare,
-//! bad input, the config file and ablation flags in config.json.
+//! files, determinism across thread counts, resume after a kill, shard + merge, bad input,
+//! the config file and ablation flags in config.json (`bench compare`: `compare_gate.rs`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -336,74 +336,6 @@ fn shards_merged_equal_a_single_run() {
     ]);
     assert_ne!(code, 0);
     assert!(err.contains("another configuration"), "{err}");
-}
-
-fn table_results() -> Value {
-    json!({
-        "schema": "ggbench-results/v1",
-        "table1": [{
-            "method": "ours", "miou": 0.6, "miou_ci": {"lo": 0.55, "hi": 0.65},
-            "accuracy": 0.8, "accuracy_ci": {"lo": 0.7, "hi": 0.9}, "time_per_query_s": 0.05,
-            "peak_memory_bytes": 1000, "train_seconds": 10.0, "queries": 10, "records": 60
-        }],
-        "table2": [{
-            "method": "ours", "success_rate": 0.8, "success_ci": {"lo": 0.7, "hi": 0.9},
-            "success_ci_wilson": {"lo": 0.7, "hi": 0.9}, "trials": 30, "successes": 24,
-            "failures": {"slipped": 6}
-        }],
-        "table3": []
-    })
-}
-
-#[test]
-fn compare_passes_an_identical_file_and_flags_an_injected_regression() {
-    let tmp = tempfile::tempdir().unwrap();
-    let write = |name: &str, v: &Value| -> PathBuf {
-        let p = tmp.path().join(name);
-        std::fs::write(&p, serde_json::to_string_pretty(v).unwrap()).unwrap();
-        p
-    };
-    let base = write("base.json", &table_results());
-    let (code, out, err) = bench(&["compare", base.to_str().unwrap(), base.to_str().unwrap()]);
-    assert_eq!(code, 0, "{out}{err}");
-    assert!(out.contains("0 regressions"), "{out}");
-
-    let mut worse = table_results();
-    worse["table2"][0]["success_rate"] = json!(0.5);
-    let now = write("now.json", &worse);
-    let (code, out, err) = bench(&["compare", base.to_str().unwrap(), now.to_str().unwrap()]);
-    assert_ne!(code, 0);
-    assert!(
-        out.contains("| table2 | ours | success_rate | 0.8000 | 0.5000 | -0.3000 |"),
-        "{out}"
-    );
-    assert!(
-        err.contains("1 regression") && err.contains("table2 ours success_rate"),
-        "{err}"
-    );
-
-    // A real run's results compare clean against themselves.
-    let run = tmp.path().join("run");
-    run_ok("smoke", &run, &[]);
-    let r = run.join("results.json");
-    let (code, _, err) = bench(&["compare", r.to_str().unwrap(), r.to_str().unwrap()]);
-    assert_eq!(code, 0, "{err}");
-
-    let corrupt = tmp.path().join("corrupt.json");
-    std::fs::write(&corrupt, "{\"schema\": ").unwrap();
-    let (code, _, err) = bench(&["compare", corrupt.to_str().unwrap(), base.to_str().unwrap()]);
-    assert_ne!(code, 0);
-    assert!(
-        err.contains("corrupt.json") && err.contains("not a ggbench results file"),
-        "{err}"
-    );
-    let (code, _, err) = bench(&[
-        "compare",
-        tmp.path().join("none.json").to_str().unwrap(),
-        base.to_str().unwrap(),
-    ]);
-    assert_ne!(code, 0);
-    assert!(err.contains("none.json"), "{err}");
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! Metrics: record types, metric definitions, bootstrap confidence intervals, aggregation
 //! into the rows of Tables I-III, markdown rendering beside the paper's numbers, SVG plots
-//! and regression comparison.
+//! and paired regression comparison of two runs.
 //!
 //! This crate depends on none of the other ggbench crates: the stages of a run produce
 //! [`records`], and everything here is a pure function of them.
@@ -18,7 +18,10 @@ pub mod render;
 pub mod stats;
 pub mod tables;
 
-pub use compare::{Comparison, MetricDelta, Tolerances, Verdict, compare};
+pub use compare::{
+    CompareConfig, Comparison, MetricDelta, MinEffects, Mode, RunRecords, Tolerances, Verdict,
+    compare,
+};
 pub use error::MetricsError;
 pub use records::{
     MethodCost, QueryRecord, SceneFailure, TrainingDiagnostics, TrialRecord, UpdateRecord,
