@@ -9,6 +9,7 @@ pub mod compare_cmd;
 pub mod config;
 pub mod figures;
 pub mod grasping;
+pub mod lock;
 pub mod presets;
 pub mod registry;
 pub mod report;

@@ -334,8 +334,7 @@ fn prepare_out(out: &Path, hash: &str, mode: OutMode) -> anyhow::Result<bool> {
         resume = true;
     } else if std::fs::read_dir(out)
         .with_context(|| format!("cannot read output folder {}", out.display()))?
-        .next()
-        .is_some()
+        .any(|e| !e.is_ok_and(|e| e.file_name() == crate::lock::LOCK_FILE))
     {
         bail!(
             "output folder {} exists and is not empty and holds no run (pass --force to overwrite)",
@@ -384,6 +383,7 @@ pub fn run_benchmark(
         .chain(stages.iter().map(|s| s.name().to_owned()))
         .collect();
     let hash = config.hash(&stage_names)?;
+    let _lock = crate::lock::RunLock::acquire(&opts.out)?;
     let resume = prepare_out(&opts.out, &hash, opts.mode)?;
 
     let catalogue = Catalogue::standard();
