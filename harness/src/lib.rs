@@ -4,6 +4,7 @@
 //! The binary (`src/main.rs`) only parses arguments and calls [`cli::run`]; all logic lives
 //! in this library so that tests drive it directly.
 
+pub mod argv;
 pub mod cli;
 pub mod compare_cmd;
 pub mod config;

@@ -6,7 +6,13 @@
 use clap::Parser as _;
 
 fn main() -> std::process::ExitCode {
-    let argv: Vec<String> = std::env::args().collect();
+    let argv = match harness::argv::utf8_args(std::env::args_os()) {
+        Ok(argv) => argv,
+        Err(line) => {
+            eprintln!("error: {line}");
+            return std::process::ExitCode::from(2);
+        }
+    };
     let cli = match harness::cli::Cli::try_parse_from(&argv) {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => {

@@ -1,5 +1,6 @@
-//! Issue 17, fault 1 through the binary: a second `bench run` into a folder another process
-//! holds is refused naming the holder's PID, a stale lock (its process gone) is taken over.
+//! Issue 17, faults 1 and 5 through the binary: a second `bench run` into a folder another
+//! process holds is refused naming the holder's PID, a stale lock (its process gone) is taken
+//! over; a non-UTF-8 argument gets one `error:` line, not a panic.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -78,4 +79,31 @@ fn a_stale_lock_is_taken_over_and_the_lock_removed_at_the_end() {
     );
     assert!(out.join("results.json").exists());
     assert!(!out.join(LOCK_FILE).exists(), "released at the end");
+}
+
+#[cfg(unix)]
+#[test]
+fn a_non_utf8_argument_is_one_error_line_not_a_panic() {
+    use std::ffi::{OsStr, OsString};
+    use std::os::unix::ffi::OsStringExt as _;
+    let bad = OsString::from_vec(b"caf\xe9".to_vec());
+    let cases: [Vec<&OsStr>; 3] = [
+        vec![OsStr::new("run"), OsStr::new("--out"), &bad],
+        vec![OsStr::new("run"), OsStr::new("--scenes"), &bad],
+        vec![&bad],
+    ];
+    for args in cases {
+        let o = bench_os(&args);
+        let err = text(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        let i = args.len();
+        assert_eq!(
+            err.trim_end(),
+            format!(
+                "error: argument {i} (\"caf\\xE9\") is not valid UTF-8; bench takes UTF-8 names \
+                 and paths only"
+            ),
+            "{args:?}"
+        );
+    }
 }
