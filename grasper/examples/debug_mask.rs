@@ -54,7 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             seed: 11,
             ..GeometryConfig::default()
         },
-        &splat::Backend::CPU,
+        &Backend::CPU,
     )?;
     let ctx = SceneContext::from_scene(0, &scene, models.text.vocabulary())?;
     let outs = grasper::eval::perceive(&scans, &ctx, &models)?;
@@ -76,14 +76,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             seed: 11,
             ..FeatureConfig::default()
         },
-        &splat::Backend::CPU,
+        &Backend::CPU,
     )?;
-    let engine = QueryEngine::new(
-        &ff,
-        &models.text,
-        QueryConfig::default(),
-        &splat::Backend::CPU,
-    )?;
+    let engine = QueryEngine::new(&ff, &models.text, QueryConfig::default(), &Backend::CPU)?;
     let eval = frames
         .iter()
         .find(|f| f.camera.role == ViewRole::Eval)

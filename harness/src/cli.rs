@@ -2,9 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use metrics::{Tables, Tolerances, compare};
 use scenes::dataset::WriteMode;
 use scenes::sensor::SensorModel;
 
@@ -88,17 +87,10 @@ pub enum Command {
     },
     /// Print the registry: methods per table, ablations and presets, with descriptions.
     List,
-    /// Compare a results.json against a baseline: per metric baseline, now, difference,
-    /// whether outside the baseline's 95% CI (or tolerance), verdict. Exits non-zero on a
-    /// regression.
-    Compare {
-        /// Baseline results.json (e.g. results/baseline.json).
-        #[arg(value_name = "BASELINE.json")]
-        baseline: PathBuf,
-        /// New results.json.
-        #[arg(value_name = "RESULTS.json")]
-        results: PathBuf,
-    },
+    /// Compare a run against a baseline, record by record (see results/README.md): checks
+    /// schema, preset, seed, config_hash, views, resolution and methods first; exits 0 with
+    /// no regression, 1 on a regression, 2 when the inputs are refused.
+    Compare(crate::compare_cmd::CompareArgs),
     /// Combine the folders of `bench run --shard I/N` runs (same configuration) into one
     /// results folder and aggregate it.
     Merge {
@@ -345,64 +337,19 @@ pub fn run_command(args: &RunArgs, registry: &MethodRegistry) -> anyhow::Result<
     Ok(())
 }
 
-/// Reads the tables of a results file, naming the file when it is not one.
-pub fn read_tables(path: &Path) -> anyhow::Result<Tables> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| metrics::MetricsError::BadResults {
-            path: path.display().to_string(),
-            problem: e.to_string(),
-        })?;
-    if !value.is_object() || value.get("schema").is_none() {
-        return Err(metrics::MetricsError::BadResults {
-            path: path.display().to_string(),
-            problem: "no `schema` field".into(),
-        }
-        .into());
-    }
-    serde_json::from_value(value).map_err(|e| {
-        metrics::MetricsError::BadResults {
-            path: path.display().to_string(),
-            problem: e.to_string(),
-        }
-        .into()
-    })
-}
-
-/// `bench compare`: prints the report; an error when there are regressions.
-pub fn compare_command(baseline: &Path, results: &Path) -> anyhow::Result<()> {
-    let b = read_tables(baseline)?;
-    let n = read_tables(results)?;
-    let c = compare(&b, &n, &Tolerances::default());
-    println!(
-        "# Regression report: {} against baseline {}\n\n{}",
-        results.display(),
-        baseline.display(),
-        c.report()
-    );
-    let r = c.regressions();
-    if !r.is_empty() {
-        bail!(
-            "{} regression{} against {}: {}",
-            r.len(),
-            if r.len() == 1 { "" } else { "s" },
-            baseline.display(),
-            r.iter()
-                .map(|d| format!("{} {} {}", d.table, d.method, d.metric))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
-    Ok(())
-}
-
-/// The whole `bench` program over `std::env::args` with the methods of `registry`: parse
-/// (one line and exit code 2 for a bad command line; `--help` and `--version` print and
-/// succeed), run, print `error: ...` and exit 1 on failure. `bench` itself is
+/// The whole `bench` program over `std::env::args_os` with the methods of `registry`: parse
+/// (one line and exit code 2 for a bad command line or a non-UTF-8 argument; `--help` and
+/// `--version` print and succeed), run, print `error: ...` and exit 1 on failure (2 for input
+/// `bench compare` refuses). `bench` itself is
 /// `main(&MethodRegistry::builtin())`; a program with its own methods registers them first.
 pub fn main(registry: &MethodRegistry) -> std::process::ExitCode {
-    let argv: Vec<String> = std::env::args().collect();
+    let argv = match crate::argv::utf8_args(std::env::args_os()) {
+        Ok(argv) => argv,
+        Err(line) => {
+            eprintln!("error: {line}");
+            return std::process::ExitCode::from(2);
+        }
+    };
     let cli = match Cli::try_parse_from(&argv) {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => {
@@ -419,7 +366,11 @@ pub fn main(registry: &MethodRegistry) -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            if e.is::<crate::compare_cmd::Refused>() {
+                std::process::ExitCode::from(2)
+            } else {
+                std::process::ExitCode::FAILURE
+            }
         }
     }
 }
@@ -452,7 +403,7 @@ pub fn run_with(cli: &Cli, registry: &MethodRegistry) -> anyhow::Result<()> {
             seed,
             backend,
         }) => reconstruct_command(dataset, out, features, *seed, backend),
-        Some(Command::Compare { baseline, results }) => compare_command(baseline, results),
+        Some(Command::Compare(args)) => crate::compare_cmd::compare_command(args),
         Some(Command::Merge { out, shards }) => {
             let r = merge(out, shards)?;
             eprintln!(

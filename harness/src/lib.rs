@@ -4,11 +4,14 @@
 //! The binary (`src/main.rs`) only parses arguments and calls [`cli::run`]; all logic lives
 //! in this library so that tests drive it directly.
 
+pub mod argv;
 pub mod capture;
 pub mod cli;
+pub mod compare_cmd;
 pub mod config;
 pub mod figures;
 pub mod grasping;
+pub mod lock;
 pub mod presets;
 pub mod registry;
 pub mod report;
