@@ -547,6 +547,7 @@ pub fn fine_tune(
 
 /// The whole update of a feature field: hull of `object_points_world`, selection, move by
 /// [`held_object_motion`], fine-tuning on `update_frames`. The decoder and variant are kept.
+#[allow(clippy::too_many_arguments)] // the update's inputs, each from a different place
 pub fn update_field(
     field: &FeatureField,
     object_points_world: &[Vec3],

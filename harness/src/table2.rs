@@ -12,8 +12,8 @@
 //! (geometry, then each method's features on it, as Table I does; trial 0 takes Table I's when
 //! they cover the methods). Per object and method, the method's own object cloud
 //! (`grasper::method::Method::object_cloud`; built in: `lseg+depth` the LSeg-like mask of
-//! every scan view back-projected with the measured depth, `lerf+grasp` the LERF-style field's
-//! >= 0.85 mask of every scan view with rendered depth, `ours-no-normal-filter` and `ours` the
+//! every scan view back-projected with the measured depth, `lerf+grasp` the LERF-style
+//! field's mask (relevance at least 0.85) of every scan view with rendered depth, `ours-no-normal-filter` and `ours` the
 //! EFD field's mask with rendered depth and normals), then the same proposal generator
 //! (`grasp::propose`, restricted to the object's box, the scene cloud for collisions) for every
 //! method, ordered by the method's `grasp_ordering` (`ours`: the normal-guided filter, feasible
