@@ -134,3 +134,18 @@ pub fn filter_order_with_verdicts(
     feasible.extend(rest);
     Ok((feasible.into_iter().map(|i| p.grasps[i]).collect(), Some(f)))
 }
+
+/// One grasp target's proposals on the field the pick and Fig. 5 use (`ours`' field), as
+/// Table II built them for its first trial.
+pub struct TargetProposals {
+    /// Target instance id.
+    pub target: u16,
+    /// Its type name.
+    pub type_name: String,
+    /// The object cloud.
+    pub cloud: ObjectCloud,
+    /// The proposals, or why there are none.
+    pub proposals: Result<CloudProposals, FailureReason>,
+    /// The normal filter's output on them, when Table II ran the filter.
+    pub filter: Option<FilterOutcome>,
+}

@@ -7,8 +7,8 @@ use metrics::plots::{Bar, bar_chart_svg, stacked_failures_svg};
 use metrics::render::{table1_markdown, table2_markdown, table3_markdown};
 
 use crate::registry::TableId;
-use crate::run::{RunConfig, RunResults};
-use crate::stages::FigureKind;
+use crate::results::FigureKind;
+use crate::results::{RunConfig, RunResults};
 
 /// Why a table has no rows: not requested, not built, or built but empty.
 fn table_status(config: &RunConfig, t: TableId, rows: usize) -> Option<String> {

@@ -9,7 +9,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{BenchConfig, Shard};
 use crate::registry::TableId;
-use crate::stages::Figure;
 
 /// The `schema` value of `results.json`.
 pub const RESULTS_SCHEMA: &str = "ggbench-results/v1";
@@ -199,4 +198,54 @@ impl RunResults {
             table3: self.table3.clone(),
         }
     }
+}
+
+/// What a figure shows; the report groups figures by kind (the paper's figures).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FigureKind {
+    /// Relevance maps of the methods for a query (paper Fig. 3).
+    RelevanceMap,
+    /// Rendered depth and normals against ground truth (paper Fig. 4).
+    DepthNormal,
+    /// Grasp proposals, before and after the normal filter (paper Fig. 5).
+    GraspProposals,
+    /// Renders before and after a scene update (paper Fig. 6).
+    UpdateBeforeAfter,
+    /// Anything else.
+    Other,
+}
+
+impl FigureKind {
+    /// Every kind, in report order.
+    pub const ALL: [FigureKind; 5] = [
+        FigureKind::RelevanceMap,
+        FigureKind::DepthNormal,
+        FigureKind::GraspProposals,
+        FigureKind::UpdateBeforeAfter,
+        FigureKind::Other,
+    ];
+
+    /// The report section title.
+    pub fn title(self) -> &'static str {
+        match self {
+            Self::RelevanceMap => "Relevance maps (paper Fig. 3)",
+            Self::DepthNormal => "Rendered depth and normals against ground truth (paper Fig. 4)",
+            Self::GraspProposals => "Grasp proposals (paper Fig. 5)",
+            Self::UpdateBeforeAfter => "Before and after the scene update (paper Fig. 6)",
+            Self::Other => "Other figures",
+        }
+    }
+}
+
+/// A picture a stage wrote, declared in its scene's result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Figure {
+    /// Path relative to the run folder, with `/` separators (e.g.
+    /// `figures/paper-00/relevance_ours_mug.png`).
+    pub path: String,
+    /// One-line caption.
+    pub caption: String,
+    /// What it shows.
+    pub kind: FigureKind,
 }

@@ -17,7 +17,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 
-use grasper::clouds::ObjectCloud;
 use grasper::eval::Table1Config;
 use grasper::method::{Method, MethodContext, MethodRegistry};
 use grasper::pipeline::SceneFields;
@@ -37,56 +36,7 @@ use splat::Backend;
 use crate::config::BenchConfig;
 use crate::registry::TableId;
 use crate::results::PerceptionRow;
-
-/// What a figure shows; the report groups figures by kind (the paper's figures).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FigureKind {
-    /// Relevance maps of the methods for a query (paper Fig. 3).
-    RelevanceMap,
-    /// Rendered depth and normals against ground truth (paper Fig. 4).
-    DepthNormal,
-    /// Grasp proposals, before and after the normal filter (paper Fig. 5).
-    GraspProposals,
-    /// Renders before and after a scene update (paper Fig. 6).
-    UpdateBeforeAfter,
-    /// Anything else.
-    Other,
-}
-
-impl FigureKind {
-    /// Every kind, in report order.
-    pub const ALL: [FigureKind; 5] = [
-        FigureKind::RelevanceMap,
-        FigureKind::DepthNormal,
-        FigureKind::GraspProposals,
-        FigureKind::UpdateBeforeAfter,
-        FigureKind::Other,
-    ];
-
-    /// The report section title.
-    pub fn title(self) -> &'static str {
-        match self {
-            Self::RelevanceMap => "Relevance maps (paper Fig. 3)",
-            Self::DepthNormal => "Rendered depth and normals against ground truth (paper Fig. 4)",
-            Self::GraspProposals => "Grasp proposals (paper Fig. 5)",
-            Self::UpdateBeforeAfter => "Before and after the scene update (paper Fig. 6)",
-            Self::Other => "Other figures",
-        }
-    }
-}
-
-/// A picture a stage wrote, declared in its scene's result.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Figure {
-    /// Path relative to the run folder, with `/` separators (e.g.
-    /// `figures/paper-00/relevance_ours_mug.png`).
-    pub path: String,
-    /// One-line caption.
-    pub caption: String,
-    /// What it shows.
-    pub kind: FigureKind,
-}
+pub use crate::results::{Figure, FigureKind};
 
 /// `OUT/per_scene/<scene>.json`: everything one scene produced.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -201,21 +151,6 @@ pub struct Table1Products<'a> {
     pub eval_2d: Vec<ViewOutput2d>,
     /// The Table I methods that got a row on this scene, in row order.
     pub ran: Vec<String>,
-}
-
-/// One grasp target's proposals on the field the pick and Fig. 5 use (`ours`' field), as
-/// Table II built them for its first trial.
-pub struct TargetProposals {
-    /// Target instance id.
-    pub target: u16,
-    /// Its type name.
-    pub type_name: String,
-    /// The object cloud.
-    pub cloud: ObjectCloud,
-    /// The proposals, or why there are none.
-    pub proposals: Result<crate::grasping::CloudProposals, robots::FailureReason>,
-    /// The normal filter's output on them, when Table II ran the filter.
-    pub filter: Option<grasp::FilterOutcome>,
 }
 
 /// Typed values the stages of one scene hand each other; dropped when the scene is done.

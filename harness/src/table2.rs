@@ -43,11 +43,11 @@ use scenes::sensor::RenderScene;
 use crate::config::TrialVariation;
 use crate::figures::{STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, table2_draws_fig5};
 use crate::grasping::{
-    CloudProposals, cloud_cameras, cloud_proposals, filter_order_with_verdicts, graspable_objects,
-    proposal_seed,
+    CloudProposals, TargetProposals, cloud_cameras, cloud_proposals, filter_order_with_verdicts,
+    graspable_objects, proposal_seed,
 };
 use crate::registry::TableId;
-use crate::stages::{SceneInput, SceneResult, SceneStage, TargetProposals};
+use crate::stages::{SceneInput, SceneResult, SceneStage};
 
 /// The Table II stage.
 pub struct Table2Stage;

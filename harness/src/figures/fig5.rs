@@ -2,7 +2,7 @@
 //! for the first graspable object (scene order) that the `ours` field localises in 3D and
 //! whose cloud gives proposals (Table II's trial-0 seed). With Table II in the run the
 //! pictures are drawn from Table II's own products (its clouds, proposals and filter
-//! verdicts, [`crate::stages::TargetProposals`]); without it the figures stage builds them
+//! verdicts, [`crate::grasping::TargetProposals`]); without it the figures stage builds them
 //! the same way ([`computed`]).
 
 use grasp::draw::{Pinhole, draw_proposals};
@@ -13,8 +13,10 @@ use image::{Rgb, RgbImage, imageops};
 
 use super::draw::{Display, crop_around, slug, strip, write_figure};
 use super::{ChosenView, DRAWN_PROPOSALS, pixels_of};
-use crate::grasping::{cloud_cameras, cloud_proposals, graspable_objects, proposal_seed};
-use crate::stages::{Figure, FigureKind, SceneInput, TargetProposals};
+use crate::grasping::{
+    TargetProposals, cloud_cameras, cloud_proposals, graspable_objects, proposal_seed,
+};
+use crate::stages::{Figure, FigureKind, SceneInput};
 
 /// Whether the field localises `q` in 3D (Fig. 5 skips objects it does not).
 fn localised(engine: &QueryEngine<'_>, q: &TextQuery) -> bool {

@@ -11,7 +11,7 @@ use std::sync::OnceLock;
 use serde_json::Value;
 
 fn bench(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
+    let out = Command::new(env!("CARGO_BIN_EXE_ggbench"))
         .args(args)
         .output()
         .expect("run bench");

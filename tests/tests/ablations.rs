@@ -68,7 +68,7 @@ fn run(toml: &str, ablate: Option<&str>, extra: &[&str]) -> Run {
         args.extend(["--ablate", a]);
     }
     args.extend(extra);
-    let status = Command::new(env!("CARGO_BIN_EXE_bench"))
+    let status = Command::new(env!("CARGO_BIN_EXE_ggbench"))
         .args(&args)
         .output()
         .expect("run bench");

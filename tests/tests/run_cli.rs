@@ -29,7 +29,7 @@ fn fast_config(out: &Path) -> PathBuf {
 }
 
 fn bench(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
+    let out = Command::new(env!("CARGO_BIN_EXE_ggbench"))
         .args(args)
         .output()
         .expect("run bench");
@@ -229,7 +229,7 @@ fn resume_after_kill_and_after_a_lost_scene_equals_an_uninterrupted_run() {
 
     // Killed mid-run: at least one per-scene file written, the run not finished.
     let killed = tmp.path().join("killed");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_bench"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ggbench"))
         .args([
             "run",
             "--preset",

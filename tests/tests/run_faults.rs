@@ -8,7 +8,7 @@ use std::process::{Command, Output};
 use harness::lock::{LOCK_FILE, RunLock};
 
 fn bench_os(args: &[&std::ffi::OsStr]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bench"))
+    Command::new(env!("CARGO_BIN_EXE_ggbench"))
         .args(args)
         .output()
         .expect("run bench")

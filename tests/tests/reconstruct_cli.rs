@@ -4,7 +4,7 @@
 use std::process::Command;
 
 fn bench(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
+    let out = Command::new(env!("CARGO_BIN_EXE_ggbench"))
         .args(args)
         .output()
         .expect("run bench");

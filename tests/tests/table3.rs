@@ -39,7 +39,7 @@ fn run(out: &Path, toml: &str) {
         "--out",
         out.to_str().unwrap(),
     ];
-    let o = Command::new(env!("CARGO_BIN_EXE_bench"))
+    let o = Command::new(env!("CARGO_BIN_EXE_ggbench"))
         .args(args)
         .output()
         .expect("run bench");
