@@ -251,7 +251,8 @@ impl BenchConfig {
 
     /// Checks names and ranges against `registry` and the ablations and presets; fills
     /// `methods` with every method of the requested tables when empty; sorts tables and
-    /// methods into registry order.
+    /// methods into registry order; then checks every section and the table/method
+    /// combination ([`Self::validate`]), so a bad configuration is refused before any work.
     pub fn resolve_with(mut self, registry: &MethodRegistry) -> anyhow::Result<Self> {
         registry::check_preset(&self.preset)?;
         if !(1..=SCAN_VIEWS as u32).contains(&self.views) {
@@ -286,6 +287,7 @@ impl BenchConfig {
         for a in Ablation::ALL {
             self.ablations.entry(a).or_insert(ComponentState::Enabled);
         }
+        self.validate(registry)?;
         Ok(self)
     }
 
@@ -420,6 +422,54 @@ fn unknown_key(
     None
 }
 
+/// The first float of `table` (dotted path) that is NaN or infinite, with its text.
+fn non_finite(table: &toml::Table, prefix: &str) -> Option<(String, String)> {
+    fn walk(v: &toml::Value, path: &str) -> Option<(String, String)> {
+        match v {
+            toml::Value::Float(f) if !f.is_finite() => Some((path.to_owned(), f.to_string())),
+            toml::Value::Table(t) => non_finite(t, path),
+            toml::Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .find_map(|(i, x)| walk(x, &format!("{path}[{i}]"))),
+            _ => None,
+        }
+    }
+    table.iter().find_map(|(k, v)| {
+        let path = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        walk(v, &path)
+    })
+}
+
+/// The dotted key whose value starts at byte `offset` of the TOML `text` (the last
+/// `[table]` header above it plus the key of its line), and the line number (1-based).
+fn key_at(text: &str, offset: usize) -> Option<(String, usize)> {
+    let mut header = String::new();
+    let mut start = 0;
+    for (n, line) in text.split_inclusive('\n').enumerate() {
+        let end = start + line.len();
+        let t = line.trim();
+        if t.starts_with('[') && offset >= end {
+            header = t.trim_matches(|c| c == '[' || c == ']').trim().to_owned();
+        }
+        if (start..end).contains(&offset) {
+            let key = t.split_once('=')?.0.trim().trim_matches('"');
+            let full = if header.is_empty() || t.starts_with('[') {
+                key.to_owned()
+            } else {
+                format!("{header}.{key}")
+            };
+            return Some((full, n + 1));
+        }
+        start = end;
+    }
+    None
+}
+
 impl ConfigFile {
     /// Reads and checks a TOML config file.
     pub fn read(path: &Path) -> anyhow::Result<Self> {
@@ -428,14 +478,20 @@ impl ConfigFile {
         Self::parse(&text).with_context(|| format!("config file {}", path.display()))
     }
 
-    /// Parses TOML text, refusing unknown keys by their dotted path.
+    /// Parses TOML text, refusing unknown keys by their dotted path, and non-finite numbers
+    /// (`nan`, `inf`) and values of the wrong type naming their key.
     pub fn parse(text: &str) -> anyhow::Result<Self> {
         let table: toml::Table =
             toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
-        let parsed: ConfigFile = table
-            .clone()
-            .try_into()
-            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?;
+        if let Some((key, v)) = non_finite(&table, "") {
+            bail!("`{key} = {v}`: not a finite number");
+        }
+        let parsed: ConfigFile = toml::from_str(text).map_err(|e: toml::de::Error| {
+            match e.span().and_then(|span| key_at(text, span.start)) {
+                Some((key, line)) => anyhow::anyhow!("`{key}` (line {line}): {}", e.message()),
+                None => anyhow::anyhow!("{}", e.message()),
+            }
+        })?;
         let input = serde_json::to_value(&table)?;
         let known = serde_json::to_value(&parsed)?;
         if let Some(key) = unknown_key(&input, &known, "") {
@@ -583,6 +639,30 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("models_2d.bogus"), "{e}");
+    }
+
+    /// Issue 17, fault 8: `nan`/`inf` and wrong-type values name their key.
+    #[test]
+    fn non_finite_and_wrong_type_values_name_the_key() {
+        let e = ConfigFile::parse("[bootstrap]\nconfidence = nan\n")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "`bootstrap.confidence = NaN`: not a finite number");
+        let e = ConfigFile::parse("[grasper.geometry]\nlr_scale = -inf\n")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "`grasper.geometry.lr_scale = -inf`: not a finite number");
+        let e = ConfigFile::parse("seed = 1\n[grasper.geometry]\niterations = \"many\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("`grasper.geometry.iterations` (line 3): invalid type"),
+            "{e}"
+        );
+        let e = ConfigFile::parse("threads = 70000\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("`threads` (line 1): "), "{e}");
     }
 
     #[test]

@@ -22,3 +22,4 @@ pub mod stages;
 pub mod table1;
 pub mod table2;
 pub mod table3;
+pub mod validate;
