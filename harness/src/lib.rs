@@ -12,6 +12,7 @@ pub mod config;
 pub mod figures;
 pub mod grasping;
 pub mod lock;
+pub mod memory;
 pub mod presets;
 pub mod registry;
 pub mod report;
