@@ -104,3 +104,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
     fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
 }
+
+/// Refuses an output path that is a symbolic link to nothing (which `create_dir_all` would
+/// report as "File exists"), naming the link and its target.
+pub fn refuse_dangling_link(path: &Path) -> anyhow::Result<()> {
+    let is_link = fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink());
+    if is_link && !path.exists() {
+        let target = fs::read_link(path)
+            .map(|t| t.display().to_string())
+            .unwrap_or_else(|_| "?".into());
+        anyhow::bail!(
+            "output {} is a symbolic link to {target}, which does not exist: create the target \
+             or remove the link",
+            path.display()
+        );
+    }
+    Ok(())
+}

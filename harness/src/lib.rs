@@ -18,6 +18,7 @@ pub mod registry;
 pub mod report;
 pub mod results;
 pub mod run;
+pub mod scene_check;
 pub mod scenes_cmd;
 pub mod stages;
 pub mod table1;

@@ -37,6 +37,7 @@ use splat::Backend;
 use crate::config::{BenchConfig, Shard};
 use crate::registry::TableId;
 pub use crate::results::*;
+use crate::scene_check::Unfinished;
 use crate::scenes_cmd::{
     ScenesOptions, capture_scene, check_unique_names, write_atomic, write_manifest,
 };
@@ -138,6 +139,7 @@ fn prepare_out(out: &Path, hash: &str, mode: OutMode) -> anyhow::Result<bool> {
     if out.exists() && !out.is_dir() {
         bail!("output {} exists and is not a folder", out.display());
     }
+    crate::capture::refuse_dangling_link(out)?;
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output folder {}", out.display()))?;
     probe_write(out)?;
@@ -216,6 +218,8 @@ pub fn run_benchmark(
         .chain(stages.iter().map(|s| s.name().to_owned()))
         .collect();
     let hash = config.hash(&stage_names)?;
+    crate::memory::check_run(config, &opts.registry)?;
+    crate::capture::refuse_dangling_link(&opts.out)?;
     let _lock = crate::lock::RunLock::acquire(&opts.out)?;
     let resume = prepare_out(&opts.out, &hash, opts.mode)?;
 
@@ -303,7 +307,17 @@ pub fn run_benchmark(
     }
     detail.set_prefix("step");
 
+    if resume {
+        // A resumed scene's file must be valid before any work: refused naming file and field.
+        for (_, scene) in &mine {
+            let file = per_scene_dir.join(format!("{}.json", scene.name));
+            if file.exists() {
+                crate::scene_check::read_checked(&file, &scene.name)?;
+            }
+        }
+    }
     let (mut computed, mut skipped) = (Vec::new(), Vec::new());
+    let mut unfinished = Vec::new();
     for (index, scene) in &mine {
         let file = per_scene_dir.join(format!("{}.json", scene.name));
         if resume && file.exists() {
@@ -332,10 +346,35 @@ pub fn run_benchmark(
             band_px,
             out: &opts.out,
         };
-        let result = run_scene(&ctx, &active, &capture_bar, &perception_bar, &bars, &detail);
-        write_json(&file, &result)?;
-        computed.push(scene.name.clone());
+        match run_scene(&ctx, &active, &capture_bar, &perception_bar, &bars, &detail) {
+            Ok(result) => {
+                write_json(&file, &result)?;
+                computed.push(scene.name.clone());
+            }
+            // Not recorded as done: a resume retries the scene.
+            Err(u) => unfinished.push(u),
+        }
         scenes_bar.inc(1);
+    }
+    if !unfinished.is_empty() {
+        for b in [&scenes_bar, &capture_bar, &perception_bar]
+            .into_iter()
+            .chain(&bars)
+        {
+            b.abandon();
+        }
+        detail.finish_and_clear();
+        bail!(
+            "{} of {} scenes not finished for an I/O or environment reason, not recorded as done: \
+             {}; fix the cause and rerun the same command to retry them",
+            unfinished.len(),
+            mine.len(),
+            unfinished
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
     }
     write_manifest(
         &mine.iter().map(|(_, s)| (*s).clone()).collect::<Vec<_>>(),
@@ -379,7 +418,13 @@ struct SceneCtx<'a> {
     out: &'a Path,
 }
 
-fn capture(ctx: &SceneCtx<'_>, detail: &ProgressBar) -> anyhow::Result<Vec<Frame>> {
+/// Captures every view and writes the scene's dataset folder; `Err(Ok(e))`: rendering failed
+/// (recorded as the scene's `capture` failure), `Err(Err(e))`: writing failed (the
+/// environment's: the scene is not finished).
+fn capture(
+    ctx: &SceneCtx<'_>,
+    detail: &ProgressBar,
+) -> Result<Vec<Frame>, Result<anyhow::Error, anyhow::Error>> {
     detail.reset();
     detail.set_length((SCAN_VIEWS + UPDATE_VIEWS + EVAL_VIEWS) as u64);
     detail.set_message(format!("capture {}", ctx.scene.name));
@@ -390,13 +435,15 @@ fn capture(ctx: &SceneCtx<'_>, detail: &ProgressBar) -> anyhow::Result<Vec<Frame
         ctx.intrinsics,
         ctx.config.seed,
         detail,
-    )?;
+    )
+    .map_err(Ok)?;
     write_scene(
         &ctx.out.join(SCENES_DIR).join(&ctx.scene.name),
         ctx.scene,
         &frames,
         WriteMode::Replace,
-    )?;
+    )
+    .map_err(|e| Err(e.into()))?;
     Ok(frames)
 }
 
@@ -432,11 +479,13 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// Runs one stage into a fresh result; merges it on success, records the failure otherwise.
+/// A failure for an environment reason ([`crate::scene_check::is_environment_failure`]) is
+/// not recorded but returned: the scene is then not finished.
 fn guarded(
     result: &mut SceneResult,
     name: &str,
     f: impl FnOnce(&SceneResult, &mut SceneResult) -> anyhow::Result<()>,
-) {
+) -> Result<(), Unfinished> {
     let t = Instant::now();
     let mut fresh = SceneResult::new(&result.scene, result.index);
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(result, &mut fresh)));
@@ -452,9 +501,17 @@ fn guarded(
             result.absorb(fresh);
             result.stages_completed.push(name.to_owned());
         }
+        Ok(Err(e)) if crate::scene_check::is_environment_failure(&e) => {
+            return Err(Unfinished {
+                scene: result.scene.clone(),
+                stage: name.to_owned(),
+                reason: format!("{e:#}").replace('\n', " "),
+            });
+        }
         Ok(Err(e)) => result.fail(name, None, format!("{e:#}")),
         Err(p) => result.fail(name, None, format!("panic: {}", panic_message(p.as_ref()))),
     }
+    Ok(())
 }
 
 fn run_scene(
@@ -464,7 +521,7 @@ fn run_scene(
     perception_bar: &ProgressBar,
     bars: &[ProgressBar],
     detail: &ProgressBar,
-) -> SceneResult {
+) -> Result<SceneResult, Unfinished> {
     let started = Instant::now();
     let mut result = SceneResult::new(&ctx.scene.name, ctx.index);
     let t = Instant::now();
@@ -475,17 +532,24 @@ fn run_scene(
     capture_bar.inc(1);
     let frames = match frames {
         Ok(f) => f,
-        Err(e) => {
+        Err(Err(e)) => {
+            return Err(Unfinished {
+                scene: ctx.scene.name.clone(),
+                stage: "capture".into(),
+                reason: format!("{e:#}").replace('\n', " "),
+            });
+        }
+        Err(Ok(e)) => {
             result.fail("capture", None, format!("{e:#}"));
             perception_bar.inc(1);
             bars.iter().for_each(|b| b.inc(1));
             result.seconds = started.elapsed().as_secs_f64();
-            return result;
+            return Ok(result);
         }
     };
     guarded(&mut result, PERCEPTION_STAGE, |_, out| {
         perception_stage(ctx, &frames, out)
-    });
+    })?;
     perception_bar.inc(1);
     let figures_dir = ctx.out.join(FIGURES_DIR).join(&ctx.scene.name);
     let products = SceneProducts::default();
@@ -517,11 +581,11 @@ fn run_scene(
                 earlier,
             };
             stage.run(&input, out)
-        });
+        })?;
         bar.inc(1);
     }
     result.seconds = started.elapsed().as_secs_f64();
-    result
+    Ok(result)
 }
 
 /// Reads the per-scene files of a run folder (in `scene_order`, those present).
@@ -530,7 +594,7 @@ pub fn read_scene_results(out: &Path, config: &RunConfig) -> anyhow::Result<Vec<
     for s in &config.scene_order {
         let p = out.join(PER_SCENE_DIR).join(format!("{s}.json"));
         if p.exists() {
-            v.push(read_json(&p)?);
+            v.push(crate::scene_check::read_checked(&p, s)?);
         }
     }
     Ok(v)
@@ -695,15 +759,82 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> anyhow::Result<RunResults> {
     if !missing.is_empty() {
         bail!("the shards lack scenes: {}", missing.join(", "));
     }
-    prepare_out(out, &first.config_hash, OutMode::Resume)?;
-    if out.join(CONFIG_FILE).exists() {
-        bail!("merge output {} already holds a run", out.display());
+    // Every shard file is read and checked before anything is written (errors name the
+    // shard's file), then OUT is built in a hidden sibling folder and renamed into place, so
+    // a failed merge leaves OUT as it was.
+    for s in &first.scene_order {
+        let dir = source[s.as_str()];
+        crate::scene_check::read_checked(&dir.join(PER_SCENE_DIR).join(format!("{s}.json")), s)?;
     }
+    let mut manifest: Option<serde_json::Value> = None;
+    for s in &first.scene_order {
+        let m = source[s.as_str()]
+            .join(SCENES_DIR)
+            .join(crate::scenes_cmd::MANIFEST_FILE);
+        if manifest.is_none() && m.exists() {
+            manifest = Some(read_json(&m)?);
+        }
+    }
+    crate::capture::refuse_dangling_link(out)?;
+    if out.exists() {
+        if !out.is_dir() {
+            bail!("merge output {} exists and is not a folder", out.display());
+        }
+        if out.join(CONFIG_FILE).exists() {
+            bail!("merge output {} already holds a run", out.display());
+        }
+        if std::fs::read_dir(out)
+            .with_context(|| format!("cannot read merge output {}", out.display()))?
+            .next()
+            .is_some()
+        {
+            bail!("merge output {} exists and is not empty", out.display());
+        }
+    }
+    let name = out
+        .file_name()
+        .with_context(|| format!("merge output {} has no folder name", out.display()))?;
+    let tmp = out.with_file_name(format!(
+        ".{}.merge-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    if let Some(parent) = tmp.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp)
+            .with_context(|| format!("cannot remove {}", tmp.display()))?;
+    }
+    let built = merge_into(&tmp, first, &source, manifest).and_then(|results| {
+        if out.exists() {
+            std::fs::remove_dir(out)
+                .with_context(|| format!("cannot replace {}", out.display()))?;
+        }
+        std::fs::rename(&tmp, out)
+            .with_context(|| format!("cannot rename {} to {}", tmp.display(), out.display()))?;
+        Ok(results)
+    });
+    if built.is_err() {
+        std::fs::remove_dir_all(&tmp).ok();
+    }
+    built
+}
+
+/// Writes the merged run into the fresh folder `out` (see [`merge`]) and aggregates it.
+fn merge_into(
+    out: &Path,
+    first: &RunConfig,
+    source: &BTreeMap<&str, &Path>,
+    manifest: Option<serde_json::Value>,
+) -> anyhow::Result<RunResults> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    probe_write(out)?;
     for d in [PER_SCENE_DIR, SCENES_DIR] {
         std::fs::create_dir_all(out.join(d))?;
     }
     let mut manifest_scenes = Vec::new();
-    let mut manifest: Option<serde_json::Value> = None;
     for s in &first.scene_order {
         let dir = source[s.as_str()];
         let name = format!("{s}.json");
@@ -719,10 +850,6 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> anyhow::Result<RunResults> {
             }
         }
         manifest_scenes.push(serde_json::Value::from(s.as_str()));
-        let m = dir.join(SCENES_DIR).join(crate::scenes_cmd::MANIFEST_FILE);
-        if manifest.is_none() && m.exists() {
-            manifest = Some(read_json(&m)?);
-        }
     }
     if let Some(mut m) = manifest {
         m["scenes"] = serde_json::Value::Array(manifest_scenes);
