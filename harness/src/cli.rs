@@ -181,7 +181,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub scenes: Option<Vec<String>>,
     /// Scan views the stages use (the first N of 16), 1..=16 [default: 16].
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=16))]
     pub views: Option<u32>,
     /// Image size WIDTHxHEIGHT; the D455 640x480 intrinsics are scaled to it [default: the
     /// preset's: 640x480 for paper, 320x240 for quick and smoke].
@@ -365,7 +365,7 @@ pub fn main(registry: &MethodRegistry) -> std::process::ExitCode {
     match run_with(&cli, registry) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_line(&e));
             if e.is::<crate::compare_cmd::Refused>() {
                 std::process::ExitCode::from(2)
             } else {
@@ -373,6 +373,25 @@ pub fn main(registry: &MethodRegistry) -> std::process::ExitCode {
             }
         }
     }
+}
+
+/// An error and its causes in one line (`a: b: c`), each message once: a cause whose text
+/// the message before it already ends with (an error that prints its source) is skipped.
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    let mut last = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !last.is_empty() && last.ends_with(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line += ": ";
+        }
+        line += &text;
+        last = text;
+    }
+    line
 }
 
 /// Runs a parsed command line with the built-in methods.
@@ -429,7 +448,13 @@ pub fn one_line_error(err: &clap::Error, argv: &[String]) -> String {
         .unwrap_or_default()
         .trim()
         .to_owned();
-    use clap::error::ErrorKind;
+    use clap::error::{ContextKind, ContextValue, ErrorKind};
+    if err.kind() == ErrorKind::InvalidValue
+        && let Some(ContextValue::Strings(valid)) = err.get(ContextKind::ValidValue)
+        && !first.contains("possible values")
+    {
+        return format!("{first}; valid values: {}", valid.join(", "));
+    }
     if !matches!(
         err.kind(),
         ErrorKind::UnknownArgument | ErrorKind::InvalidSubcommand
@@ -470,6 +495,31 @@ fn scenes(opts: &ScenesOptions) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `bench reconstruct --out FILE` is checked before training: not a folder, not a dangling
+/// link, its folder exists.
+pub fn check_reconstruct_out(out: &Path) -> anyhow::Result<()> {
+    crate::capture::refuse_dangling_link(out)?;
+    if out.is_dir() {
+        anyhow::bail!(
+            "--out {} is a folder; bench reconstruct writes one PLY file (e.g. {})",
+            out.display(),
+            out.join("field.ply").display()
+        );
+    }
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        anyhow::bail!(
+            "--out {}: folder {} does not exist",
+            out.display(),
+            parent.display()
+        );
+    }
+    Ok(())
+}
+
 /// `bench reconstruct`: one field from a captured folder, written as PLY.
 fn reconstruct_command(
     dataset: &Path,
@@ -478,6 +528,7 @@ fn reconstruct_command(
     seed: u64,
     backend: &str,
 ) -> anyhow::Result<()> {
+    check_reconstruct_out(out)?;
     let backend = Backend::select(BackendChoice::from_name(backend)?)?;
     use grasper::features::FeatureVariant;
     let config = grasper::dataset::ReconstructConfig {
