@@ -16,7 +16,7 @@ fn section<E: std::fmt::Display>(name: &str, r: Result<(), E>) -> anyhow::Result
 
 impl BenchConfig {
     /// Checks every section against its documented ranges and refuses requests that select
-    /// nothing to compute: a requested table none of the requested methods has a row in, a
+    /// nothing to compute: requested tables none of the requested methods has a row in, a
     /// requested method with no row in a requested table, Table II with `grasp_trials = 0`.
     /// Called by [`BenchConfig::resolve_with`] (after the methods are filled in).
     pub fn validate(&self, registry: &MethodRegistry) -> anyhow::Result<()> {
@@ -62,16 +62,27 @@ impl BenchConfig {
             .map(|t| t.number().to_string())
             .collect::<Vec<_>>()
             .join(",");
-        for &t in &self.tables {
-            if self.methods_of(registry, t).is_empty() {
+        // A table some requested methods leave empty stays allowed (it is reported empty, as
+        // with `--methods ours,lseg` and every table); a selection with nothing to compute is not.
+        if self
+            .tables
+            .iter()
+            .all(|&t| self.methods_of(registry, t).is_empty())
+        {
+            let [t] = self.tables[..] else {
                 bail!(
-                    "--tables {tables} --methods {}: no requested method has a row in table {}; \
-                     its methods: {}",
-                    self.methods.join(","),
-                    t.number(),
-                    registry.row_ids(t).join(", ")
+                    "--tables {tables} --methods {}: no requested method has a row in any of \
+                     the requested tables (see bench list)",
+                    self.methods.join(",")
                 );
-            }
+            };
+            bail!(
+                "--tables {tables} --methods {}: no requested method has a row in table {}; \
+                 its methods: {}",
+                self.methods.join(","),
+                t.number(),
+                registry.row_ids(t).join(", ")
+            );
         }
         for m in &self.methods {
             if !self
@@ -200,6 +211,8 @@ mod tests {
             "grasp_trials = 0: Table II needs at least 1 grasp trial per object"
         );
         resolve_with_file("grasp_trials = 0\n", |c| c.tables = vec![TableId::Table1]).unwrap();
+        // Every table with methods of Tables I and II only: Table III is reported empty.
+        resolve_with_file("", |c| c.methods = vec!["ours".into(), "lseg".into()]).unwrap();
         let e = resolve_with_file("", |c| {
             c.tables = vec![TableId::Table1];
             c.methods = vec!["lseg".into(), "lseg+depth".into()];
