@@ -96,8 +96,6 @@ pub struct SceneFields<'f> {
     pub geometry: Option<std::result::Result<TrainedGeometry, String>>,
     /// The feature fields, in request order.
     pub features: Vec<TrainedFeatures>,
-    /// The training seed.
-    pub seed: u64,
 }
 
 impl SceneFields<'_> {
@@ -224,7 +222,6 @@ pub fn reconstruct<'f>(
         patches,
         geometry,
         features: Vec::new(),
-        seed: request.seed,
     };
     let mut fc = config.features.clone();
     fc.seed = request.seed;

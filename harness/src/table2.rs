@@ -41,7 +41,9 @@ use scenes::rng::derive_seed;
 use scenes::sensor::RenderScene;
 
 use crate::config::TrialVariation;
-use crate::figures::{STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, table2_draws_fig5};
+use crate::figures::{
+    STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, ours_field, table2_draws_fig5,
+};
 use crate::grasping::{
     CloudProposals, TargetProposals, cloud_cameras, cloud_proposals, filter_order_with_verdicts,
     graspable_objects, proposal_seed,
@@ -175,11 +177,9 @@ impl SceneStage for Table2Stage {
             .progress
             .set_length(u64::from(trials) * (targets.len() * methods.len()) as u64);
         let variants: Vec<FeatureVariant> = methods.iter().filter_map(|m| m.trains(&ctx)).collect();
-        // Fig. 5's method: the first one on the `ours` field (its trial-0 proposals are kept).
-        let fig5_method = methods
-            .iter()
-            .position(|m| m.trains(&ctx) == Some(config.ours_variant));
-        let mut fig5_products: BTreeMap<u16, TargetProposals> = BTreeMap::new();
+        // Fig. 5: the trial-0 proposals on the `ours` field, one per target in scene order
+        // (every method on that field draws the same ones; a filter ordering adds its verdicts).
+        let mut fig5_products: Vec<TargetProposals> = Vec::new();
         // One capture per trial with `recapture`; one capture (the run's) for every trial with
         // `proposal-seed`.
         let captures: Vec<(u32, Vec<u32>)> = if recapture {
@@ -299,62 +299,48 @@ impl SceneStage for Table2Stage {
                     });
                     if capture == 0
                         && trial == 0
-                        && (fig5_method == Some(mi)
-                            || (ordering == GraspOrdering::NormalFilter
-                                && method.trains(&ctx) == Some(config.ours_variant)))
+                        && method.trains(&ctx) == Some(config.ours_variant)
                     {
-                        let entry =
-                            fig5_products
-                                .entry(*target)
-                                .or_insert_with(|| TargetProposals {
-                                    target: *target,
-                                    type_name: (*type_name).to_owned(),
-                                    cloud: cloud.clone(),
-                                    proposals: a.proposals.clone(),
-                                    filter: None,
-                                });
-                        if entry.filter.is_none() {
-                            entry.filter = a.filter;
+                        match fig5_products.iter_mut().find(|p| p.target == *target) {
+                            Some(p) => {
+                                p.filter = p.filter.take().or(a.filter);
+                            }
+                            None => fig5_products.push(TargetProposals {
+                                target: *target,
+                                type_name: (*type_name).to_owned(),
+                                cloud: cloud.clone(),
+                                proposals: a.proposals,
+                                filter: a.filter,
+                            }),
                         }
                     }
                     input.progress.inc(1);
                 }
             }
         }
-        draw_fig5(input, out, fig5_products.into_values().collect());
+        draw_fig5(input, out, &fig5_products);
         Ok(())
     }
 }
 
 /// Fig. 5 from this stage's trial-0 proposals on the `ours` field, when the figures stage
 /// runs and left it to Table II (its errors are failures of stage `figures`).
-fn draw_fig5(input: &SceneInput<'_, '_>, out: &mut SceneResult, products: Vec<TargetProposals>) {
-    if !input.config.tables.contains(&TableId::Table1) || !table2_draws_fig5(input) {
+fn draw_fig5(input: &SceneInput<'_, '_>, out: &mut SceneResult, products: &[TargetProposals]) {
+    if !table2_draws_fig5(input) {
         return;
     }
-    let Some(table1) = input.products.table1.get() else {
-        return;
-    };
-    let ctx = input.method_context();
-    let ours_ran = input
-        .methods(TableId::Table1)
-        .iter()
-        .filter(|m| table1.ran.iter().any(|r| r == m.id()))
-        .any(|m| m.trains(&ctx) == Some(input.grasper.ours_variant));
-    let Ok(field) = table1.fields.field(input.grasper.ours_variant) else {
+    let Some(field) = input
+        .products
+        .table1
+        .get()
+        .and_then(|table1| ours_field(input, table1))
+    else {
         return;
     };
     let evals = input.eval();
     let Some(view) = chosen_eval_view(&evals, input) else {
         return;
     };
-    if !ours_ran {
-        return;
-    }
-    // In scene order (the products are keyed by instance id).
-    let order: Vec<u16> = graspable_objects(input).iter().map(|(t, _)| *t).collect();
-    let mut products = products;
-    products.sort_by_key(|p| order.iter().position(|t| *t == p.target));
     let figs = QueryEngine::new(
         field,
         &input.models.text,
@@ -362,7 +348,7 @@ fn draw_fig5(input: &SceneInput<'_, '_>, out: &mut SceneResult, products: Vec<Ta
         input.backend,
     )
     .map_err(anyhow::Error::from)
-    .and_then(|engine| fig5::from_products(input, &view, &engine, &products));
+    .and_then(|engine| fig5::from_products(input, &view, &engine, products));
     match figs {
         Ok(f) => out.figures.extend(f),
         Err(e) => out.fail(

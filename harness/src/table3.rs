@@ -293,32 +293,26 @@ struct NewScans<'a> {
     canonical: &'a [Embedding],
 }
 
-/// Second grasp of `target` on `scene` by `method` with field `field`: its object cloud on the
-/// new scan views, proposals, its ordering, the first plannable executed. `None` when the
-/// method builds no object cloud.
+/// Second grasp of `target` on `scene` by `method` with its field's `engine`: its object
+/// cloud on the new scan views, proposals, its ordering, the first plannable executed. `None`
+/// when the method builds no object cloud.
 #[allow(clippy::too_many_arguments)]
 fn second_grasp(
     input: &SceneInput<'_, '_>,
     model: &RobotModel,
     method: &dyn Method,
-    field: &FeatureField,
+    engine: &QueryEngine<'_>,
     scene: &Scene,
     new: &NewScans<'_>,
     target: u16,
     type_name: &str,
 ) -> anyhow::Result<Option<bool>> {
-    let engine = QueryEngine::new(
-        field,
-        &input.models.text,
-        input.grasper.query.clone(),
-        input.backend,
-    )?;
-    let views = cloud_views(&engine, new.cameras)?;
+    let views = cloud_views(engine, new.cameras)?;
     let q = encode_query(&input.models.text, type_name)?;
     let inputs = GraspInputs {
         scans: new.scans,
         scan_2d: new.scan_2d,
-        engine: Some(&engine),
+        engine: Some(engine),
         cloud_views: Some(&views),
         canonical: new.canonical,
         config: input.grasper,
@@ -506,16 +500,6 @@ impl SceneStage for Table3Stage {
         // Quality and second grasps.
         progress.set_message(format!("table3 {} quality", scene.name));
         let ds = update_cfg.eval_downsample;
-        let iou_of = |ff: &FeatureField| -> anyhow::Result<Option<f64>> {
-            let e = QueryEngine::new(ff, &input.models.text, config.query.clone(), backend)?;
-            Ok(moved_object_iou(
-                &e,
-                &moved.type_name,
-                moved.target,
-                &new_evals,
-                ds,
-            )?)
-        };
         let new_scan_cameras = cloud_cameras(&new_scans);
         let canonical = canonical_embeddings(&input.models.text)?;
         let new = NewScans {
@@ -524,17 +508,24 @@ impl SceneStage for Table3Stage {
             cameras: &new_scan_cameras,
             canonical: &canonical,
         };
-        let grasp_with = |method: &dyn Method, ff: &FeatureField| -> anyhow::Result<Option<bool>> {
-            second_grasp(
+        // A row's field answers both: the moved object's IoU on the eval views and the second
+        // grasp (one query engine per field).
+        let iou_and_grasp = |method: &dyn Method,
+                             ff: &FeatureField|
+         -> anyhow::Result<(Option<f64>, Option<bool>)> {
+            let e = QueryEngine::new(ff, &input.models.text, config.query.clone(), backend)?;
+            let iou = moved_object_iou(&e, &moved.type_name, moved.target, &new_evals, ds)?;
+            let grasp = second_grasp(
                 input,
                 &model,
                 method,
-                ff,
+                &e,
                 &new_scene,
                 &new,
                 moved.target,
                 &moved.type_name,
-            )
+            )?;
+            Ok((iou, grasp))
         };
         let gt_full = ground_truth_agreement(&full_geo.field, &new_evals, ds, bg, backend)?;
         let gt_updated = ground_truth_agreement(&updated.field, &new_evals, ds, bg, backend)?;
@@ -573,9 +564,10 @@ impl SceneStage for Table3Stage {
                         }
                         None => anyhow::bail!("{} field was not rebuilt", method.id()),
                     };
+                    let (iou, grasp) = iou_and_grasp(method.as_ref(), ff)?;
                     UpdateRecord {
-                        moved_object_iou: iou_of(ff)?,
-                        second_grasp_success: grasp_with(method.as_ref(), ff)?,
+                        moved_object_iou: iou,
+                        second_grasp_success: grasp,
                         ..record(
                             new_scans.len(),
                             full_geo.stats.seconds + st.seconds,
@@ -592,11 +584,12 @@ impl SceneStage for Table3Stage {
                         bg,
                         backend,
                     )?;
+                    let (iou, grasp) = iou_and_grasp(method.as_ref(), &updated)?;
                     UpdateRecord {
                         psnr_db: Some(psnr),
                         depth_error_m: Some(depth),
-                        moved_object_iou: iou_of(&updated)?,
-                        second_grasp_success: grasp_with(method.as_ref(), &updated)?,
+                        moved_object_iou: iou,
+                        second_grasp_success: grasp,
                         ..record(new_updates.len(), ustats.seconds, ustats.peak_memory_bytes)
                     }
                 }

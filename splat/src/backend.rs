@@ -161,7 +161,7 @@ pub enum Backend {
 
 impl Default for Backend {
     fn default() -> Self {
-        Self::cpu()
+        Self::CPU
     }
 }
 
@@ -179,16 +179,11 @@ impl Backend {
         config: RasterConfig::DEFAULT,
     });
 
-    /// The CPU rasterizer with default settings.
-    pub fn cpu() -> Self {
-        Self::CPU
-    }
-
     /// The backend for `choice`: `auto` and `cpu` give the CPU rasterizer (no GPU backend is
     /// built in yet); `wgpu` is refused with the reason.
     pub fn select(choice: BackendChoice) -> Result<Self, SplatError> {
         match choice {
-            BackendChoice::Auto | BackendChoice::Cpu => Ok(Self::cpu()),
+            BackendChoice::Auto | BackendChoice::Cpu => Ok(Self::CPU),
             BackendChoice::Wgpu => Err(SplatError::InvalidConfig {
                 name: "backend",
                 problem: "the wgpu backend is not built into this binary (no `wgpu` feature \

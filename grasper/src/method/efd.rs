@@ -7,10 +7,7 @@
 //! normal-guided filter.
 
 use super::ComponentState;
-use super::{
-    EvalInputs, FieldView, GraspInputs, GraspOrdering, Method, MethodContext, TableId, UpdateRole,
-    ViewQueries, field_cloud,
-};
+use super::{GraspInputs, GraspOrdering, Method, MethodContext, TableId, UpdateRole, field_cloud};
 use crate::clouds::ObjectCloud;
 use crate::error::Result;
 use crate::features::FeatureVariant;
@@ -134,15 +131,6 @@ impl Method for Efd {
             EfdVariant::Configured => ctx.config.ours_variant,
             EfdVariant::Fixed(v) => v,
         })
-    }
-
-    fn prepare_view<'a>(
-        &'a self,
-        inputs: &EvalInputs<'a>,
-        view: usize,
-        downsample: u32,
-    ) -> Result<Box<dyn ViewQueries + 'a>> {
-        Ok(Box::new(FieldView::new(inputs, self.id, view, downsample)?))
     }
 
     fn object_cloud(&self, inputs: &GraspInputs<'_>, q: &TextQuery) -> Result<Option<ObjectCloud>> {

@@ -4,8 +4,7 @@
 //! relevance). `lerf` is its Table I row, `lerf-full` its Table III full rebuild. Its grasping
 //! row is [`super::lerf_grasp`].
 
-use super::{EvalInputs, FieldView, Method, MethodContext, TableId, UpdateRole, ViewQueries};
-use crate::error::Result;
+use super::{Method, MethodContext, TableId, UpdateRole};
 use crate::features::FeatureVariant;
 
 /// One configuration of the LERF-style field.
@@ -55,15 +54,6 @@ impl Method for Lerf {
 
     fn trains(&self, _ctx: &MethodContext<'_>) -> Option<FeatureVariant> {
         Some(FeatureVariant::Lerf)
-    }
-
-    fn prepare_view<'a>(
-        &'a self,
-        inputs: &EvalInputs<'a>,
-        view: usize,
-        downsample: u32,
-    ) -> Result<Box<dyn ViewQueries + 'a>> {
-        Ok(Box::new(FieldView::new(inputs, self.id, view, downsample)?))
     }
 
     fn update_role(&self) -> Option<UpdateRole> {

@@ -241,19 +241,27 @@ pub trait Method: Send + Sync {
     }
     /// Prepares eval view `view` (an index into [`EvalInputs::evals`]) for queries; field
     /// methods render at the view's camera with its resolution divided by `downsample` (1 for
-    /// Table I), per-view methods answer at the view's own resolution. Default: the method
-    /// takes no part in Table I.
+    /// Table I), per-view methods answer at the view's own resolution. Default: a field
+    /// method's own field through its query engine ([`FieldView`]); without a field, the
+    /// method answers no Table I query.
     fn prepare_view<'a>(
         &'a self,
         inputs: &EvalInputs<'a>,
         view: usize,
         downsample: u32,
     ) -> Result<Box<dyn ViewQueries + 'a>> {
-        let _ = (inputs, view, downsample);
-        Err(GrasperError::InvalidInput {
-            input: format!("method {}", self.id()),
-            problem: "it answers no Table I query".into(),
-        })
+        if inputs.engine.is_none() {
+            return Err(GrasperError::InvalidInput {
+                input: format!("method {}", self.id()),
+                problem: "it answers no Table I query".into(),
+            });
+        }
+        Ok(Box::new(FieldView::new(
+            inputs,
+            self.id(),
+            view,
+            downsample,
+        )?))
     }
     /// Bytes the method holds for Table I besides its per-view state: for field methods the
     /// training's peak is added by the caller; per-view methods count their 2D features here
@@ -434,12 +442,6 @@ impl MethodRegistry {
     pub fn register(&mut self, method: Arc<dyn Method>) -> Result<()> {
         let tables = method.tables();
         self.add_rows(method, &tables)
-    }
-
-    /// [`Self::register`] by value.
-    pub fn with(mut self, method: Arc<dyn Method>) -> Result<Self> {
-        self.register(method)?;
-        Ok(self)
     }
 
     /// Adds rows of `method` at the end of `tables` (each one of [`Method::tables`]). The

@@ -36,13 +36,14 @@ pub mod fig3;
 pub mod fig4;
 pub mod fig5;
 
+use grasper::features::FeatureField;
 use grasper::query::QueryEngine;
 use scenes::frame::Frame;
 
 pub use draw::save_png_small;
 
 use crate::registry::TableId;
-use crate::stages::{Figure, SceneInput, SceneResult, SceneStage};
+use crate::stages::{Figure, SceneInput, SceneResult, SceneStage, Table1Products};
 
 /// Name of the stage (in failures, timings and `config.json`).
 pub const STAGE_NAME: &str = "figures";
@@ -58,6 +59,23 @@ pub const MIN_ALPHA: f32 = 0.5;
 
 /// The figures stage: Figs. 3, 4 and 5 of the paper for every scene (runs with Table I).
 pub struct FiguresStage;
+
+/// The `ours` field of Figs. 4 and 5: Table I's field of the run's `ours` variant, when a
+/// Table I method that trains that variant got a row.
+pub fn ours_field<'t>(
+    input: &SceneInput<'_, '_>,
+    products: &'t Table1Products<'_>,
+) -> Option<&'t FeatureField> {
+    let ctx = input.method_context();
+    let ours = input.grasper.ours_variant;
+    input
+        .methods(TableId::Table1)
+        .iter()
+        .filter(|m| products.ran.iter().any(|r| r == m.id()))
+        .any(|m| m.trains(&ctx) == Some(ours))
+        .then(|| products.fields.field(ours).ok())
+        .flatten()
+}
 
 /// Whether Table II will draw Fig. 5 from its own products: Table II is requested with a
 /// method that trains the `ours` field.
@@ -91,16 +109,7 @@ impl SceneStage for FiguresStage {
             .progress
             .set_message(format!("figures {}", input.scene.name));
         let config = input.grasper;
-        // The `ours` field: Table I's field of the run's `ours` variant, when a Table I method
-        // that trains it got a row.
-        let ctx = input.method_context();
-        let ours = input
-            .methods(TableId::Table1)
-            .iter()
-            .filter(|m| products.ran.iter().any(|r| r == m.id()))
-            .any(|m| m.trains(&ctx) == Some(config.ours_variant))
-            .then(|| products.fields.field(config.ours_variant).ok())
-            .flatten();
+        let ours = ours_field(input, products);
         let mut record = |what: &str, r: anyhow::Result<Vec<Figure>>| match r {
             Ok(figs) => out.figures.extend(figs),
             Err(e) => out.fail(STAGE_NAME, None, format!("{what}: {e:#}")),
