@@ -40,7 +40,7 @@ fn bench_query(c: &mut Criterion) {
     let geo = train_geometry(
         &scans,
         &GeometryConfig {
-            iterations: 30,
+            iterations: Some(30),
             ..GeometryConfig::default()
         },
         &splat::Backend::CPU,
@@ -62,7 +62,7 @@ fn bench_query(c: &mut Criterion) {
         &sup,
         FeatureVariant::Ours,
         &FeatureConfig {
-            iterations: 30,
+            iterations: Some(30),
             ..FeatureConfig::default()
         },
         &splat::Backend::CPU,

@@ -42,10 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let geo = train_geometry(
         &scans,
         &GeometryConfig {
-            iterations: std::env::var("GEO_IT")
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(150),
+            iterations: std::env::var("GEO_IT").ok().and_then(|v| v.parse().ok()),
             train_downsample: std::env::var("DS")
                 .ok()
                 .and_then(|v| v.parse().ok())
@@ -72,7 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &sup,
         FeatureVariant::Ours,
         &FeatureConfig {
-            iterations: 150,
+            iterations: Some(150),
             seed: 11,
             ..FeatureConfig::default()
         },

@@ -42,7 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let models = SimModels2d::new(Vocabulary::from_catalogue(&catalogue), &m2d, seed)?;
     let geometry = GeometryConfig {
-        iterations: get(5, "150").parse()?,
+        iterations: Some(get(5, "150").parse()?),
         train_downsample: 2,
         target_gaussians: 60_000,
         ..GeometryConfig::default()
@@ -56,7 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let latent_lr: f32 = f[1].parse()?;
         let decoder_lr: f32 = f[2].parse()?;
         let features = FeatureConfig {
-            iterations: f[0].parse()?,
+            iterations: Some(f[0].parse()?),
             latent_lr: [latent_lr, latent_lr / 10.0],
             decoder_lr: [decoder_lr, decoder_lr / 20.0],
             contrastive_weight: f[3].parse()?,

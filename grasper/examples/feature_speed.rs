@@ -101,7 +101,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let geo = train_geometry(
         &scans,
         &GeometryConfig {
-            iterations: geo_iters,
+            iterations: Some(geo_iters),
             ..GeometryConfig::default()
         },
         &splat::Backend::CPU,
@@ -136,7 +136,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for _ in 0..runs {
             for (k, (_, backward, optimizer)) in paths.iter().enumerate() {
                 let config = FeatureConfig {
-                    iterations: feat_iters,
+                    iterations: Some(feat_iters),
                     latent_backward: *backward,
                     latent_optimizer: *optimizer,
                     ..FeatureConfig::default()

@@ -59,7 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let models = SimModels2d::new(Vocabulary::from_catalogue(&catalogue), &m2d, seed)?;
     let config = Table1Config {
         geometry: GeometryConfig {
-            iterations: get(4, "200").parse()?,
+            iterations: Some(get(4, "200").parse()?),
             train_downsample: get(5, "4").parse()?,
             target_gaussians: get(6, "100000").parse()?,
             init_scale_factor: get(11, "1").parse()?,
@@ -67,7 +67,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..GeometryConfig::default()
         },
         features: FeatureConfig {
-            iterations: get(7, "300").parse()?,
+            iterations: Some(get(7, "300").parse()?),
             negative: match get(10, "0").parse::<f32>()? {
                 w if w > 0.0 => grasper::features::NegativeTerm::PushApart {
                     weight: w,

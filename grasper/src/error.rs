@@ -31,6 +31,23 @@ pub enum GrasperError {
         /// What was non-finite.
         detail: String,
     },
+    /// Training diverged: a window's mean loss rose past the convergence rule's factor.
+    #[error(
+        "{stage} training diverged at iteration {step}: window mean loss {window_mean:.4} is \
+         above {factor} x the best window mean {best:.4}"
+    )]
+    Diverged {
+        /// Which stage.
+        stage: String,
+        /// Iteration at which the diverging window ended.
+        step: u32,
+        /// The diverging window's mean loss.
+        window_mean: f64,
+        /// The best window mean before it.
+        best: f64,
+        /// The rule's divergence factor.
+        factor: f32,
+    },
     /// An error from the Gaussian field core.
     #[error("splat: {0}")]
     Splat(#[from] splat::SplatError),

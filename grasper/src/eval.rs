@@ -113,14 +113,63 @@ impl QueryRecord {
     }
 }
 
+/// Median and mean of an error over one class of pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ErrorSummary {
+    /// Median (NaN without pixels).
+    pub median: f64,
+    /// Mean (NaN without pixels).
+    pub mean: f64,
+    /// Pixels summarised.
+    pub pixels: u64,
+}
+
+impl ErrorSummary {
+    /// No pixels.
+    pub const NONE: Self = Self {
+        median: f64::NAN,
+        mean: f64::NAN,
+        pixels: 0,
+    };
+}
+
 /// Quality of the trained geometry on the eval views (see
-/// [`crate::geometry::evaluate_geometry`], at the training resolution).
+/// [`crate::geometry::evaluate_geometry`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GeometryQuality {
     /// Mean PSNR of the composited colour against the eval frames (dB).
     pub psnr_db: f64,
-    /// Median absolute error of the rendered depth against the ground-truth depth (m).
+    /// Median absolute rendered-depth error on table and object pixels (m).
     pub depth_error_m: f64,
+    /// Width and height the eval views were rendered at (px).
+    pub resolution: [u32; 2],
+    /// Absolute depth error on table and object pixels (m).
+    pub depth_surface_m: ErrorSummary,
+    /// Absolute depth error on object pixels (m).
+    pub depth_object_m: ErrorSummary,
+    /// Absolute depth error on floor and background pixels (m).
+    pub depth_floor_m: ErrorSummary,
+    /// Rendered-normal angle error on object pixels (degrees).
+    pub normal_object_deg: ErrorSummary,
+    /// Rendered-normal angle error on table-top pixels (degrees).
+    pub normal_table_deg: ErrorSummary,
+    /// Rendered-normal angle error on floor and background pixels (degrees).
+    pub normal_floor_deg: ErrorSummary,
+}
+
+impl GeometryQuality {
+    /// Not measured (no eval view).
+    pub const UNKNOWN: Self = Self {
+        psnr_db: f64::NAN,
+        depth_error_m: f64::NAN,
+        resolution: [0, 0],
+        depth_surface_m: ErrorSummary::NONE,
+        depth_object_m: ErrorSummary::NONE,
+        depth_floor_m: ErrorSummary::NONE,
+        normal_object_deg: ErrorSummary::NONE,
+        normal_table_deg: ErrorSummary::NONE,
+        normal_floor_deg: ErrorSummary::NONE,
+    };
 }
 
 /// How a field method was trained: what it used and what its losses ended at.
@@ -162,7 +211,7 @@ pub struct MethodRecord {
     /// Gaussians in the field (0 for per-view baselines).
     pub gaussians: usize,
     /// How the field was trained (`None` for per-view baselines).
-    pub training: Option<FieldTraining>,
+    pub training: Option<Box<FieldTraining>>,
     /// Per query and eval view.
     pub queries: Vec<QueryRecord>,
 }
@@ -530,7 +579,7 @@ fn run_method(
                     .max(view_bytes)
                     .max(resident),
                 gaussians: ff.field.len(),
-                training: Some(FieldTraining {
+                training: Some(Box::new(FieldTraining {
                     variant: ff.variant,
                     supervision: (ff.variant != FeatureVariant::Lerf).then_some(fc.supervision),
                     feature_dim: ff.field.latent_dim,
@@ -539,12 +588,9 @@ fn run_method(
                     depth_weight: config.geometry.depth_weight,
                     normal_weight: config.geometry.normal_weight,
                     geometry: geo_stats.clone(),
-                    geometry_quality: geo.quality.unwrap_or(GeometryQuality {
-                        psnr_db: f64::NAN,
-                        depth_error_m: f64::NAN,
-                    }),
+                    geometry_quality: geo.quality.unwrap_or(GeometryQuality::UNKNOWN),
                     features: fstats.clone(),
-                }),
+                })),
                 queries,
             }
         }

@@ -193,13 +193,39 @@ fn is_default<T: Default + PartialEq>(v: &T) -> bool {
     *v == T::default()
 }
 
+/// How the latents (and the decoder) start.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatentStart {
+    /// Uniform random latents and a PyTorch-initialised decoder (the official code).
+    Random,
+    /// The per-Gaussian weighted average of the 2D targets in the targets' leading principal
+    /// subspace, and a decoder that starts as the linear map back ([`crate::feature_init`];
+    /// default).
+    #[default]
+    WeightedAverage,
+}
+
 /// Feature training settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct FeatureConfig {
-    /// Iterations, one scan view each (default: 100, for the ~30 s CPU budget of geometry plus
-    /// features; the official code trains jointly for 30k).
-    pub iterations: u32,
+    /// A fixed iteration count, one scan view each, instead of the convergence rule (default:
+    /// none: `convergence` decides; the official code trains jointly for 30k). The record
+    /// still says whether the rule's plateau was reached within the count.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iterations: Option<u32>,
+    /// When training stops (default: windows of 32 iterations, stop once a window's mean loss
+    /// improves by less than 0.5 % on the previous one, at most 1500 iterations).
+    pub convergence: splat::Convergence,
+    /// Iterations over which the learning rates decay from their initial to their final value
+    /// (default: 400), constant after, whatever the stopping rule.
+    pub schedule_iterations: u32,
+    /// How the latents and the decoder start (default: weighted average of the targets).
+    pub latent_start: LatentStart,
+    /// The weighted-average start samples the full-resolution pixels on a grid of this pitch
+    /// (px) in every scan view (default: 2).
+    pub init_pixel_stride: u32,
     /// Latent dimension D of the decoded variants (default: 32, official).
     pub latent_dim: usize,
     /// Hidden width of the decoder (default: 128, official).
@@ -223,13 +249,14 @@ pub struct FeatureConfig {
     pub contrastive_weight: f32,
     /// Weight of the distillation term (default: 1, official).
     pub distill_weight: f32,
-    /// Latent learning rate, start and end of an exponential schedule (default: 2.5e-2 ->
-    /// 2.5e-3; official 5e-4 -> 1e-4 over 30k steps with 10-step accumulation, far too slow for
-    /// a few hundred CPU iterations).
+    /// Latent learning rate, start and end of an exponential schedule over
+    /// `schedule_iterations` (default: 1e-3 -> 1e-4; official 5e-4 -> 1e-4 over 30k steps with
+    /// 10-step accumulation. Measured on the smoke scene from the weighted-average start, 256
+    /// iterations: 2.5e-2 (the old default for a random start) mIoU 0.868, 5e-3 0.873, 1e-3
+    /// 0.909: a large rate first undoes the start).
     pub latent_lr: [f32; 2],
-    /// Decoder learning rate, start and end (default: 1e-2 -> 5e-4; official 1e-3 -> 5e-5 over
-    /// 30k steps. Measured on the smoke scene with the default 2D models and 100 iterations:
-    /// 1e-3 leaves every relevance below 0.85 (mIoU 0.000), 1e-2 gives mIoU 0.612).
+    /// Decoder learning rate, start and end (default: 1e-3 -> 5e-5, the official rates, over
+    /// `schedule_iterations`; with the random start 1e-2 was needed to fit in 100 iterations).
     pub decoder_lr: [f32; 2],
     /// Latents are rendered with the camera's resolution divided by this integer factor; a
     /// pixel sampled in the full-resolution masks is rendered at the low-resolution pixel that
@@ -257,7 +284,11 @@ pub struct FeatureConfig {
 impl Default for FeatureConfig {
     fn default() -> Self {
         Self {
-            iterations: 100,
+            iterations: None,
+            convergence: splat::Convergence::new(32, 0.005, 1500),
+            schedule_iterations: 400,
+            latent_start: LatentStart::WeightedAverage,
+            init_pixel_stride: 2,
             latent_dim: 32,
             hidden_dim: 128,
             distill_pixels: 1000,
@@ -268,8 +299,8 @@ impl Default for FeatureConfig {
             fixed_patch_scale: 3,
             contrastive_weight: 1.0,
             distill_weight: 1.0,
-            latent_lr: [2.5e-2, 2.5e-3],
-            decoder_lr: [1e-2, 5e-4],
+            latent_lr: [1e-3, 1e-4],
+            decoder_lr: [1e-3, 5e-5],
             render_downsample: 1,
             latent_init: 0.05,
             seed: 0,
@@ -296,6 +327,16 @@ impl FeatureConfig {
         }
         if self.distill_pixels == 0 {
             return bad("distill_pixels", "must be positive".into());
+        }
+        self.convergence.validate("convergence")?;
+        if self.iterations == Some(0) {
+            return bad("iterations", "a fixed count must be at least 1".into());
+        }
+        if self.schedule_iterations == 0 {
+            return bad("schedule_iterations", "must be at least 1".into());
+        }
+        if self.init_pixel_stride == 0 {
+            return bad("init_pixel_stride", "must be at least 1".into());
         }
         if self.latent_optimizer == LatentOptimizer::RowSparseAdam
             && self.latent_backward != LatentBackward::Contributions
@@ -344,6 +385,12 @@ pub struct FeatureStats {
     pub seconds: f64,
     /// Iterations run.
     pub iterations: u32,
+    /// The loss curve and whether the convergence rule was met.
+    pub fit: splat::FitRecord,
+    /// Gaussians whose latent the weighted-average start set (0 for a random start).
+    pub initialised_gaussians: usize,
+    /// Wall-clock seconds of the weighted-average start (part of `seconds`).
+    pub init_seconds: f64,
     /// Mean distillation loss over the last 10% of iterations.
     pub final_distill_loss: f32,
     /// Mean contrastive loss over the last 10% of iterations (0 when unused).
@@ -539,6 +586,158 @@ fn sample_efd(
     s
 }
 
+/// The inputs of the weighted-average start ([`crate::feature_init`]).
+struct WeightedStart<'v, 'a> {
+    views: &'v [ViewSupervision<'a>],
+    variant: FeatureVariant,
+    /// Per view, the pixels of each region (SAM mask or fixed cell).
+    lists: &'v [Vec<Vec<u32>>],
+    /// Per view, each region's target embedding.
+    region_embeddings: &'v [&'v [perception::Embedding]],
+    /// Per view, the render camera.
+    cameras: &'v [Camera],
+    render_downsample: u32,
+    stride: u32,
+}
+
+/// Pixels of one contributions call.
+const INIT_CHUNK_PIXELS: usize = 16_384;
+/// LERF pixels sampled per view for the principal subspace.
+const LERF_BASIS_PIXELS_PER_VIEW: usize = 256;
+
+impl WeightedStart<'_, '_> {
+    /// The LERF target of a pixel: the mean of its patch embeddings over every scale.
+    fn lerf_target(view: &ViewSupervision<'_>, u: u32, v: u32) -> Result<Vec<f32>> {
+        let patches = view.patches.ok_or_else(|| GrasperError::InvalidInput {
+            input: format!("view {}", view.frame.camera.index),
+            problem: "lerf needs the view's patch features".into(),
+        })?;
+        let scales = patches.sizes_px().len();
+        let mut t = vec![0.0f32; perception::EMBED_DIM];
+        for k in 0..scales {
+            for (a, b) in t.iter_mut().zip(patches.embedding(u, v, k)?) {
+                *a += b / scales as f32;
+            }
+        }
+        Ok(t)
+    }
+
+    /// Sets the latents of `field` to the weighted averages; returns the Gaussians set, the
+    /// decoder to start from (decoded variants) and the bytes the start held at its largest.
+    fn apply(
+        &self,
+        field: &mut GaussianField,
+        raster_config: &splat::RasterConfig,
+        hidden_dim: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(usize, Option<Decoder>, usize)> {
+        let dim = field.latent_dim;
+        let lerf = self.variant == FeatureVariant::Lerf;
+        // The principal subspace of the targets (identity for a 512-d field).
+        let projection = if dim >= perception::EMBED_DIM {
+            crate::feature_init::Projection::identity(perception::EMBED_DIM)
+        } else if lerf {
+            let mut owned = Vec::new();
+            for view in self.views {
+                let (w, h) = (view.frame.width(), view.frame.height());
+                for _ in 0..LERF_BASIS_PIXELS_PER_VIEW {
+                    let (u, v) = (rng.random_range(0..w), rng.random_range(0..h));
+                    owned.push(Self::lerf_target(view, u, v)?);
+                }
+            }
+            let samples: Vec<(&[f32], f32)> = owned.iter().map(|t| (t.as_slice(), 1.0)).collect();
+            crate::feature_init::principal_basis(
+                &samples,
+                perception::EMBED_DIM,
+                dim,
+                crate::feature_init::Centring::Origin,
+            )
+        } else {
+            let samples: Vec<(&[f32], f32)> = self
+                .region_embeddings
+                .iter()
+                .zip(self.lists)
+                .flat_map(|(embs, lists)| {
+                    embs.iter()
+                        .zip(lists)
+                        .filter(|(_, px)| !px.is_empty())
+                        .map(|(e, px)| (e.as_slice(), px.len() as f32))
+                })
+                .collect();
+            crate::feature_init::principal_basis(
+                &samples,
+                perception::EMBED_DIM,
+                dim,
+                crate::feature_init::Centring::Origin,
+            )
+        };
+        let mut average = crate::feature_init::LatentAverage::new(field.len(), dim);
+        let mut peak = average.memory_bytes();
+        let rd = self.render_downsample.max(1);
+        let stride = self.stride.max(1);
+        for (vi, view) in self.views.iter().enumerate() {
+            let (w, h) = (view.frame.width(), view.frame.height());
+            // Region of each pixel (EFD variants) and each region's projected target.
+            let mut region_of = vec![u32::MAX; (w * h) as usize];
+            let mut region_z: Vec<Vec<f32>> = Vec::new();
+            if !lerf {
+                for (m, px) in self.lists[vi].iter().enumerate() {
+                    for p in px {
+                        region_of[*p as usize] = m as u32;
+                    }
+                }
+                region_z = self.region_embeddings[vi]
+                    .iter()
+                    .map(|e| {
+                        let mut z = vec![0.0f32; dim];
+                        projection.project(e, &mut z);
+                        z
+                    })
+                    .collect();
+            }
+            let mut pixels = Vec::new();
+            for v in (stride / 2..h).step_by(stride as usize) {
+                for u in (stride / 2..w).step_by(stride as usize) {
+                    if lerf || region_of[(v * w + u) as usize] != u32::MAX {
+                        pixels.push([u, v]);
+                    }
+                }
+            }
+            let cam = &self.cameras[vi];
+            let frozen = FrozenView::new(field, cam, raster_config)?;
+            let mut z = vec![0.0f32; dim];
+            for chunk in pixels.chunks(INIT_CHUNK_PIXELS) {
+                let low: Vec<[u32; 2]> = chunk
+                    .iter()
+                    .map(|[u, v]| [(u / rd).min(cam.width - 1), (v / rd).min(cam.height - 1)])
+                    .collect();
+                let c = frozen.contributions(&low)?;
+                peak = peak.max(
+                    average.memory_bytes()
+                        + frozen.memory_bytes()
+                        + c.memory_bytes()
+                        + 4 * region_of.len(),
+                );
+                for (k, [u, v]) in chunk.iter().enumerate() {
+                    let (ids, weights) = c.pixel(k);
+                    if lerf {
+                        projection.project(&Self::lerf_target(view, *u, *v)?, &mut z);
+                        average.add(ids, weights, &z);
+                    } else {
+                        let r = region_of[(v * w + u) as usize] as usize;
+                        average.add(ids, weights, &region_z[r]);
+                    }
+                }
+            }
+        }
+        let set = average.write(&mut field.latents);
+        let decoder = (dim < perception::EMBED_DIM).then(|| {
+            crate::feature_init::linear_decoder(&projection, usize::from(lerf), hidden_dim, rng)
+        });
+        Ok((set, decoder, peak))
+    }
+}
+
 /// What a feature step's render saved for its gradient.
 enum LatentState {
     Full(Box<BackendState>),
@@ -639,8 +838,8 @@ pub fn train_features(
             &mut rng,
         )),
     };
-    let mut dec_adam = decoder.as_ref().map(DecoderAdam::new);
-    let iters = config.iterations.max(1);
+    let mut dec_adam: Option<DecoderAdam>;
+    let iters = config.schedule_iterations.max(1);
     let mut adam = Adam::new(
         AdamConfig {
             beta1: 0.9,
@@ -730,12 +929,48 @@ pub fn train_features(
     };
     let mut lazy_adam = (config.latent_optimizer == LatentOptimizer::RowSparseAdam)
         .then(|| RowSparseAdam::new(n, dim, 0.9, 0.999, 1e-15));
+    dec_adam = decoder.as_ref().map(DecoderAdam::new);
+    let init_started = Instant::now();
+    let mut initialised_gaussians = 0;
+    let mut init_bytes = 0;
+    if config.latent_start == LatentStart::WeightedAverage {
+        let raster_config = rast
+            .cpu_config()
+            .ok_or_else(|| GrasperError::InvalidConfig {
+                name: "latent_start",
+                problem: format!(
+                    "the weighted-average start needs the CPU rasterizer's contributions, not {}",
+                    rast.name()
+                ),
+            })?;
+        let start = WeightedStart {
+            views,
+            variant,
+            lists: &lists,
+            region_embeddings: &region_embeddings,
+            cameras: &cameras,
+            render_downsample: rd,
+            stride: config.init_pixel_stride,
+        };
+        let (set, dec, bytes) =
+            start.apply(&mut field, raster_config, config.hidden_dim, &mut rng)?;
+        initialised_gaussians = set;
+        init_bytes = bytes;
+        if let (Some(d), Some(new)) = (&mut decoder, dec) {
+            *d = new;
+        }
+        dec_adam = decoder.as_ref().map(DecoderAdam::new);
+    }
+    let init_seconds = init_started.elapsed().as_secs_f64();
     let latent_lr = LrSchedule::exponential(config.latent_lr[0], config.latent_lr[1], iters);
     let mut peak = 0usize;
     let mut batch_peak = 0usize;
-    let tail = (iters / 10).max(1);
-    let (mut tail_distill, mut tail_contrast) = (0.0f64, 0.0f64);
-    for step in 0..config.iterations {
+    let rule = crate::geometry::fixed_or_rule(config.iterations, config.convergence);
+    let max_steps = config.iterations.unwrap_or(rule.max_iterations);
+    let mut monitor = rule.monitor();
+    let mut reached_plateau = false;
+    let mut step_losses: Vec<(f32, f32)> = Vec::new();
+    for step in 0..max_steps {
         let vi = (step as usize * 7) % views.len();
         let view = &views[vi];
         let cam = &cameras[vi];
@@ -931,10 +1166,7 @@ pub fn train_features(
                 detail: format!("loss {total}"),
             });
         }
-        if step + tail >= config.iterations {
-            tail_distill += f64::from(distill_loss);
-            tail_contrast += f64::from(contrast_loss);
-        }
+        step_losses.push((distill_loss, contrast_loss));
         let path_bytes = match state {
             LatentState::Full(state) => {
                 let g = rast.backward_sparse(&field, &state, &grad)?;
@@ -996,14 +1228,40 @@ pub fn train_features(
                 });
             }
         }
+        match monitor.push(total) {
+            splat::Verdict::Continue => {}
+            splat::Verdict::Converged if config.iterations.is_some() => reached_plateau = true,
+            splat::Verdict::Converged | splat::Verdict::Exhausted => break,
+            splat::Verdict::Diverged { window_mean, best } => {
+                return Err(GrasperError::Diverged {
+                    stage,
+                    step: step + 1,
+                    window_mean,
+                    best,
+                    factor: rule.divergence_factor,
+                });
+            }
+        }
     }
+    let mut fit = monitor.record();
+    fit.converged |= reached_plateau;
+    let tail = (step_losses.len() / 10).max(1);
+    let tail_losses = &step_losses[step_losses.len().saturating_sub(tail)..];
+    let (tail_distill, tail_contrast) =
+        tail_losses.iter().fold((0.0f64, 0.0f64), |(a, b), (d, c)| {
+            (a + f64::from(*d), b + f64::from(*c))
+        });
+    let tail = tail_losses.len().max(1) as f64;
     let dec_total = decoder.as_ref().map_or(0, |d| 4 * 4 * d.parameter_count()); // weights, gradient, Adam m and v
     let stats = FeatureStats {
         seconds: started.elapsed().as_secs_f64(),
-        iterations: config.iterations,
-        final_distill_loss: (tail_distill / f64::from(tail)) as f32,
-        final_contrastive_loss: (tail_contrast / f64::from(tail)) as f32,
-        peak_memory_bytes: peak + dec_total,
+        iterations: monitor.iterations(),
+        fit,
+        initialised_gaussians,
+        init_seconds,
+        final_distill_loss: (tail_distill / tail) as f32,
+        final_contrastive_loss: (tail_contrast / tail) as f32,
+        peak_memory_bytes: (peak + dec_total).max(init_bytes),
     };
     Ok((
         FeatureField {
@@ -1064,7 +1322,7 @@ mod tests {
         train_geometry(
             scans,
             &GeometryConfig {
-                iterations: 2,
+                iterations: Some(2),
                 train_downsample: 1,
                 target_gaussians: 2000,
                 ..GeometryConfig::default()
@@ -1129,7 +1387,7 @@ mod tests {
         let refs: Vec<&Frame> = scans.iter().collect();
         let geo = tiny_geometry(&refs);
         let fixed = FeatureConfig {
-            iterations: 3,
+            iterations: Some(3),
             supervision: Supervision::FixedPatches,
             ..FeatureConfig::default()
         };
@@ -1185,7 +1443,7 @@ mod tests {
         let sup = ViewSupervision::of_views(&refs, &outs, &patches);
         for variant in [FeatureVariant::Ours, FeatureVariant::OursNoDistillModule] {
             let full = FeatureConfig {
-                iterations: 12,
+                iterations: Some(12),
                 ..FeatureConfig::default()
             };
             let fast = FeatureConfig {

@@ -13,12 +13,16 @@ use std::time::Instant;
 
 use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
-use splat::init::{InitConfig, RgbdView, from_rgbd};
+use splat::init::{InitConfig, InitShape, RgbdView, VoxelSize, from_rgbd};
 use splat::loss::{NormalLossForm, SsimConfig, depth_l1, l1, normal_loss, ssim};
 use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig};
-use splat::{Backend, Camera, Channel, ChannelSet, GaussianField, Rasterizer, RenderOutput};
+use splat::{
+    Backend, Camera, Channel, ChannelSet, Convergence, FitRecord, GaussianField, Rasterizer,
+    RenderOutput, Verdict,
+};
 
 use crate::error::{GrasperError, Result};
+use crate::eval::{ErrorSummary, GeometryQuality};
 use crate::frames::{TrainView, check_frame, rgb_f32};
 
 /// How often the means, colours (and latents) take an optimiser step.
@@ -37,15 +41,39 @@ pub enum Accumulation {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct GeometryConfig {
-    /// Training iterations, one scan view each (default: 150; the official code runs 30 000 on
-    /// a GPU; see the README table of quality against iterations).
-    pub iterations: u32,
+    /// A fixed iteration count, one scan view each, instead of the convergence rule (default:
+    /// none: `convergence` decides; the official code runs 30 000 on a GPU). Set for tests
+    /// that need seconds, not a converged field; the record still says whether the rule's
+    /// plateau was reached within the count.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iterations: Option<u32>,
+    /// When training stops (default: windows of 32 iterations, two passes over 16 views; stop
+    /// once a window's mean loss improves by less than 1 % on the previous one; at most 1500
+    /// iterations).
+    pub convergence: Convergence,
+    /// Iterations over which the learning rates decay from their initial to their final value,
+    /// constant after (default: 300). Independent of the stopping rule, so that a larger
+    /// maximum does not change the path of a training that converges before it.
+    pub schedule_iterations: u32,
     /// Frames are box-downsampled by this integer factor for training (default: 4, i.e.
     /// 160 x 120 from 640 x 480 input).
     pub train_downsample: u32,
-    /// Gaussians the depth initialisation aims for (default: 100 000; the paper: about 300 k).
+    /// Most Gaussians the depth initialisation keeps (default: 100 000; the paper: about
+    /// 300 k). With `voxel_footprint_px` > 0 the count follows from the data and this only caps
+    /// it.
     pub target_gaussians: usize,
-    /// Initial opacity (default: 0.4; official 0.1 needs thousands of steps to become opaque).
+    /// Voxel edge of the initialisation in training pixels: the edge is this many times the
+    /// footprint of one training pixel at the median measured depth (`median depth / fx` at
+    /// the training resolution), so the field has about one Gaussian per resolvable surface
+    /// patch (default: 1.5, measured on the smoke scene: 1.0 gives 70k Gaussians and the same
+    /// mIoU at twice the time; 0 = search the edge that gives `target_gaussians`, the official
+    /// behaviour).
+    pub voxel_footprint_px: f32,
+    /// Shape of the initial Gaussians (default: discs of thickness 0.1 oriented by the
+    /// measured-depth normals; the official code: isotropic with random rotations).
+    pub init_shape: InitShape,
+    /// Initial opacity (default: 0.8, so that a grazing view does not see through a layer of
+    /// discs; official 0.1 needs thousands of steps to become opaque).
     pub initial_opacity: f32,
     /// Depth beyond this is not used to initialise or supervise (m) (default: 3.0, so the floor
     /// around the table is initialised too; official 1.2).
@@ -81,10 +109,14 @@ pub struct GeometryConfig {
 impl Default for GeometryConfig {
     fn default() -> Self {
         Self {
-            iterations: 150,
+            iterations: None,
+            convergence: Convergence::new(32, 0.01, 1500),
+            schedule_iterations: 300,
             train_downsample: 4,
             target_gaussians: 100_000,
-            initial_opacity: 0.4,
+            voxel_footprint_px: 1.5,
+            init_shape: InitShape::Disc { thickness: 0.1 },
+            initial_opacity: 0.8,
             max_depth_m: 3.0,
             init_scale_factor: 1.0,
             sh_degree: 1,
@@ -113,6 +145,21 @@ impl GeometryConfig {
         if self.target_gaussians == 0 {
             return bad("target_gaussians", "must be positive".into());
         }
+        self.convergence.validate("convergence")?;
+        if self.iterations == Some(0) {
+            return bad("iterations", "a fixed count must be at least 1".into());
+        }
+        if self.schedule_iterations == 0 {
+            return bad("schedule_iterations", "must be at least 1".into());
+        }
+        if let InitShape::Disc { thickness } = self.init_shape
+            && !(thickness > 0.0 && thickness < 1.0)
+        {
+            return bad(
+                "init_shape",
+                format!("thickness {thickness} is not in (0, 1)"),
+            );
+        }
         if !(self.initial_opacity > 0.0 && self.initial_opacity < 1.0) {
             return bad(
                 "initial_opacity",
@@ -126,6 +173,7 @@ impl GeometryConfig {
             ("max_depth_m", self.max_depth_m),
             ("lr_scale", self.lr_scale),
             ("init_scale_factor", self.init_scale_factor),
+            ("voxel_footprint_px", self.voxel_footprint_px),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, format!("{v} is not finite and >= 0"));
@@ -142,6 +190,10 @@ pub struct GeometryStats {
     pub seconds: f64,
     /// Iterations run.
     pub iterations: u32,
+    /// The loss curve and whether the convergence rule was met.
+    pub fit: FitRecord,
+    /// Gaussians after initialisation.
+    pub initial_gaussians: usize,
     /// Gaussians after training.
     pub gaussians: usize,
     /// Total loss of the last iteration.
@@ -207,19 +259,19 @@ fn composite(out: &RenderOutput, bg: [f32; 3]) -> Vec<f32> {
     c
 }
 
-/// Trains the geometry from the scan frames with the run's rasterizer `backend`.
-pub fn train_geometry(
-    scans: &[&Frame],
-    config: &GeometryConfig,
-    backend: &Backend,
-) -> Result<Geometry> {
+/// The initial field of a geometry training, before any iteration (for the iteration-0
+/// quality).
+pub fn initial_field(scans: &[&Frame], config: &GeometryConfig) -> Result<GaussianField> {
     config.validate()?;
     check_scans(scans)?;
-    let started = Instant::now();
     let views = scans
         .iter()
         .map(|f| TrainView::new(f, config.train_downsample, config.max_depth_m))
         .collect::<Result<Vec<_>>>()?;
+    init_from_views(&views, config)
+}
+
+fn init_from_views(views: &[TrainView], config: &GeometryConfig) -> Result<GaussianField> {
     // Initialise from the training-resolution views: the voxel search over full 640 x 480
     // frames costs seconds and the voxel grid keeps at most `target_gaussians` anyway.
     let rgbd: Vec<RgbdView> = views
@@ -239,9 +291,26 @@ pub fn train_geometry(
                     })
                     .collect(),
                 depth_m: v.depth_m.clone(),
+                normal_world: v
+                    .normal_world
+                    .chunks_exact(3)
+                    .zip(&v.normal_valid)
+                    .map(|(n, ok)| {
+                        if *ok {
+                            glam::Vec3::new(n[0], n[1], n[2])
+                        } else {
+                            glam::Vec3::ZERO
+                        }
+                    })
+                    .collect(),
             }
         })
         .collect();
+    let voxel = if config.voxel_footprint_px > 0.0 {
+        VoxelSize::Metres(config.voxel_footprint_px * pixel_footprint_m(views))
+    } else {
+        VoxelSize::FromTargetCount
+    };
     let init = InitConfig {
         target_count: config.target_gaussians,
         initial_opacity: config.initial_opacity,
@@ -249,6 +318,8 @@ pub fn train_geometry(
         sh_degree: config.sh_degree,
         latent_dim: 0,
         seed: config.seed,
+        shape: config.init_shape,
+        voxel,
         ..InitConfig::default()
     };
     let mut field = from_rgbd(&rgbd, &init)?;
@@ -258,11 +329,28 @@ pub fn train_geometry(
             *s += ln;
         }
     }
-    drop(rgbd);
-    let iterations = config.iterations;
+    Ok(field)
+}
+
+/// Trains the geometry from the scan frames with the run's rasterizer `backend`.
+pub fn train_geometry(
+    scans: &[&Frame],
+    config: &GeometryConfig,
+    backend: &Backend,
+) -> Result<Geometry> {
+    config.validate()?;
+    check_scans(scans)?;
+    let started = Instant::now();
+    let views = scans
+        .iter()
+        .map(|f| TrainView::new(f, config.train_downsample, config.max_depth_m))
+        .collect::<Result<Vec<_>>>()?;
+    let mut field = init_from_views(&views, config)?;
+    let initial_gaussians = field.len();
+    let horizon = config.schedule_iterations.max(1);
     let mut adam_cfg = match config.accumulation {
-        Accumulation::EveryStep => AdamConfig::official(iterations.max(1)),
-        Accumulation::Official => AdamConfig::official_with_accumulation(iterations.max(1)),
+        Accumulation::EveryStep => AdamConfig::official(horizon),
+        Accumulation::Official => AdamConfig::official_with_accumulation(horizon),
     };
     for g in &mut adam_cfg.groups {
         g.lr.lr_init *= config.lr_scale;
@@ -278,9 +366,13 @@ pub fn train_geometry(
         .map(|v| 4 * (v.rgb.len() + v.depth_m.len() + v.normal_world.len()) + v.normal_valid.len())
         .sum();
     let mut peak = 0usize;
-    let mut final_loss = 0.0f32;
+    let mut final_loss;
     let bg = config.background_rgb;
-    for step in 0..iterations {
+    let rule = fixed_or_rule(config.iterations, config.convergence);
+    let mut monitor = rule.monitor();
+    let mut reached_plateau = false;
+    let mut step = 0u32;
+    loop {
         let view = &views[(step as usize * 7) % views.len()];
         let (out, state) = rast.forward(&field, &view.camera, channels)?;
         let pred = composite(&out, bg);
@@ -331,18 +423,42 @@ pub fn train_geometry(
             + 2 * 4 * (out.rgb.len() + out.depth.len() + out.normal.len() + out.alpha.len());
         peak = peak.max(bytes);
         drop(g);
+        let before = field.len();
         densifier.step(step + 1, &mut field, &mut adam)?;
-        {
-            field.check_finite().map_err(|e| GrasperError::NonFinite {
-                stage: "geometry".into(),
-                step,
-                detail: e.to_string(),
-            })?;
+        field.check_finite().map_err(|e| GrasperError::NonFinite {
+            stage: "geometry".into(),
+            step,
+            detail: e.to_string(),
+        })?;
+        step += 1;
+        if field.len() != before {
+            monitor.field_changed();
+        }
+        match monitor.push(loss) {
+            Verdict::Continue => {}
+            Verdict::Converged if config.iterations.is_some() => reached_plateau = true,
+            Verdict::Converged | Verdict::Exhausted => break,
+            Verdict::Diverged { window_mean, best } => {
+                return Err(GrasperError::Diverged {
+                    stage: "geometry".into(),
+                    step,
+                    window_mean,
+                    best,
+                    factor: rule.divergence_factor,
+                });
+            }
+        }
+        if config.iterations.is_some_and(|n| step >= n) {
+            break;
         }
     }
+    let mut fit = monitor.record();
+    fit.converged |= reached_plateau;
     let stats = GeometryStats {
         seconds: started.elapsed().as_secs_f64(),
-        iterations,
+        iterations: step,
+        fit,
+        initial_gaussians,
         gaussians: field.len(),
         final_loss,
         peak_memory_bytes: peak,
@@ -350,23 +466,80 @@ pub fn train_geometry(
     Ok(Geometry { field, stats })
 }
 
-/// Quality of a geometry on held-out frames: mean PSNR (dB) of the composited colour and the
-/// median absolute error (m) of the rendered depth against the ground-truth depth, rendered at
-/// the frames' resolution divided by `downsample`.
+/// The rule a training applies: `rule`, or for a fixed count the same windows and tolerance
+/// with no maximum (the count stops it; the rule only records whether the plateau came first).
+pub(crate) fn fixed_or_rule(fixed: Option<u32>, rule: Convergence) -> Convergence {
+    match fixed {
+        Some(_) => Convergence {
+            max_iterations: u32::MAX,
+            ..rule
+        },
+        None => rule,
+    }
+}
+
+/// The footprint of one training pixel at the median valid measured depth of the views (m):
+/// `median depth / fx`.
+fn pixel_footprint_m(views: &[TrainView]) -> f32 {
+    let mut depths: Vec<f32> = views
+        .iter()
+        .flat_map(|v| v.depth_m.iter().copied().filter(|d| *d > 0.0))
+        .collect();
+    if depths.is_empty() {
+        return 0.01;
+    }
+    let mid = depths.len() / 2;
+    let (_, median, _) = depths.select_nth_unstable_by(mid, f32::total_cmp);
+    let fx = views[0].camera.fx.max(1e-6);
+    *median / fx
+}
+
+/// Pixels of one class whose error is summarised, and their errors.
+fn summarise(mut errors: Vec<f32>) -> ErrorSummary {
+    if errors.is_empty() {
+        return ErrorSummary {
+            median: f64::NAN,
+            mean: f64::NAN,
+            pixels: 0,
+        };
+    }
+    let mean = errors.iter().map(|e| f64::from(*e)).sum::<f64>() / errors.len() as f64;
+    let mid = errors.len() / 2;
+    let (_, median, _) = errors.select_nth_unstable_by(mid, f32::total_cmp);
+    ErrorSummary {
+        median: f64::from(*median),
+        mean,
+        pixels: errors.len() as u64,
+    }
+}
+
+/// Height below the table top (m) under which a table/background pixel counts as floor.
+const FLOOR_BELOW_TOP_M: f32 = 0.01;
+
+/// Quality of a geometry on held-out frames, rendered at the frames' resolution divided by
+/// `downsample` (1: the eval resolution): mean PSNR (dB) of the composited colour, and the
+/// absolute rendered-depth error and the angle between the rendered normal (the shortest axis
+/// of the Gaussians, composited) and the ground-truth normal, each as median and mean over the
+/// pixel classes of the ground truth: objects, the table top (instance 0 with its world point
+/// at most 1 cm below the top, z = 0) and the floor and background (the rest of instance 0
+/// with a ground-truth hit). A pixel where the render has no normal counts 90 degrees.
 pub fn evaluate_geometry(
     field: &GaussianField,
     frames: &[&Frame],
     downsample: u32,
     background_rgb: [f32; 3],
     backend: &Backend,
-) -> Result<(f64, f64)> {
+) -> Result<GeometryQuality> {
     let rast = backend;
-    let channels = ChannelSet::of(&[Channel::Rgb, Channel::Depth]);
+    let channels = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
     let mut psnrs = Vec::new();
-    let mut errors = Vec::new();
+    let (mut depth_obj, mut depth_table, mut depth_floor) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut normal_obj, mut normal_table, mut normal_floor) = (Vec::new(), Vec::new(), Vec::new());
+    let mut resolution = [0u32; 2];
     for f in frames {
         let view = TrainView::new(f, downsample, f32::INFINITY)?;
         let cam: Camera = view.camera;
+        resolution = [cam.width, cam.height];
         let (out, _) = rast.forward(field, &cam, channels)?;
         let pred = composite(&out, background_rgb);
         let mse = pred
@@ -376,24 +549,63 @@ pub fn evaluate_geometry(
             .sum::<f64>()
             / pred.len() as f64;
         psnrs.push(-10.0 * mse.max(1e-12).log10());
-        // Ground-truth depth at the training resolution: the block centre's sample.
+        // Ground truth at the evaluated resolution: the block centre's sample.
         let d = downsample.max(1) as usize;
         let w = f.width() as usize;
+        let world_from_camera = cam.world_from_camera();
         for v in 0..cam.height as usize {
             for u in 0..cam.width as usize {
-                let gt = f.gt_depth_m[(v * d + d / 2) * w + u * d + d / 2];
-                if gt > 0.05 {
-                    errors.push((out.depth[v * cam.width as usize + u] - gt).abs());
+                let src = (v * d + d / 2) * w + u * d + d / 2;
+                let gt = f.gt_depth_m[src];
+                if gt <= 0.05 {
+                    continue;
+                }
+                let p = v * cam.width as usize + u;
+                let depth_error = (out.depth[p] - gt).abs();
+                let rendered = glam::Vec3::from_slice(&out.normal[3 * p..3 * p + 3]);
+                let gt_normal = f.normal_world[src];
+                let angle_deg = match rendered.try_normalize() {
+                    Some(n) if gt_normal != glam::Vec3::ZERO => n
+                        .dot(gt_normal.normalize())
+                        .clamp(-1.0, 1.0)
+                        .acos()
+                        .to_degrees(),
+                    _ => 90.0,
+                };
+                if f.instance[src] != scenes::frame::BACKGROUND_INSTANCE {
+                    depth_obj.push(depth_error);
+                    normal_obj.push(angle_deg);
+                    continue;
+                }
+                let ray = glam::Vec3::new(
+                    (u as f32 + 0.5 - cam.cx) / cam.fx,
+                    (v as f32 + 0.5 - cam.cy) / cam.fy,
+                    1.0,
+                );
+                let world = world_from_camera.transform_point3(ray * gt);
+                if world.z >= -FLOOR_BELOW_TOP_M {
+                    depth_table.push(depth_error);
+                    normal_table.push(angle_deg);
+                } else {
+                    depth_floor.push(depth_error);
+                    normal_floor.push(angle_deg);
                 }
             }
         }
     }
-    errors.sort_by(f32::total_cmp);
-    let median = errors.get(errors.len() / 2).copied().unwrap_or(f32::NAN);
-    Ok((
-        psnrs.iter().sum::<f64>() / psnrs.len().max(1) as f64,
-        f64::from(median),
-    ))
+    let depth_surface: Vec<f32> = depth_obj.iter().chain(&depth_table).copied().collect();
+    let surface = summarise(depth_surface);
+    Ok(GeometryQuality {
+        psnr_db: psnrs.iter().sum::<f64>() / psnrs.len().max(1) as f64,
+        depth_error_m: surface.median,
+        resolution,
+        depth_surface_m: surface,
+        depth_object_m: summarise(depth_obj),
+        depth_floor_m: summarise(depth_floor),
+        normal_object_deg: summarise(normal_obj),
+        normal_table_deg: summarise(normal_table),
+        normal_floor_deg: summarise(normal_floor),
+    })
 }
 
 /// Colour of a frame in [0, 1] (re-exported for callers that evaluate renders).

@@ -23,6 +23,7 @@ pub mod dataset;
 pub mod decoder;
 pub mod error;
 pub mod eval;
+pub mod feature_init;
 pub mod features;
 pub mod fixtures;
 pub mod frames;

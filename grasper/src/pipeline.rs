@@ -199,17 +199,13 @@ pub fn reconstruct<'f>(
                 let quality = if request.quality_views.is_empty() {
                     None
                 } else {
-                    let (psnr_db, depth_error_m) = evaluate_geometry(
+                    Some(evaluate_geometry(
                         &geometry.field,
                         request.quality_views,
-                        g.train_downsample,
+                        1,
                         g.background_rgb,
                         backend,
-                    )?;
-                    Some(GeometryQuality {
-                        psnr_db,
-                        depth_error_m,
-                    })
+                    )?)
                 };
                 Ok(TrainedGeometry { geometry, quality })
             })

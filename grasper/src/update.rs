@@ -56,9 +56,15 @@ pub enum LossRegion {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct UpdateConfig {
-    /// Fine-tuning iterations, one update view each (default: 60; the official code runs 580
-    /// on a GPU; the quality against this count is in the issue 8 note).
-    pub iterations: u32,
+    /// A fixed fine-tuning count, one update view each, instead of the convergence rule
+    /// (default: none: `convergence` decides; the official code runs 580 on a GPU).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iterations: Option<u32>,
+    /// When fine-tuning stops (default: windows of 10 iterations, two passes over the 5 update
+    /// views; stop once a window's mean loss improves by less than 0.5 %; at most 600).
+    pub convergence: splat::Convergence,
+    /// Iterations over which the learning rates decay (default: 300), constant after.
+    pub schedule_iterations: u32,
     /// The update frames are box-downsampled by this integer factor for fine-tuning
     /// (default: 4, i.e. 160 x 120 from 640 x 480, as the geometry stage).
     pub train_downsample: u32,
@@ -101,7 +107,9 @@ pub struct UpdateConfig {
 impl Default for UpdateConfig {
     fn default() -> Self {
         Self {
-            iterations: 60,
+            iterations: None,
+            convergence: splat::Convergence::new(10, 0.005, 600),
+            schedule_iterations: 300,
             train_downsample: 4,
             densify_warmup_steps: 31,
             refine_every: 21,
@@ -126,6 +134,16 @@ impl UpdateConfig {
         };
         if self.train_downsample == 0 {
             return bad("update.train_downsample", "must be at least 1".into());
+        }
+        self.convergence.validate("update.convergence")?;
+        if self.iterations == Some(0) {
+            return bad(
+                "update.iterations",
+                "a fixed count must be at least 1".into(),
+            );
+        }
+        if self.schedule_iterations == 0 {
+            return bad("update.schedule_iterations", "must be at least 1".into());
         }
         if self.eval_downsample == 0 {
             return bad("update.eval_downsample", "must be at least 1".into());
@@ -178,6 +196,9 @@ pub struct UpdateStats {
     pub moved: usize,
     /// Fine-tuning iterations run.
     pub iterations: u32,
+    /// The loss curve and whether the convergence rule was met (empty without fine-tuning).
+    #[serde(default)]
+    pub fit: splat::FitRecord,
     /// Update views used.
     pub views: usize,
     /// Gaussians after fine-tuning.
@@ -445,8 +466,11 @@ pub fn fine_tune(
                 .then(|| region_mask(&v.camera, regions_world, config.region_margin_px))
         })
         .collect();
-    let iterations = config.iterations;
-    let mut adam_cfg = AdamConfig::official(iterations.max(1));
+    let rule = crate::geometry::fixed_or_rule(config.iterations, config.convergence);
+    let max_steps = config.iterations.unwrap_or(rule.max_iterations);
+    let mut monitor = rule.monitor();
+    let mut reached_plateau = false;
+    let mut adam_cfg = AdamConfig::official(config.schedule_iterations.max(1));
     adam_cfg.groups.retain(|g| g.param != Param::Latent);
     for g in &mut adam_cfg.groups {
         g.lr.lr_init *= config.lr_scale;
@@ -465,7 +489,7 @@ pub fn fine_tune(
     let cw = geometry.colour_weight;
     let mut peak = 0usize;
     let mut final_loss = 0.0f32;
-    for step in 0..iterations {
+    for step in 0..max_steps {
         let vi = (step as usize * 3) % views.len();
         let view = &views[vi];
         let (out, state) = rast.forward(field, &view.camera, channels)?;
@@ -526,18 +550,39 @@ pub fn fine_tune(
             + 2 * 4 * (out.rgb.len() + out.depth.len() + out.normal.len() + out.alpha.len());
         peak = peak.max(bytes);
         drop(g);
+        let before = field.len();
         densifier.step(step + 1, field, &mut adam)?;
         field.check_finite().map_err(|e| GrasperError::NonFinite {
             stage: "update".into(),
             step,
             detail: e.to_string(),
         })?;
+        if field.len() != before {
+            monitor.field_changed();
+        }
+        match monitor.push(loss) {
+            splat::Verdict::Continue => {}
+            splat::Verdict::Converged if config.iterations.is_some() => reached_plateau = true,
+            splat::Verdict::Converged | splat::Verdict::Exhausted => break,
+            splat::Verdict::Diverged { window_mean, best } => {
+                return Err(GrasperError::Diverged {
+                    stage: "update".into(),
+                    step: step + 1,
+                    window_mean,
+                    best,
+                    factor: rule.divergence_factor,
+                });
+            }
+        }
     }
+    let mut fit = monitor.record();
+    fit.converged |= reached_plateau;
     Ok(UpdateStats {
         seconds: started.elapsed().as_secs_f64(),
         fine_tune_seconds: started.elapsed().as_secs_f64(),
         moved: 0,
-        iterations,
+        iterations: monitor.iterations(),
+        fit,
         views: views.len(),
         gaussians: field.len(),
         final_loss,

@@ -28,7 +28,7 @@ fn small_scene() -> (Scene, Vec<Frame>) {
 
 fn tiny_geometry() -> GeometryConfig {
     GeometryConfig {
-        iterations: 10,
+        iterations: Some(10),
         train_downsample: 1,
         target_gaussians: 3000,
         ..GeometryConfig::default()
@@ -52,7 +52,7 @@ fn nan_in_geometry_training_is_an_error() {
     match train_geometry(&scans, &cfg, &splat::Backend::CPU) {
         Err(GrasperError::NonFinite { stage, step, .. }) => {
             assert_eq!(stage, "geometry");
-            assert!(step < cfg.iterations);
+            assert!(Some(step) < cfg.iterations);
         }
         other => panic!(
             "expected a non-finite error, got {:?}",
@@ -88,7 +88,7 @@ fn nan_in_feature_training_is_an_error() {
         })
         .collect();
     let cfg = FeatureConfig {
-        iterations: 10,
+        iterations: Some(10),
         latent_lr: [f32::MAX / 2.0, f32::MAX / 2.0],
         ..FeatureConfig::default()
     };

@@ -75,13 +75,13 @@ fn fixture() -> &'static Fixture {
         .expect("models");
         let config = Table1Config {
             geometry: GeometryConfig {
-                iterations: GEOMETRY_ITERATIONS,
+                iterations: Some(GEOMETRY_ITERATIONS),
                 train_downsample: 2,
                 target_gaussians: 60_000,
                 ..GeometryConfig::default()
             },
             features: FeatureConfig {
-                iterations: 150,
+                iterations: Some(150),
                 distill_pixels: DISTILL_PIXELS,
                 contrastive_pairs: CONTRASTIVE_PAIRS,
                 // The contribution path gives the full rasterizer's latents and gradients
@@ -166,7 +166,7 @@ fn field() -> &'static grasper::features::FeatureField {
             .collect();
         let mut g = f.config.geometry.clone();
         g.seed = SEED;
-        g.iterations = 150;
+        g.iterations = Some(150);
         let geo = train_geometry(&scans, &g, &splat::Backend::CPU).expect("geometry");
         let ctx = SceneContext::from_scene(0, &f.scene, f.models.text.vocabulary()).expect("ctx");
         let outs = grasper::eval::perceive(&scans, &ctx, &f.models).expect("2d");
@@ -180,7 +180,7 @@ fn field() -> &'static grasper::features::FeatureField {
             })
             .collect();
         let features = FeatureConfig {
-            iterations: 150,
+            iterations: Some(150),
             ..FeatureConfig::default()
         };
         train_features(

@@ -114,7 +114,7 @@ fn the_updated_field_renders_the_new_scene_better_than_the_old_field() {
     };
     let scans = role(&frames, ViewRole::Scan);
     let geometry = GeometryConfig {
-        iterations: 100,
+        iterations: Some(100),
         train_downsample: 1,
         target_gaussians: 20_000,
         ..GeometryConfig::default()

@@ -137,40 +137,35 @@ impl BenchConfig {
     /// keeps every component's documented default (640 x 480, the reconstruction and feature
     /// iteration counts of `grasper`, 3 grasp trials); `quick` and `smoke` trade quality for
     /// time so that the whole run (every table) finishes in minutes (`quick`) or under a
-    /// minute (`smoke`) on a 2-core laptop. Their numbers are a pipeline check, not the
-    /// paper's protocol.
+    /// minute (`smoke`) on a 2-core laptop. Presets differ in scenes, capture resolution and
+    /// grasp trials, never in training: every field trains to its plateau (each stage's
+    /// `convergence` rule) whatever the preset.
     ///
-    /// | preset | resolution | geometry iterations | Gaussians | feature iterations | grasp trials | update iterations |
-    /// |---|---|---:|---:|---:|---:|---:|
-    /// | paper | 640 x 480 | 150 | 100 000 | 100 | 3 | 60 |
-    /// | quick | 320 x 240 | 100 | 40 000 | 60 | 1 | 40 |
-    /// | smoke | 320 x 240 | 40 | 20 000 | 30 | 1 | 20 |
+    /// | preset | scenes | capture | training resolution | grasp trials |
+    /// |---|---:|---|---|---:|
+    /// | paper | 10 | 640 x 480 | 160 x 120 | 3 |
+    /// | quick | 3 | 320 x 240 | 160 x 120 | 1 |
+    /// | smoke | 1 | 320 x 240 | 160 x 120 | 1 |
     ///
     /// Geometry and the update train at half the capture resolution for quick and smoke (160
     /// x 120, as the paper preset's quarter of 640 x 480), and their feature stage takes the
     /// frozen-geometry latent path ([`grasper::features::LatentBackward::Contributions`]: the
     /// same latents and gradients as the full rasterizer to float rounding, about 2x faster
-    /// for `ours` and 4x for the 512-d ablation, for somewhat more memory); the paper preset
-    /// keeps the default full-rasterizer path, which `results/baseline.json` was measured
-    /// with.
+    /// for `ours` and 4x for the 512-d ablation, for somewhat more memory).
     pub fn apply_budget(&mut self, preset: &str) {
-        let (resolution, geometry_iters, gaussians, feature_iters, trials, update_iters) =
-            match preset {
-                "quick" => ((320, 240), 100, 40_000, 60, 1, 40),
-                "smoke" => ((320, 240), 40, 20_000, 30, 1, 20),
-                _ => return,
-            };
+        let (resolution, trials) = match preset {
+            "quick" | "smoke" => ((320, 240), 1),
+            _ => return,
+        };
         self.resolution = Resolution {
             width: resolution.0,
             height: resolution.1,
         };
+        // The same 160 x 120 training resolution as the paper preset's 640 x 480 / 4, so the
+        // fields are sized and trained alike; every training runs to its plateau.
         self.grasper.geometry.train_downsample = 2;
-        self.grasper.geometry.iterations = geometry_iters;
-        self.grasper.geometry.target_gaussians = gaussians;
-        self.grasper.features.iterations = feature_iters;
         self.grasper.features.latent_backward = grasper::features::LatentBackward::Contributions;
         self.grasp_trials = trials;
-        self.update.iterations = update_iters;
         self.update.train_downsample = 2;
     }
 
@@ -668,16 +663,16 @@ mod tests {
     #[test]
     fn config_sections_change_only_the_keys_they_name() {
         let mut c = BenchConfig::for_preset("smoke");
-        let smoke_features = c.grasper.features.iterations;
+        let smoke_downsample = c.grasper.geometry.train_downsample;
         assert_ne!(
-            smoke_features,
-            BenchConfig::default().grasper.features.iterations
+            smoke_downsample,
+            BenchConfig::default().grasper.geometry.train_downsample
         );
         let f = ConfigFile::parse("[grasper.geometry]\niterations = 7\n[execution]\n").unwrap();
         f.apply(&mut c).unwrap();
-        assert_eq!(c.grasper.geometry.iterations, 7);
-        assert_eq!(c.grasper.features.iterations, smoke_features);
-        assert_eq!(c.grasper.geometry.target_gaussians, 20_000);
+        assert_eq!(c.grasper.geometry.iterations, Some(7));
+        assert_eq!(c.grasper.geometry.train_downsample, smoke_downsample);
+        assert_eq!(c.grasper.features.iterations, None);
         assert_eq!(c.execution, robots::ExecConfig::default());
         let paper = BenchConfig::for_preset("paper");
         assert_eq!(paper, BenchConfig::default());

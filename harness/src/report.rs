@@ -117,6 +117,73 @@ fn failures_markdown(r: &RunResults) -> String {
     s
 }
 
+/// Per field method and scene: geometry and feature iterations, whether each converged, the
+/// final losses and the geometry's eval-view errors; a field that stopped at its maximum
+/// without converging is flagged.
+fn training_markdown(r: &RunResults) -> String {
+    let trained: Vec<_> = r
+        .detail
+        .method_costs
+        .iter()
+        .filter_map(|c| c.training.as_ref().map(|t| (c, t)))
+        .collect();
+    if trained.is_empty() {
+        return "No field was trained.\n".into();
+    }
+    let fit = |f: &Option<metrics::Fit>| match f {
+        Some(f) if f.converged => format!("{} (converged)", f.iterations),
+        Some(f) => format!("{} **NOT CONVERGED**", f.iterations),
+        None => "—".into(),
+    };
+    let mut s = String::from(
+        "| scene | method | geometry iterations | feature iterations | distill loss | \
+         PSNR (dB) | depth table+objects median / mean (mm) | normal objects median / mean \
+         (deg) |\n|---|---|---|---|---:|---:|---|---|\n",
+    );
+    let mut unconverged = 0;
+    for (c, t) in &trained {
+        for f in [&t.geometry, &t.features].into_iter().flatten() {
+            if !f.converged {
+                unconverged += 1;
+            }
+        }
+        let (depth, normal) = t.geometry_errors.as_ref().map_or_else(
+            || ("—".to_owned(), "—".to_owned()),
+            |e| {
+                (
+                    format!(
+                        "{:.1} / {:.1}",
+                        e.depth_surface_m.median * 1e3,
+                        e.depth_surface_m.mean * 1e3
+                    ),
+                    format!(
+                        "{:.1} / {:.1}",
+                        e.normal_object_deg.median, e.normal_object_deg.mean
+                    ),
+                )
+            },
+        );
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.3} | {:.2} | {depth} | {normal} |",
+            c.scene,
+            c.method,
+            fit(&t.geometry),
+            fit(&t.features),
+            t.final_distill_loss,
+            t.geometry_psnr_db,
+        );
+    }
+    if unconverged > 0 {
+        let _ = writeln!(
+            s,
+            "\n{unconverged} training(s) stopped at their maximum without converging: their \
+             numbers are budget-limited."
+        );
+    }
+    s
+}
+
 /// The markdown of `tables.md`.
 pub fn tables_markdown(config: &RunConfig, r: &RunResults) -> String {
     let mut s = format!(
@@ -135,8 +202,9 @@ pub fn tables_markdown(config: &RunConfig, r: &RunResults) -> String {
     }
     let _ = write!(
         s,
-        "## Failures\n\n{}\n## Simulated 2D models on the scan views\n\n{}",
+        "## Failures\n\n{}\n## Training\n\n{}\n## Simulated 2D models on the scan views\n\n{}",
         failures_markdown(r),
+        training_markdown(r),
         perception_markdown(config, r)
     );
     s

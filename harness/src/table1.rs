@@ -22,7 +22,7 @@ use anyhow::Context as _;
 use grasper::eval::{FieldTraining, MethodOutcome, table1_with_fields};
 use grasper::features::Supervision;
 use grasper::method::Method;
-use metrics::{MethodCost, QueryRecord, TrainingDiagnostics};
+use metrics::{Fit, GeometryErrors, MedianMean, MethodCost, QueryRecord, TrainingDiagnostics};
 
 use crate::registry::TableId;
 use crate::stages::{SceneInput, SceneResult, SceneStage, Table1Products};
@@ -48,6 +48,33 @@ pub fn diagnostics(t: &FieldTraining) -> TrainingDiagnostics {
         geometry_final_loss: f64::from(t.geometry.final_loss),
         geometry_psnr_db: t.geometry_quality.psnr_db,
         geometry_depth_error_m: t.geometry_quality.depth_error_m,
+        geometry: Some(fit(&t.geometry.fit)),
+        features: Some(fit(&t.features.fit)),
+        geometry_errors: (t.geometry_quality.resolution != [0, 0]).then(|| {
+            let q = &t.geometry_quality;
+            let mm = |e: &grasper::eval::ErrorSummary| MedianMean {
+                median: e.median,
+                mean: e.mean,
+            };
+            GeometryErrors {
+                resolution: q.resolution,
+                depth_surface_m: mm(&q.depth_surface_m),
+                depth_floor_m: mm(&q.depth_floor_m),
+                normal_object_deg: mm(&q.normal_object_deg),
+                normal_table_deg: mm(&q.normal_table_deg),
+                normal_floor_deg: mm(&q.normal_floor_deg),
+            }
+        }),
+    }
+}
+
+/// The results record of one training.
+pub fn fit(f: &splat::FitRecord) -> Fit {
+    Fit {
+        iterations: u64::from(f.iterations),
+        loss_curve: f.loss_curve.clone(),
+        converged: f.converged,
+        window: u64::from(f.window),
     }
 }
 
@@ -100,7 +127,7 @@ impl SceneStage for Table1Stage {
                         train_seconds: r.train_seconds,
                         peak_memory_bytes: r.peak_memory_bytes as u64,
                         gaussians: r.gaussians as u64,
-                        training: r.training.as_ref().map(diagnostics),
+                        training: r.training.as_deref().map(diagnostics),
                     });
                     for q in r.queries {
                         let target_type = input

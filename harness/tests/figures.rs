@@ -218,8 +218,8 @@ fn library_run(
         methods: methods.iter().map(|m| (*m).to_owned()).collect(),
         ..BenchConfig::default()
     };
-    config.grasper.geometry.iterations = 8;
-    config.grasper.features.iterations = 4;
+    config.grasper.geometry.iterations = Some(8);
+    config.grasper.features.iterations = Some(4);
     let opts = RunOptions {
         config: config.resolve().unwrap(),
         registry: grasper::method::MethodRegistry::builtin(),

@@ -24,7 +24,8 @@ pub use compare::{
 };
 pub use error::MetricsError;
 pub use records::{
-    MethodCost, QueryRecord, SceneFailure, TrainingDiagnostics, TrialRecord, UpdateRecord,
+    Fit, GeometryErrors, MedianMean, MethodCost, QueryRecord, SceneFailure, TrainingDiagnostics,
+    TrialRecord, UpdateRecord,
 };
 pub use stats::{BootstrapConfig, Interval};
 pub use tables::{Table1Row, Table2Row, Table3Row, Tables};

@@ -78,6 +78,56 @@ pub struct TrainingDiagnostics {
     pub geometry_psnr_db: f64,
     /// Median absolute rendered-depth error on the eval views against ground truth (m).
     pub geometry_depth_error_m: f64,
+    /// How the geometry trained: iterations, loss curve, whether it converged (absent in
+    /// records written before convergence was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geometry: Option<Fit>,
+    /// How the features trained (as `geometry`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub features: Option<Fit>,
+    /// The geometry's depth and normal errors on the eval views per pixel class.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geometry_errors: Option<GeometryErrors>,
+}
+
+/// One training's record: iterations run, its loss curve and whether it converged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Fit {
+    /// Iterations run.
+    pub iterations: u64,
+    /// Mean loss of each window of `window` iterations, in order (the downsampled curve).
+    pub loss_curve: Vec<f64>,
+    /// Whether the plateau rule stopped the training; false: it hit the maximum (flagged in
+    /// the report) or ran a fixed count without reaching the plateau.
+    pub converged: bool,
+    /// Iterations per loss-curve point.
+    pub window: u64,
+}
+
+/// Median and mean of one error over one pixel class (NaN, written `null`, without pixels).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MedianMean {
+    /// Median.
+    pub median: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+/// Depth and normal errors of a geometry on the eval views, per ground-truth pixel class.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeometryErrors {
+    /// Width and height the eval views were rendered at (px).
+    pub resolution: [u32; 2],
+    /// Absolute depth error on table and object pixels (m).
+    pub depth_surface_m: MedianMean,
+    /// Absolute depth error on floor and background pixels (m).
+    pub depth_floor_m: MedianMean,
+    /// Normal angle error on object pixels (degrees).
+    pub normal_object_deg: MedianMean,
+    /// Normal angle error on table-top pixels (degrees).
+    pub normal_table_deg: MedianMean,
+    /// Normal angle error on floor and background pixels (degrees).
+    pub normal_floor_deg: MedianMean,
 }
 
 /// One grasp trial (Table II): the named object grasped by one method on a fresh capture.

@@ -6,6 +6,7 @@
 //! - [`backend`]: the [`backend::Rasterizer`] trait callers use, with the CPU implementation.
 //! - [`loss`]: L1, SSIM, depth L1 and the normal loss, each with its gradient.
 //! - [`optim`]: Adam with parameter groups and schedules; densification.
+//! - [`converge`]: the plateau rule every training loop stops by, and its record.
 //! - [`sparse_adam`]: row-sparse (lazy) Adam for latents on frozen geometry.
 //! - [`init`]: initialisation from posed RGB-D.
 //! - [`ply`]: standard 3DGS PLY with latent channels.
@@ -18,6 +19,7 @@ pub mod backend;
 pub mod camera;
 pub mod channels;
 pub mod contrib;
+pub mod converge;
 pub mod error;
 mod fastmath;
 pub mod field;
@@ -35,6 +37,7 @@ pub use backend::{Backend, BackendChoice, BackendState, CpuRasterizer, Rasterize
 pub use camera::Camera;
 pub use channels::{Channel, ChannelSet, RenderOutput};
 pub use contrib::{Contributions, FrozenView, RowGrad};
+pub use converge::{Convergence, FitRecord, Monitor, Verdict};
 pub use error::SplatError;
 pub use field::{FieldGrad, GaussianField, Param};
 pub use raster::{CheckMode, ForwardState, Pixels, RasterConfig};

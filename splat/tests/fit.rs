@@ -184,6 +184,7 @@ fn fit_rendered_scene_from_depth_initialisation() {
             world_from_camera: c.world_from_camera(),
             rgb: f.rgb.clone(),
             depth_m: f.depth_m.clone(),
+            normal_world: Vec::new(),
         })
         .collect();
     let init = InitConfig {
