@@ -66,6 +66,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(v) = env("FEAT_TOL") {
         config.features.convergence.rel_tol = v;
     }
+    if let Some(v) = env("DISTILL") {
+        config.features.distill_pixels = v as usize;
+        config.features.contrastive_pairs = (v * 0.8) as usize;
+    }
+    if let Some(v) = env("INIT_PASSES") {
+        config.features.init_refine_passes = v as u32;
+    }
     if env("RANDOM_START").is_some() {
         config.features.latent_start = grasper::features::LatentStart::Random;
     }
@@ -75,12 +82,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let registry = MethodRegistry::builtin();
     let methods = ids
         .iter()
-        .map(|id| {
-            registry
-                .check(id)
-                .cloned()
-                .map_err(|e| e.to_string())
-        })
+        .map(|id| registry.check(id).cloned().map_err(|e| e.to_string()))
         .collect::<Result<Vec<_>, _>>()?;
     let started = std::time::Instant::now();
     let t = table1_scene(

@@ -226,6 +226,9 @@ pub struct FeatureConfig {
     /// The weighted-average start samples the full-resolution pixels on a grid of this pitch
     /// (px) in every scan view (default: 2).
     pub init_pixel_stride: u32,
+    /// Least-squares refinement passes of the start (SIRT on the sampled pixels, see
+    /// [`crate::feature_init`]) (default: 8; 0 = the weighted average alone).
+    pub init_refine_passes: u32,
     /// Latent dimension D of the decoded variants (default: 32, official).
     pub latent_dim: usize,
     /// Hidden width of the decoder (default: 128, official).
@@ -289,6 +292,7 @@ impl Default for FeatureConfig {
             schedule_iterations: 400,
             latent_start: LatentStart::WeightedAverage,
             init_pixel_stride: 2,
+            init_refine_passes: 8,
             latent_dim: 32,
             hidden_dim: 128,
             distill_pixels: 1000,
@@ -598,6 +602,31 @@ struct WeightedStart<'v, 'a> {
     cameras: &'v [Camera],
     render_downsample: u32,
     stride: u32,
+    refine_passes: u32,
+}
+
+/// The latent-space targets of one chunk of sampled pixels.
+enum Targets {
+    /// `[P, D]` per pixel (LERF).
+    PerPixel(Vec<f32>),
+    /// Region index per pixel and the regions' targets (EFD variants).
+    Regions(Vec<u32>, Vec<Vec<f32>>),
+}
+
+impl Targets {
+    fn of(&self, k: usize, dim: usize) -> &[f32] {
+        match self {
+            Self::PerPixel(z) => &z[k * dim..(k + 1) * dim],
+            Self::Regions(r, table) => &table[r[k] as usize],
+        }
+    }
+
+    fn memory_bytes(&self) -> usize {
+        match self {
+            Self::PerPixel(z) => 4 * z.len(),
+            Self::Regions(r, table) => 4 * (r.len() + table.iter().map(Vec::len).sum::<usize>()),
+        }
+    }
 }
 
 /// Pixels of one contributions call.
@@ -673,6 +702,8 @@ impl WeightedStart<'_, '_> {
         };
         let mut average = crate::feature_init::LatentAverage::new(field.len(), dim);
         let mut peak = average.memory_bytes();
+        let mut kept: Vec<(Contributions, Targets)> = Vec::new();
+        let mut kept_bytes = 0usize;
         let rd = self.render_downsample.max(1);
         let stride = self.stride.max(1);
         for (vi, view) in self.views.iter().enumerate() {
@@ -712,25 +743,86 @@ impl WeightedStart<'_, '_> {
                     .map(|[u, v]| [(u / rd).min(cam.width - 1), (v / rd).min(cam.height - 1)])
                     .collect();
                 let c = frozen.contributions(&low)?;
+                let mut target = if lerf {
+                    Targets::PerPixel(Vec::with_capacity(chunk.len() * dim))
+                } else {
+                    Targets::Regions(Vec::with_capacity(chunk.len()), region_z.clone())
+                };
+                for (k, [u, v]) in chunk.iter().enumerate() {
+                    let (ids, weights) = c.pixel(k);
+                    match &mut target {
+                        Targets::PerPixel(zs) => {
+                            projection.project(&Self::lerf_target(view, *u, *v)?, &mut z);
+                            average.add(ids, weights, &z);
+                            zs.extend_from_slice(&z);
+                        }
+                        Targets::Regions(regions, table) => {
+                            let r = region_of[(v * w + u) as usize];
+                            average.add(ids, weights, &table[r as usize]);
+                            regions.push(r);
+                        }
+                    }
+                }
+                kept_bytes += c.memory_bytes() + target.memory_bytes();
+                kept.push((c, target));
                 peak = peak.max(
                     average.memory_bytes()
                         + frozen.memory_bytes()
-                        + c.memory_bytes()
+                        + kept_bytes
                         + 4 * region_of.len(),
                 );
-                for (k, [u, v]) in chunk.iter().enumerate() {
-                    let (ids, weights) = c.pixel(k);
-                    if lerf {
-                        projection.project(&Self::lerf_target(view, *u, *v)?, &mut z);
-                        average.add(ids, weights, &z);
-                    } else {
-                        let r = region_of[(v * w + u) as usize] as usize;
-                        average.add(ids, weights, &region_z[r]);
-                    }
-                }
             }
         }
         let set = average.write(&mut field.latents);
+        // Simultaneous iterative reconstruction (SIRT) of the least-squares latents
+        // `min sum_p |sum_i w_i(p) l_i - z(p)|^2`, from the weighted average: per pass
+        // `l_i += sum_p w_i(p) r(p) / alpha(p) / sum_p w_i(p)` with the residual
+        // `r(p) = z(p) - L(p)` and `alpha(p) = sum_i w_i(p)` (convergent for non-negative
+        // weights). It takes the blend out of Gaussians that straddle an object's boundary.
+        let n = field.len();
+        for _ in 0..self.refine_passes {
+            let mut num = vec![0.0f32; n * dim];
+            let mut den = vec![0.0f32; n];
+            let mut rendered = vec![0.0f32; dim];
+            for (c, target) in &kept {
+                for k in 0..c.pixel_count() {
+                    let (ids, weights) = c.pixel(k);
+                    let alpha: f32 = weights.iter().sum();
+                    if alpha < 1e-6 {
+                        continue;
+                    }
+                    rendered.fill(0.0);
+                    for (&g, &wt) in ids.iter().zip(weights) {
+                        let l = &field.latents[g as usize * dim..(g as usize + 1) * dim];
+                        for (o, v) in rendered.iter_mut().zip(l) {
+                            *o += wt * v;
+                        }
+                    }
+                    let zp = target.of(k, dim);
+                    for (o, t) in rendered.iter_mut().zip(zp) {
+                        *o = (t - *o) / alpha;
+                    }
+                    for (&g, &wt) in ids.iter().zip(weights) {
+                        let g = g as usize;
+                        den[g] += wt;
+                        for (a, r) in num[g * dim..(g + 1) * dim].iter_mut().zip(&rendered) {
+                            *a += wt * r;
+                        }
+                    }
+                }
+            }
+            for (g, d) in den.iter().enumerate() {
+                if *d > 1e-8 {
+                    for (l, a) in field.latents[g * dim..(g + 1) * dim]
+                        .iter_mut()
+                        .zip(&num[g * dim..(g + 1) * dim])
+                    {
+                        *l += a / d;
+                    }
+                }
+            }
+            peak = peak.max(kept_bytes + 4 * (num.len() + den.len()));
+        }
         let decoder = (dim < perception::EMBED_DIM).then(|| {
             crate::feature_init::linear_decoder(&projection, usize::from(lerf), hidden_dim, rng)
         });
@@ -951,6 +1043,7 @@ pub fn train_features(
             cameras: &cameras,
             render_downsample: rd,
             stride: config.init_pixel_stride,
+            refine_passes: config.init_refine_passes,
         };
         let (set, dec, bytes) =
             start.apply(&mut field, raster_config, config.hidden_dim, &mut rng)?;

@@ -92,8 +92,11 @@ pub struct GeometryConfig {
     pub normal_weight: f32,
     /// Form of the normal loss (default: paper eq. 9).
     pub normal_form: NormalLossForm,
-    /// Densification (default: the official constants; with fewer iterations than its 500-step
-    /// warm-up it never triggers).
+    /// Densification (default: the official constants with the warm-up at `u32::MAX`, i.e.
+    /// off: the initialisation is sized to the data, and the official 500-step warm-up fell in
+    /// the middle of a converging training, where every refinement every 100 steps restarted
+    /// the plateau rule: on the smoke scene with the ideal sensor it never converged within
+    /// 1500 iterations. Set `warmup_steps = 500` for the official schedule).
     pub densify: DensifyConfig,
     /// Optimiser step grouping (default: every step).
     pub accumulation: Accumulation,
@@ -124,7 +127,10 @@ impl Default for GeometryConfig {
             depth_weight: 3.0,
             normal_weight: 0.1,
             normal_form: NormalLossForm::Paper,
-            densify: DensifyConfig::default(),
+            densify: DensifyConfig {
+                warmup_steps: u32::MAX,
+                ..DensifyConfig::default()
+            },
             accumulation: Accumulation::EveryStep,
             lr_scale: 1.0,
             background_rgb: [0.55, 0.6, 0.65],

@@ -560,7 +560,22 @@ pub fn fine_tune(
         if field.len() != before {
             monitor.field_changed();
         }
-        match monitor.push(loss) {
+        // The rule watches the loss where the fine-tune trains: with an affected-region mask,
+        // the per-pixel colour L1 and depth L1 terms over the mask (the whole-image loss
+        // barely moves when only the object's region changes).
+        let watched = match &masks[vi] {
+            Some(mask) => region_loss(
+                &pred,
+                &view.rgb,
+                &out.depth,
+                &view.depth_m,
+                mask,
+                cw,
+                geometry.depth_weight,
+            ),
+            None => loss,
+        };
+        match monitor.push(watched) {
             splat::Verdict::Continue => {}
             splat::Verdict::Converged if config.iterations.is_some() => reached_plateau = true,
             splat::Verdict::Converged | splat::Verdict::Exhausted => break,
@@ -588,6 +603,40 @@ pub fn fine_tune(
         final_loss,
         peak_memory_bytes: peak,
     })
+}
+
+/// The mean of `cw * 0.8 |colour error|` (over channels) plus `dw |depth error|` (valid target
+/// depth) over the pixels of `mask`; 0 for an empty mask.
+fn region_loss(
+    pred: &[f32],
+    rgb: &[f32],
+    depth: &[f32],
+    target_depth: &[f32],
+    mask: &[bool],
+    cw: f32,
+    dw: f32,
+) -> f32 {
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for (p, inside) in mask.iter().enumerate() {
+        if !inside {
+            continue;
+        }
+        let colour: f32 = (0..3)
+            .map(|c| (pred[3 * p + c] - rgb[3 * p + c]).abs())
+            .sum::<f32>()
+            / 3.0;
+        let mut l = cw * 0.8 * colour;
+        if target_depth[p] > 0.0 {
+            l += dw * (depth[p] - target_depth[p]).abs();
+        }
+        sum += f64::from(l);
+        count += 1;
+    }
+    if count == 0 {
+        0.0
+    } else {
+        (sum / count as f64) as f32
+    }
 }
 
 /// The whole update of a feature field: hull of `object_points_world`, selection, move by

@@ -5,11 +5,10 @@
 //! Gaussian above 0.85 (an empty result with a reason); a synonym finds the same object as the
 //! canonical name.
 //!
-//! Reduced for test speed: capture at 320 x 240 instead of 640 x 480, geometry trained at
-//! 160 x 120 (`train_downsample` 2) with 60k Gaussians ([`GEOMETRY_ITERATIONS`] for the mIoU
-//! test, 150 for the query tests), features with 150 iterations. The mIoU test samples more
-//! pixels per iteration than the defaults (see [`DISTILL_PIXELS`]); the query tests use the
-//! default sampling.
+//! Capture at 320 x 240 (the smoke preset's), geometry trained at 160 x 120 (`train_downsample`
+//! 2, the preset's), both trainings stopped by their convergence rules (the record says they
+//! converged). The mIoU test samples more pixels per iteration than the defaults (see
+//! [`DISTILL_PIXELS`]); the query tests use the default sampling.
 
 use std::sync::OnceLock;
 
@@ -30,17 +29,13 @@ use scenes::scene::Scene;
 use scenes::sensor::SensorConfig;
 
 const SEED: u64 = 11;
-/// Geometry iterations of the mIoU test.
-const GEOMETRY_ITERATIONS: u32 = 500;
 /// Distillation pixels k per view and iteration of the mIoU test (the default, the official
-/// 1000, is for the 640 x 480 paper budget). Measured on this scene (500 geometry iterations,
-/// 150 feature iterations), k / contrastive pairs n: 1000 / 800 -> mIoU 0.861, 4000 / 800 ->
-/// 0.884, 4000 / 3200 -> 0.890, 8000 / 6400 -> 0.906, 16000 / 12800 -> 0.923. With few samples
-/// the masks spill a 1-2 px ring onto the table (relevance about 0.95 there while the object's
-/// Gaussians cover only 10-20 % of those pixels): the table is one mask, so per pixel it is
-/// sampled tens of times less often than a small object, and the table Gaussians that reach
-/// into an object's often-sampled boundary pixels are pulled towards the object and rarely
-/// pulled back.
+/// 1000, is for the 640 x 480 paper budget). Measured on this scene with converged fields:
+/// k / contrastive pairs n 1000 / 800 -> mIoU 0.834, 16000 / 12800 -> 0.907. With few samples
+/// the masks spill a 1-2 px ring onto the table (relevance about 0.95 there): the table is one
+/// mask, so per pixel it is sampled tens of times less often than a small object, and the
+/// table Gaussians that reach into an object's often-sampled boundary pixels are pulled
+/// towards the object and rarely pulled back.
 const DISTILL_PIXELS: usize = 16_000;
 /// Contrastive pairs n per view of the mIoU test (area-proportional, as the default).
 const CONTRASTIVE_PAIRS: usize = 12_800;
@@ -75,17 +70,14 @@ fn fixture() -> &'static Fixture {
         .expect("models");
         let config = Table1Config {
             geometry: GeometryConfig {
-                iterations: Some(GEOMETRY_ITERATIONS),
                 train_downsample: 2,
-                target_gaussians: 60_000,
                 ..GeometryConfig::default()
             },
             features: FeatureConfig {
-                iterations: Some(150),
                 distill_pixels: DISTILL_PIXELS,
                 contrastive_pairs: CONTRASTIVE_PAIRS,
                 // The contribution path gives the full rasterizer's latents and gradients
-                // (`splat::contrib`) at a fraction of its cost for this many samples.
+                // (`splat::contrib`) at a fraction of its cost (the smoke preset's path).
                 latent_backward: LatentBackward::Contributions,
                 ..FeatureConfig::default()
             },
@@ -152,6 +144,18 @@ fn ours_reaches_miou_0_9_with_ideal_models() {
     );
     assert!(miou >= MIOU_BAR, "mIoU {miou:.3} < {MIOU_BAR}");
     assert!(acc >= 0.9, "localisation accuracy {acc:.3}");
+    let training = r
+        .training
+        .as_ref()
+        .expect("a field method records its training");
+    println!(
+        "geometry {:?}\nfeatures {:?}",
+        training.geometry.fit, training.features.fit
+    );
+    assert!(
+        training.geometry.fit.converged && training.features.fit.converged,
+        "both trainings stop at their plateau, not their maximum"
+    );
 }
 
 /// A field trained directly (not through Table I) for the query tests.

@@ -206,7 +206,11 @@ fn the_updated_field_renders_the_new_scene_better_than_the_old_field() {
         &splat::Backend::CPU,
     )
     .unwrap();
-    assert_eq!(stats.iterations, 60);
+    assert!(
+        stats.fit.converged && stats.iterations >= 2 * config.convergence.window,
+        "the fine-tune stops at its plateau: {:?}",
+        stats.fit
+    );
     assert_eq!(stats.views, 5);
     assert!(stats.peak_memory_bytes > 0);
 

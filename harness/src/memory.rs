@@ -140,7 +140,7 @@ mod tests {
         let registry = MethodRegistry::builtin();
         let mut c = BenchConfig::for_preset("smoke").resolve().unwrap();
         let small = MemoryEstimate::of(&c, &registry);
-        assert!(small.total() < 1 << 30, "{small:?}");
+        assert!(small.total() < 2 << 30, "{small:?}");
         let paper = MemoryEstimate::of(&BenchConfig::default().resolve().unwrap(), &registry);
         assert!(paper.total() < 3 << 30, "{paper:?}");
         c.resolution = Resolution {

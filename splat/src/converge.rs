@@ -3,8 +3,9 @@
 //! The per-iteration loss is averaged over windows of `window` iterations (a window should
 //! cover every training view at least once, so that the view-to-view spread averages out). A
 //! training has converged at the end of window k >= 2 when that window's mean improves on the
-//! previous window's by less than `rel_tol` of it: `(m[k-1] - m[k]) / m[k-1] < rel_tol`. It
-//! stops there, or at `max_iterations` (then it is recorded as not converged). A window whose
+//! previous window's by less than `rel_tol` of it: `0 <= (m[k-1] - m[k]) / m[k-1] < rel_tol`
+//! (a window that rises, a refinement's transient or noise, is not a plateau: training goes
+//! on). It stops there, or at `max_iterations` (then it is recorded as not converged). A window whose
 //! mean rises above `divergence_factor` times the best window mean so far has diverged: the
 //! training fails with that window's iteration.
 
@@ -170,7 +171,7 @@ impl Monitor {
             self.best = self.best.min(mean);
             if let Some(prev) = previous
                 && prev > 0.0
-                && (prev - mean) / prev < f64::from(self.rule.rel_tol)
+                && (0.0..f64::from(self.rule.rel_tol)).contains(&((prev - mean) / prev))
             {
                 self.converged = true;
                 return Verdict::Converged;
@@ -257,6 +258,17 @@ mod tests {
         let (v, rec) = run(rule, |i| if i < 20 { 1.0 / (1.0 + i as f32) } else { 10.0 });
         assert!(matches!(v, Verdict::Diverged { .. }), "{v:?}");
         assert_eq!(rec.iterations, 25);
+    }
+
+    #[test]
+    fn a_rise_below_the_divergence_factor_is_not_a_plateau() {
+        let rule = Convergence::new(2, 0.01, 1000);
+        let mut m = rule.monitor();
+        for loss in [1.0, 1.0, 1.5, 1.5] {
+            assert_eq!(m.push(loss), Verdict::Continue, "rising");
+        }
+        assert_eq!(m.push(1.495), Verdict::Continue);
+        assert_eq!(m.push(1.495), Verdict::Converged, "flat after the rise");
     }
 
     #[test]

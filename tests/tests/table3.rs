@@ -17,9 +17,10 @@ use serde_json::Value;
 const TOML: &str = "grasp_trials = 1\n[grasper.geometry]\niterations = 30\ntrain_downsample = 2\n\
                     target_gaussians = 10000\n[grasper.features]\niterations = 100\n\
                     [update]\niterations = 30\n";
-/// Too few iterations for any relevance to reach 0.85.
+/// Too few iterations from the official random start for any relevance to reach 0.85 (the
+/// default weighted-average start finds objects before the first iteration).
 const TINY_TOML: &str = "grasp_trials = 1\n[grasper.geometry]\niterations = 4\n\
-                         [grasper.features]\niterations = 2\n";
+                         [grasper.features]\niterations = 2\nlatent_start = \"random\"\n";
 
 fn run(out: &Path, toml: &str) {
     let config = out.with_extension("toml");
