@@ -227,7 +227,10 @@ pub struct FeatureConfig {
     /// (px) in every scan view (default: 2).
     pub init_pixel_stride: u32,
     /// Least-squares refinement passes of the start (SIRT on the sampled pixels, see
-    /// [`crate::feature_init`]) (default: 8; 0 = the weighted average alone).
+    /// [`crate::feature_init`]) (default: 2; 0 = the weighted average alone. Measured on the
+    /// smoke scene with ideal 2D models and converged fields: 0 passes mIoU 0.781 and
+    /// localisation accuracy 1.000, 2 passes 0.827 / 1.000, 8 passes 0.834 / 0.818: more
+    /// passes overshoot at object boundaries and the best pixel can fall just outside).
     pub init_refine_passes: u32,
     /// Latent dimension D of the decoded variants (default: 32, official).
     pub latent_dim: usize,
@@ -292,7 +295,7 @@ impl Default for FeatureConfig {
             schedule_iterations: 400,
             latent_start: LatentStart::WeightedAverage,
             init_pixel_stride: 2,
-            init_refine_passes: 8,
+            init_refine_passes: 2,
             latent_dim: 32,
             hidden_dim: 128,
             distill_pixels: 1000,

@@ -7,8 +7,8 @@
 //!
 //! Capture at 320 x 240 (the smoke preset's), geometry trained at 160 x 120 (`train_downsample`
 //! 2, the preset's), both trainings stopped by their convergence rules (the record says they
-//! converged). The mIoU test samples more pixels per iteration than the defaults (see
-//! [`DISTILL_PIXELS`]); the query tests use the default sampling.
+//! converged). Features sample more pixels per iteration than the defaults (see
+//! [`DISTILL_PIXELS`]).
 
 use std::sync::OnceLock;
 
@@ -168,9 +168,9 @@ fn field() -> &'static grasper::features::FeatureField {
             .iter()
             .filter(|x| x.camera.role == ViewRole::Scan)
             .collect();
+        // Converged geometry and features, as the pipeline trains them.
         let mut g = f.config.geometry.clone();
         g.seed = SEED;
-        g.iterations = Some(150);
         let geo = train_geometry(&scans, &g, &splat::Backend::CPU).expect("geometry");
         let ctx = SceneContext::from_scene(0, &f.scene, f.models.text.vocabulary()).expect("ctx");
         let outs = grasper::eval::perceive(&scans, &ctx, &f.models).expect("2d");
@@ -183,10 +183,10 @@ fn field() -> &'static grasper::features::FeatureField {
                 patches: None,
             })
             .collect();
-        let features = FeatureConfig {
-            iterations: Some(150),
-            ..FeatureConfig::default()
-        };
+        // The mIoU test's sampling: with the default 1000 pixels per view the masks spill a
+        // ring onto the table (see `DISTILL_PIXELS`), and in one eval view the mug's best
+        // pixel fell on it.
+        let features = f.config.features.clone();
         train_features(
             &geo.field,
             &sup,
