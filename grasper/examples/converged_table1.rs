@@ -5,11 +5,10 @@
 //! `cargo run --release -p grasper --example converged_table1 -- PRESET SCENE W H IDEAL(0|1) SEED [METHODS...]`
 
 use grasper::eval::{MethodOutcome, Table1Config, table1_scene};
+use grasper::fixtures::{Fidelity, capture_with_models};
 use grasper::method::MethodRegistry;
-use perception::{Models2dConfig, SimModels2d, Vocabulary};
 use scenes::catalogue::Catalogue;
 use scenes::presets::Preset;
-use scenes::sensor::SensorConfig;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().skip(1).collect();
@@ -25,19 +24,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         vec!["ours".into()]
     };
     let catalogue = Catalogue::standard();
-    let sensor = if ideal {
-        SensorConfig::ideal()
+    let fidelity = if ideal {
+        Fidelity::Ideal
     } else {
-        SensorConfig::d455()
+        Fidelity::Realistic
     };
-    let (scene, frames) =
-        grasper::fixtures::capture_preset_scene(preset, scene_i, seed, (w, h), sensor, &catalogue)?;
-    let m2d = if ideal {
-        Models2dConfig::ideal()
-    } else {
-        Models2dConfig::default()
-    };
-    let models = SimModels2d::new(Vocabulary::from_catalogue(&catalogue), &m2d, seed)?;
+    let (scene, frames, models) =
+        capture_with_models(preset, scene_i, seed, (w, h), fidelity, &catalogue)?;
     let mut config = Table1Config::default();
     config.geometry.train_downsample = (w / 160).max(1);
     // Optional overrides for experiments: fixed counts and learning rates.

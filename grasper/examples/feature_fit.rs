@@ -12,12 +12,11 @@ use std::io::BufRead as _;
 
 use grasper::eval::{MethodOutcome, Table1Config, table1_scene};
 use grasper::features::{FeatureConfig, LatentBackward, LatentOptimizer};
+use grasper::fixtures::{Fidelity, capture_with_models};
 use grasper::geometry::GeometryConfig;
 use grasper::method::MethodRegistry;
-use perception::{Models2dConfig, SimModels2d, Vocabulary};
 use scenes::catalogue::Catalogue;
 use scenes::presets::Preset;
-use scenes::sensor::SensorConfig;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().skip(1).collect();
@@ -28,19 +27,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ideal = get(4, "0") == "1";
     let seed = 11;
     let catalogue = Catalogue::standard();
-    let sensor = if ideal {
-        SensorConfig::ideal()
+    let fidelity = if ideal {
+        Fidelity::Ideal
     } else {
-        SensorConfig::d455()
+        Fidelity::Realistic
     };
-    let (scene, frames) =
-        grasper::fixtures::capture_preset_scene(preset, scene_i, seed, (w, h), sensor, &catalogue)?;
-    let m2d = if ideal {
-        Models2dConfig::ideal()
-    } else {
-        Models2dConfig::default()
-    };
-    let models = SimModels2d::new(Vocabulary::from_catalogue(&catalogue), &m2d, seed)?;
+    let (scene, frames, models) =
+        capture_with_models(preset, scene_i, seed, (w, h), fidelity, &catalogue)?;
     let geometry = GeometryConfig {
         iterations: Some(get(5, "150").parse()?),
         train_downsample: 2,

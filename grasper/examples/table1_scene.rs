@@ -12,12 +12,11 @@ use std::sync::Arc;
 
 use grasper::eval::{MethodOutcome, Table1Config, table1_scene};
 use grasper::features::FeatureConfig;
+use grasper::fixtures::{Fidelity, capture_with_models};
 use grasper::geometry::GeometryConfig;
 use grasper::method::{Method, MethodRegistry};
-use perception::{Models2dConfig, SimModels2d, Vocabulary};
 use scenes::catalogue::Catalogue;
 use scenes::presets::Preset;
-use scenes::sensor::SensorConfig;
 
 /// An environment override of a feature setting (for sweeps).
 fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
@@ -44,19 +43,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     .collect::<Result<_, _>>()?;
     let seed = 11;
     let catalogue = Catalogue::standard();
-    let sensor = if ideal {
-        SensorConfig::ideal()
+    let fidelity = if ideal {
+        Fidelity::Ideal
     } else {
-        SensorConfig::d455()
+        Fidelity::Realistic
     };
-    let (scene, frames) =
-        grasper::fixtures::capture_preset_scene(preset, scene_i, seed, (w, h), sensor, &catalogue)?;
-    let m2d = if ideal {
-        Models2dConfig::ideal()
-    } else {
-        Models2dConfig::default()
-    };
-    let models = SimModels2d::new(Vocabulary::from_catalogue(&catalogue), &m2d, seed)?;
+    let (scene, frames, models) =
+        capture_with_models(preset, scene_i, seed, (w, h), fidelity, &catalogue)?;
     let config = Table1Config {
         geometry: GeometryConfig {
             iterations: Some(get(4, "200").parse()?),

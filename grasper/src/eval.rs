@@ -139,14 +139,10 @@ impl ErrorSummary {
 pub struct GeometryQuality {
     /// Mean PSNR of the composited colour against the eval frames (dB).
     pub psnr_db: f64,
-    /// Median absolute rendered-depth error on table and object pixels (m).
-    pub depth_error_m: f64,
     /// Width and height the eval views were rendered at (px).
     pub resolution: [u32; 2],
     /// Absolute depth error on table and object pixels (m).
     pub depth_surface_m: ErrorSummary,
-    /// Absolute depth error on object pixels (m).
-    pub depth_object_m: ErrorSummary,
     /// Absolute depth error on floor and background pixels (m).
     pub depth_floor_m: ErrorSummary,
     /// Rendered-normal angle error on object pixels (degrees).
@@ -158,13 +154,16 @@ pub struct GeometryQuality {
 }
 
 impl GeometryQuality {
+    /// Median absolute rendered-depth error on table and object pixels (m).
+    pub fn depth_error_m(&self) -> f64 {
+        self.depth_surface_m.median
+    }
+
     /// Not measured (no eval view).
     pub const UNKNOWN: Self = Self {
         psnr_db: f64::NAN,
-        depth_error_m: f64::NAN,
         resolution: [0, 0],
         depth_surface_m: ErrorSummary::NONE,
-        depth_object_m: ErrorSummary::NONE,
         depth_floor_m: ErrorSummary::NONE,
         normal_object_deg: ErrorSummary::NONE,
         normal_table_deg: ErrorSummary::NONE,

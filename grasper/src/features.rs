@@ -608,7 +608,7 @@ struct WeightedStart<'v, 'a> {
     refine_passes: u32,
 }
 
-/// The latent-space targets of one chunk of sampled pixels.
+/// The latent-space targets of one view's sampled pixels.
 enum Targets {
     /// `[P, D]` per pixel (LERF).
     PerPixel(Vec<f32>),
@@ -632,8 +632,6 @@ impl Targets {
     }
 }
 
-/// Pixels of one contributions call.
-const INIT_CHUNK_PIXELS: usize = 16_384;
 /// LERF pixels sampled per view for the principal subspace.
 const LERF_BASIS_PIXELS_PER_VIEW: usize = 256;
 
@@ -739,42 +737,37 @@ impl WeightedStart<'_, '_> {
             }
             let cam = &self.cameras[vi];
             let frozen = FrozenView::new(field, cam, raster_config)?;
+            let low: Vec<[u32; 2]> = pixels
+                .iter()
+                .map(|[u, v]| [(u / rd).min(cam.width - 1), (v / rd).min(cam.height - 1)])
+                .collect();
+            let c = frozen.contributions(&low)?;
+            let mut target = if lerf {
+                Targets::PerPixel(Vec::with_capacity(pixels.len() * dim))
+            } else {
+                Targets::Regions(Vec::with_capacity(pixels.len()), region_z)
+            };
             let mut z = vec![0.0f32; dim];
-            for chunk in pixels.chunks(INIT_CHUNK_PIXELS) {
-                let low: Vec<[u32; 2]> = chunk
-                    .iter()
-                    .map(|[u, v]| [(u / rd).min(cam.width - 1), (v / rd).min(cam.height - 1)])
-                    .collect();
-                let c = frozen.contributions(&low)?;
-                let mut target = if lerf {
-                    Targets::PerPixel(Vec::with_capacity(chunk.len() * dim))
-                } else {
-                    Targets::Regions(Vec::with_capacity(chunk.len()), region_z.clone())
-                };
-                for (k, [u, v]) in chunk.iter().enumerate() {
-                    let (ids, weights) = c.pixel(k);
-                    match &mut target {
-                        Targets::PerPixel(zs) => {
-                            projection.project(&Self::lerf_target(view, *u, *v)?, &mut z);
-                            average.add(ids, weights, &z);
-                            zs.extend_from_slice(&z);
-                        }
-                        Targets::Regions(regions, table) => {
-                            let r = region_of[(v * w + u) as usize];
-                            average.add(ids, weights, &table[r as usize]);
-                            regions.push(r);
-                        }
+            for (k, [u, v]) in pixels.iter().enumerate() {
+                let (ids, weights) = c.pixel(k);
+                match &mut target {
+                    Targets::PerPixel(zs) => {
+                        projection.project(&Self::lerf_target(view, *u, *v)?, &mut z);
+                        average.add(ids, weights, &z);
+                        zs.extend_from_slice(&z);
+                    }
+                    Targets::Regions(regions, table) => {
+                        let r = region_of[(v * w + u) as usize];
+                        average.add(ids, weights, &table[r as usize]);
+                        regions.push(r);
                     }
                 }
-                kept_bytes += c.memory_bytes() + target.memory_bytes();
-                kept.push((c, target));
-                peak = peak.max(
-                    average.memory_bytes()
-                        + frozen.memory_bytes()
-                        + kept_bytes
-                        + 4 * region_of.len(),
-                );
             }
+            kept_bytes += c.memory_bytes() + target.memory_bytes();
+            kept.push((c, target));
+            peak = peak.max(
+                average.memory_bytes() + frozen.memory_bytes() + kept_bytes + 4 * region_of.len(),
+            );
         }
         let set = average.write(&mut field.latents);
         // Simultaneous iterative reconstruction (SIRT) of the least-squares latents
@@ -933,7 +926,6 @@ pub fn train_features(
             &mut rng,
         )),
     };
-    let mut dec_adam: Option<DecoderAdam>;
     let iters = config.schedule_iterations.max(1);
     let mut adam = Adam::new(
         AdamConfig {
@@ -1024,7 +1016,6 @@ pub fn train_features(
     };
     let mut lazy_adam = (config.latent_optimizer == LatentOptimizer::RowSparseAdam)
         .then(|| RowSparseAdam::new(n, dim, 0.9, 0.999, 1e-15));
-    dec_adam = decoder.as_ref().map(DecoderAdam::new);
     let init_started = Instant::now();
     let mut initialised_gaussians = 0;
     let mut init_bytes = 0;
@@ -1055,18 +1046,16 @@ pub fn train_features(
         if let (Some(d), Some(new)) = (&mut decoder, dec) {
             *d = new;
         }
-        dec_adam = decoder.as_ref().map(DecoderAdam::new);
     }
+    // The decoder's moments start at zero for whichever decoder the start left.
+    let mut dec_adam = decoder.as_ref().map(DecoderAdam::new);
     let init_seconds = init_started.elapsed().as_secs_f64();
     let latent_lr = LrSchedule::exponential(config.latent_lr[0], config.latent_lr[1], iters);
     let mut peak = 0usize;
     let mut batch_peak = 0usize;
-    let rule = crate::geometry::fixed_or_rule(config.iterations, config.convergence);
-    let max_steps = config.iterations.unwrap_or(rule.max_iterations);
-    let mut monitor = rule.monitor();
-    let mut reached_plateau = false;
+    let mut monitor = config.convergence.monitor_for(config.iterations);
     let mut step_losses: Vec<(f32, f32)> = Vec::new();
-    for step in 0..max_steps {
+    for step in 0..monitor.max_iterations() {
         let vi = (step as usize * 7) % views.len();
         let view = &views[vi];
         let cam = &cameras[vi];
@@ -1324,23 +1313,10 @@ pub fn train_features(
                 });
             }
         }
-        match monitor.push(total) {
-            splat::Verdict::Continue => {}
-            splat::Verdict::Converged if config.iterations.is_some() => reached_plateau = true,
-            splat::Verdict::Converged | splat::Verdict::Exhausted => break,
-            splat::Verdict::Diverged { window_mean, best } => {
-                return Err(GrasperError::Diverged {
-                    stage,
-                    step: step + 1,
-                    window_mean,
-                    best,
-                    factor: rule.divergence_factor,
-                });
-            }
+        if crate::geometry::stop_after(&mut monitor, total, &stage)? {
+            break;
         }
     }
-    let mut fit = monitor.record();
-    fit.converged |= reached_plateau;
     let tail = (step_losses.len() / 10).max(1);
     let tail_losses = &step_losses[step_losses.len().saturating_sub(tail)..];
     let (tail_distill, tail_contrast) =
@@ -1352,7 +1328,7 @@ pub fn train_features(
     let stats = FeatureStats {
         seconds: started.elapsed().as_secs_f64(),
         iterations: monitor.iterations(),
-        fit,
+        fit: monitor.record(),
         initialised_gaussians,
         init_seconds,
         final_distill_loss: (tail_distill / tail) as f32,

@@ -50,3 +50,35 @@ pub fn capture_preset_scene(
         .map_err(|e| fail("capture", e.to_string()))?;
     Ok((scene, frames))
 }
+
+/// How faithful the simulated sensor and 2D models of an example run are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fidelity {
+    /// The ideal sensor and ideal 2D models.
+    Ideal,
+    /// The D455 noise model and the default 2D models' error models.
+    Realistic,
+}
+
+/// [`capture_preset_scene`] with the sensor of `fidelity`, and the simulated 2D models of
+/// that fidelity over the catalogue's vocabulary (models seeded with `seed`).
+pub fn capture_with_models(
+    preset: Preset,
+    index: usize,
+    seed: u64,
+    size: (u32, u32),
+    fidelity: Fidelity,
+    catalogue: &Catalogue,
+) -> Result<(Scene, Vec<Frame>, perception::SimModels2d)> {
+    let (sensor, models) = match fidelity {
+        Fidelity::Ideal => (SensorConfig::ideal(), perception::Models2dConfig::ideal()),
+        Fidelity::Realistic => (SensorConfig::d455(), perception::Models2dConfig::default()),
+    };
+    let (scene, frames) = capture_preset_scene(preset, index, seed, size, sensor, catalogue)?;
+    let models = perception::SimModels2d::new(
+        perception::Vocabulary::from_catalogue(catalogue),
+        &models,
+        seed,
+    )?;
+    Ok((scene, frames, models))
+}

@@ -15,10 +15,10 @@ use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
 use splat::init::{InitConfig, InitShape, RgbdView, VoxelSize, from_rgbd};
 use splat::loss::{NormalLossForm, SsimConfig, depth_l1, l1, normal_loss, ssim};
-use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig};
+use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig, DensifyStats};
 use splat::{
-    Backend, Camera, Channel, ChannelSet, Convergence, FitRecord, GaussianField, Rasterizer,
-    RenderOutput, Verdict,
+    Backend, Camera, Channel, ChannelSet, Convergence, FitRecord, GaussianField, Monitor,
+    Rasterizer, RenderOutput, Verdict,
 };
 
 use crate::error::{GrasperError, Result};
@@ -372,13 +372,10 @@ pub fn train_geometry(
         .map(|v| 4 * (v.rgb.len() + v.depth_m.len() + v.normal_world.len()) + v.normal_valid.len())
         .sum();
     let mut peak = 0usize;
-    let mut final_loss;
+    let mut final_loss = 0.0f32;
     let bg = config.background_rgb;
-    let rule = fixed_or_rule(config.iterations, config.convergence);
-    let mut monitor = rule.monitor();
-    let mut reached_plateau = false;
-    let mut step = 0u32;
-    loop {
+    let mut monitor = config.convergence.monitor_for(config.iterations);
+    for step in 0..monitor.max_iterations() {
         let view = &views[(step as usize * 7) % views.len()];
         let (out, state) = rast.forward(&field, &view.camera, channels)?;
         let pred = composite(&out, bg);
@@ -429,41 +426,23 @@ pub fn train_geometry(
             + 2 * 4 * (out.rgb.len() + out.depth.len() + out.normal.len() + out.alpha.len());
         peak = peak.max(bytes);
         drop(g);
-        let before = field.len();
-        densifier.step(step + 1, &mut field, &mut adam)?;
+        let refined = densifier.step(step + 1, &mut field, &mut adam)?;
         field.check_finite().map_err(|e| GrasperError::NonFinite {
             stage: "geometry".into(),
             step,
             detail: e.to_string(),
         })?;
-        step += 1;
-        if field.len() != before {
+        if refined != DensifyStats::default() {
             monitor.field_changed();
         }
-        match monitor.push(loss) {
-            Verdict::Continue => {}
-            Verdict::Converged if config.iterations.is_some() => reached_plateau = true,
-            Verdict::Converged | Verdict::Exhausted => break,
-            Verdict::Diverged { window_mean, best } => {
-                return Err(GrasperError::Diverged {
-                    stage: "geometry".into(),
-                    step,
-                    window_mean,
-                    best,
-                    factor: rule.divergence_factor,
-                });
-            }
-        }
-        if config.iterations.is_some_and(|n| step >= n) {
+        if stop_after(&mut monitor, loss, "geometry")? {
             break;
         }
     }
-    let mut fit = monitor.record();
-    fit.converged |= reached_plateau;
     let stats = GeometryStats {
         seconds: started.elapsed().as_secs_f64(),
-        iterations: step,
-        fit,
+        iterations: monitor.iterations(),
+        fit: monitor.record(),
         initial_gaussians,
         gaussians: field.len(),
         final_loss,
@@ -472,15 +451,19 @@ pub fn train_geometry(
     Ok(Geometry { field, stats })
 }
 
-/// The rule a training applies: `rule`, or for a fixed count the same windows and tolerance
-/// with no maximum (the count stops it; the rule only records whether the plateau came first).
-pub(crate) fn fixed_or_rule(fixed: Option<u32>, rule: Convergence) -> Convergence {
-    match fixed {
-        Some(_) => Convergence {
-            max_iterations: u32::MAX,
-            ..rule
-        },
-        None => rule,
+/// Records one iteration's `loss` of `stage` with `monitor`: whether the training stops here
+/// (plateau, or maximum or fixed count reached), or the error of a diverged one.
+pub(crate) fn stop_after(monitor: &mut Monitor, loss: f32, stage: &str) -> Result<bool> {
+    match monitor.push(loss) {
+        Verdict::Continue => Ok(false),
+        Verdict::Converged | Verdict::Exhausted => Ok(true),
+        Verdict::Diverged { window_mean, best } => Err(GrasperError::Diverged {
+            stage: stage.to_owned(),
+            step: monitor.iterations(),
+            window_mean,
+            best,
+            factor: monitor.rule().divergence_factor,
+        }),
     }
 }
 
@@ -539,7 +522,7 @@ pub fn evaluate_geometry(
     let rast = backend;
     let channels = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
     let mut psnrs = Vec::new();
-    let (mut depth_obj, mut depth_table, mut depth_floor) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut depth_surface, mut depth_floor) = (Vec::new(), Vec::new());
     let (mut normal_obj, mut normal_table, mut normal_floor) = (Vec::new(), Vec::new(), Vec::new());
     let mut resolution = [0u32; 2];
     for f in frames {
@@ -579,7 +562,7 @@ pub fn evaluate_geometry(
                     _ => 90.0,
                 };
                 if f.instance[src] != scenes::frame::BACKGROUND_INSTANCE {
-                    depth_obj.push(depth_error);
+                    depth_surface.push(depth_error);
                     normal_obj.push(angle_deg);
                     continue;
                 }
@@ -590,7 +573,7 @@ pub fn evaluate_geometry(
                 );
                 let world = world_from_camera.transform_point3(ray * gt);
                 if world.z >= -FLOOR_BELOW_TOP_M {
-                    depth_table.push(depth_error);
+                    depth_surface.push(depth_error);
                     normal_table.push(angle_deg);
                 } else {
                     depth_floor.push(depth_error);
@@ -599,14 +582,10 @@ pub fn evaluate_geometry(
             }
         }
     }
-    let depth_surface: Vec<f32> = depth_obj.iter().chain(&depth_table).copied().collect();
-    let surface = summarise(depth_surface);
     Ok(GeometryQuality {
         psnr_db: psnrs.iter().sum::<f64>() / psnrs.len().max(1) as f64,
-        depth_error_m: surface.median,
         resolution,
-        depth_surface_m: surface,
-        depth_object_m: summarise(depth_obj),
+        depth_surface_m: summarise(depth_surface),
         depth_floor_m: summarise(depth_floor),
         normal_object_deg: summarise(normal_obj),
         normal_table_deg: summarise(normal_table),

@@ -28,7 +28,7 @@ use parry3d::shape::ConvexPolyhedron;
 use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
 use splat::loss::{SsimConfig, depth_l1, l1, normal_loss, ssim};
-use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig};
+use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig, DensifyStats};
 use splat::{Backend, Camera, Channel, ChannelSet, GaussianField, Param, Rasterizer, RenderOutput};
 
 use crate::error::{GrasperError, Result};
@@ -466,10 +466,7 @@ pub fn fine_tune(
                 .then(|| region_mask(&v.camera, regions_world, config.region_margin_px))
         })
         .collect();
-    let rule = crate::geometry::fixed_or_rule(config.iterations, config.convergence);
-    let max_steps = config.iterations.unwrap_or(rule.max_iterations);
-    let mut monitor = rule.monitor();
-    let mut reached_plateau = false;
+    let mut monitor = config.convergence.monitor_for(config.iterations);
     let mut adam_cfg = AdamConfig::official(config.schedule_iterations.max(1));
     adam_cfg.groups.retain(|g| g.param != Param::Latent);
     for g in &mut adam_cfg.groups {
@@ -489,7 +486,7 @@ pub fn fine_tune(
     let cw = geometry.colour_weight;
     let mut peak = 0usize;
     let mut final_loss = 0.0f32;
-    for step in 0..max_steps {
+    for step in 0..monitor.max_iterations() {
         let vi = (step as usize * 3) % views.len();
         let view = &views[vi];
         let (out, state) = rast.forward(field, &view.camera, channels)?;
@@ -550,14 +547,13 @@ pub fn fine_tune(
             + 2 * 4 * (out.rgb.len() + out.depth.len() + out.normal.len() + out.alpha.len());
         peak = peak.max(bytes);
         drop(g);
-        let before = field.len();
-        densifier.step(step + 1, field, &mut adam)?;
+        let refined = densifier.step(step + 1, field, &mut adam)?;
         field.check_finite().map_err(|e| GrasperError::NonFinite {
             stage: "update".into(),
             step,
             detail: e.to_string(),
         })?;
-        if field.len() != before {
+        if refined != DensifyStats::default() {
             monitor.field_changed();
         }
         // The rule watches the loss where the fine-tune trains: with an affected-region mask,
@@ -575,29 +571,16 @@ pub fn fine_tune(
             ),
             None => loss,
         };
-        match monitor.push(watched) {
-            splat::Verdict::Continue => {}
-            splat::Verdict::Converged if config.iterations.is_some() => reached_plateau = true,
-            splat::Verdict::Converged | splat::Verdict::Exhausted => break,
-            splat::Verdict::Diverged { window_mean, best } => {
-                return Err(GrasperError::Diverged {
-                    stage: "update".into(),
-                    step: step + 1,
-                    window_mean,
-                    best,
-                    factor: rule.divergence_factor,
-                });
-            }
+        if crate::geometry::stop_after(&mut monitor, watched, "update")? {
+            break;
         }
     }
-    let mut fit = monitor.record();
-    fit.converged |= reached_plateau;
     Ok(UpdateStats {
         seconds: started.elapsed().as_secs_f64(),
         fine_tune_seconds: started.elapsed().as_secs_f64(),
         moved: 0,
         iterations: monitor.iterations(),
-        fit,
+        fit: monitor.record(),
         views: views.len(),
         gaussians: field.len(),
         final_loss,

@@ -47,7 +47,7 @@ pub fn diagnostics(t: &FieldTraining) -> TrainingDiagnostics {
         normal_weight: f64::from(t.normal_weight),
         geometry_final_loss: f64::from(t.geometry.final_loss),
         geometry_psnr_db: t.geometry_quality.psnr_db,
-        geometry_depth_error_m: t.geometry_quality.depth_error_m,
+        geometry_depth_error_m: t.geometry_quality.depth_error_m(),
         geometry: Some(fit(&t.geometry.fit)),
         features: Some(fit(&t.features.fit)),
         geometry_errors: (t.geometry_quality.resolution != [0, 0]).then(|| {

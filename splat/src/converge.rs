@@ -79,8 +79,16 @@ impl Convergence {
 
     /// A monitor applying this rule.
     pub fn monitor(&self) -> Monitor {
+        self.monitor_for(None)
+    }
+
+    /// A monitor applying this rule, or with `fixed = Some(n)` running exactly `n` iterations:
+    /// the plateau then only marks the record converged, and the count alone stops the
+    /// training ([`Verdict::Exhausted`] at `n`); divergence fails it either way.
+    pub fn monitor_for(&self, fixed: Option<u32>) -> Monitor {
         Monitor {
             rule: *self,
+            fixed,
             iterations: 0,
             sum: 0.0,
             in_window: 0,
@@ -127,6 +135,7 @@ pub struct FitRecord {
 #[derive(Clone, Debug)]
 pub struct Monitor {
     rule: Convergence,
+    fixed: Option<u32>,
     iterations: u32,
     sum: f64,
     in_window: u32,
@@ -174,14 +183,16 @@ impl Monitor {
                 && (0.0..f64::from(self.rule.rel_tol)).contains(&((prev - mean) / prev))
             {
                 self.converged = true;
-                return Verdict::Converged;
+                if self.fixed.is_none() {
+                    return Verdict::Converged;
+                }
             }
         }
         self.limit()
     }
 
     fn limit(&self) -> Verdict {
-        if self.iterations >= self.rule.max_iterations {
+        if self.iterations >= self.max_iterations() {
             Verdict::Exhausted
         } else {
             Verdict::Continue
@@ -191,6 +202,16 @@ impl Monitor {
     /// Iterations recorded so far.
     pub fn iterations(&self) -> u32 {
         self.iterations
+    }
+
+    /// The most iterations this monitor lets run: the fixed count, or the rule's maximum.
+    pub fn max_iterations(&self) -> u32 {
+        self.fixed.unwrap_or(self.rule.max_iterations)
+    }
+
+    /// The rule applied.
+    pub fn rule(&self) -> &Convergence {
+        &self.rule
     }
 
     /// The record so far (a partial last window is appended as its own point).
@@ -286,6 +307,27 @@ mod tests {
             assert_eq!(m.push(1.0), Verdict::Continue);
         }
         assert_eq!(m.push(1.0), Verdict::Converged, "flat and compared");
+    }
+
+    #[test]
+    fn a_fixed_count_runs_to_the_count_and_records_the_plateau() {
+        let rule = Convergence::new(2, 0.01, 1000);
+        let mut m = rule.monitor_for(Some(7));
+        for _ in 0..6 {
+            assert_eq!(
+                m.push(1.0),
+                Verdict::Continue,
+                "flat, but the count decides"
+            );
+        }
+        assert_eq!(m.push(1.0), Verdict::Exhausted);
+        assert!(m.record().converged, "the plateau came before the count");
+        let mut m = rule.monitor_for(Some(3));
+        for _ in 0..2 {
+            assert_eq!(m.push(1.0), Verdict::Continue);
+        }
+        assert_eq!(m.push(1.0), Verdict::Exhausted);
+        assert!(!m.record().converged, "one window only: no plateau");
     }
 
     #[test]

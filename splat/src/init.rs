@@ -190,14 +190,7 @@ pub fn back_project_points(views: &[RgbdView], config: &InitConfig) -> Result<Po
 
 /// Averages points and colours per cubic voxel of edge `voxel_m`; output sorted by voxel key.
 pub fn voxel_downsample(points: &[Vec3], colours: &[Vec3], voxel_m: f32) -> (Vec<Vec3>, Vec<Vec3>) {
-    let p = voxel_downsample_points(
-        &Points {
-            positions: points.to_vec(),
-            colours: colours.to_vec(),
-            normals: Vec::new(),
-        },
-        voxel_m,
-    );
+    let p = voxel_average(points, colours, &[], voxel_m);
     (p.positions, p.colours)
 }
 
@@ -205,8 +198,12 @@ pub fn voxel_downsample(points: &[Vec3], colours: &[Vec3], voxel_m: f32) -> (Vec
 /// voxel key). A voxel's normal is the normalised sum of its known normals, zero when none is
 /// known or they disagree (sum shorter than half their count: an edge or a thin part).
 pub fn voxel_downsample_points(points: &Points, voxel_m: f32) -> Points {
-    let mut keyed: Vec<([i32; 3], u32)> = points
-        .positions
+    voxel_average(&points.positions, &points.colours, &points.normals, voxel_m)
+}
+
+/// [`voxel_downsample_points`] on the arrays (`normals` empty: none averaged).
+fn voxel_average(positions: &[Vec3], colours: &[Vec3], normals: &[Vec3], voxel_m: f32) -> Points {
+    let mut keyed: Vec<([i32; 3], u32)> = positions
         .iter()
         .enumerate()
         .map(|(i, p)| {
@@ -216,7 +213,7 @@ pub fn voxel_downsample_points(points: &Points, voxel_m: f32) -> Points {
         .collect();
     keyed.sort_unstable();
     let mut out = Points::default();
-    let with_normals = !points.normals.is_empty();
+    let with_normals = !normals.is_empty();
     let mut start = 0;
     while start < keyed.len() {
         let mut end = start;
@@ -224,10 +221,10 @@ pub fn voxel_downsample_points(points: &Points, voxel_m: f32) -> Points {
         let mut known = 0usize;
         while end < keyed.len() && keyed[end].0 == keyed[start].0 {
             let i = keyed[end].1 as usize;
-            sp += points.positions[i];
-            sc += points.colours[i];
-            if with_normals && points.normals[i] != Vec3::ZERO {
-                sn += points.normals[i];
+            sp += positions[i];
+            sc += colours[i];
+            if with_normals && normals[i] != Vec3::ZERO {
+                sn += normals[i];
                 known += 1;
             }
             end += 1;
