@@ -43,10 +43,11 @@ impl NormalSource for [Vec3] {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Fallback {
     /// The proposal with the smallest angle sum (the one closest to passing); proposals
-    /// without contacts come last. The default: the robot still attempts a grasp, as the
-    /// paper's pipeline always executes one.
+    /// without contacts come last.
     SmallestAngleSum,
-    /// The best-scoring proposal, as without the filter.
+    /// The best-scoring proposal, as without the filter (the default: the robot still
+    /// attempts a grasp, as the paper's pipeline always executes one, and falls back on the
+    /// detector's own ranking rather than on normals the filter just found wanting).
     BestScore,
     /// No grasp.
     NoGrasp,
@@ -65,7 +66,7 @@ pub struct FilterConfig {
     pub line_radius_m: f32,
     /// Neighbourhood of a contact whose normals are averaged (m; default 0.005).
     pub normal_radius_m: f32,
-    /// What to choose when nothing is feasible (default [`Fallback::SmallestAngleSum`]).
+    /// What to choose when nothing is feasible (default [`Fallback::BestScore`]).
     pub fallback: Fallback,
 }
 
@@ -75,7 +76,7 @@ impl Default for FilterConfig {
             theta_thre_rad: 25f32.to_radians(),
             line_radius_m: 0.003,
             normal_radius_m: 0.005,
-            fallback: Fallback::SmallestAngleSum,
+            fallback: Fallback::BestScore,
         }
     }
 }
@@ -142,6 +143,41 @@ pub struct FilterOutcome {
     pub verdicts: Vec<FilterVerdict>,
     /// The chosen proposal.
     pub selection: Selection,
+}
+
+impl FilterOutcome {
+    /// Whether any proposal passed.
+    pub fn any_feasible(&self) -> bool {
+        self.verdicts.iter().any(|v| v.feasible)
+    }
+
+    /// The order in which a robot tries `proposals` (the ones this outcome judged): the
+    /// feasible ones by descending score, then the others as `fallback` ranks them
+    /// ([`Fallback::BestScore`]: by descending score; [`Fallback::SmallestAngleSum`]: by
+    /// ascending angle sum, those without contacts last; [`Fallback::NoGrasp`]: none). The
+    /// first entry is [`Self::selection`]'s. Ties go to the lower index.
+    pub fn execution_order(&self, proposals: &[Grasp], fallback: Fallback) -> Vec<usize> {
+        let by_score = |a: &usize, b: &usize| {
+            proposals[*b]
+                .score
+                .total_cmp(&proposals[*a].score)
+                .then(a.cmp(b))
+        };
+        let n = proposals.len().min(self.verdicts.len());
+        let (mut passed, mut rest): (Vec<usize>, Vec<usize>) =
+            (0..n).partition(|&i| self.verdicts[i].feasible);
+        passed.sort_by(by_score);
+        match fallback {
+            Fallback::NoGrasp => rest.clear(),
+            Fallback::BestScore => rest.sort_by(by_score),
+            Fallback::SmallestAngleSum => rest.sort_by(|a, b| {
+                let key = |i: usize| self.verdicts[i].angle_sum_rad.unwrap_or(f32::INFINITY);
+                key(*a).total_cmp(&key(*b)).then_with(|| by_score(a, b))
+            }),
+        }
+        passed.extend(rest);
+        passed
+    }
 }
 
 /// Bad filter input.
@@ -395,6 +431,25 @@ mod tests {
             }
         );
         assert_eq!(run(Fallback::BestScore).selection.index(), Some(2));
+        // The execution order starts with the selection and ranks the rest by the rule.
+        for rule in [Fallback::SmallestAngleSum, Fallback::BestScore] {
+            let out = run(rule);
+            let order = out.execution_order(&props, rule);
+            assert_eq!(order.first().copied(), out.selection.index(), "{rule:?}");
+        }
+        assert_eq!(
+            run(Fallback::BestScore).execution_order(&props, Fallback::BestScore),
+            [2, 0, 1]
+        );
+        assert_eq!(
+            run(Fallback::SmallestAngleSum).execution_order(&props, Fallback::SmallestAngleSum),
+            [1, 0, 2]
+        );
+        assert!(
+            run(Fallback::NoGrasp)
+                .execution_order(&props, Fallback::NoGrasp)
+                .is_empty()
+        );
         assert!(matches!(
             run(Fallback::NoGrasp).selection,
             Selection::NoGrasp { .. }

@@ -2,7 +2,7 @@
 //! the proposals on the cloud, and their order under the normal-guided filter.
 
 use anyhow::Context as _;
-use grasp::{Aabb, FilterOutcome, Grasp, PointCloud, Selection, normal_filter, propose};
+use grasp::{Aabb, FilterConfig, FilterOutcome, Grasp, PointCloud, normal_filter, propose};
 use grasper::clouds::ObjectCloud;
 use grasper::frames::camera_downsampled;
 use robots::FailureReason;
@@ -101,38 +101,26 @@ pub fn cloud_proposals(
     }
 }
 
-/// `p`'s proposals in the order `ours` tries them: feasible ones under the normal filter by
-/// score (proposals are best first), then the infeasible ones by angle sum; unchanged when the
-/// cloud has no normals.
+/// `p`'s proposals in the order `ours` tries them: the ones passing the normal filter by
+/// score (proposals are best first), then, as the run's `filter.fallback` ranks them, the
+/// others (default: by score, i.e. the detector's order); unchanged when the cloud has no
+/// normals.
 pub fn filter_order(input: &SceneInput<'_, '_>, p: &CloudProposals) -> anyhow::Result<Vec<Grasp>> {
-    filter_order_with_verdicts(input, p).map(|(order, _)| order)
+    let (order, _) = filter_order_with(p, &input.config.filter)?;
+    Ok(order.into_iter().map(|i| p.grasps[i]).collect())
 }
 
-/// [`filter_order`] and the filter's output (`None` when the cloud has no normals).
-pub fn filter_order_with_verdicts(
-    input: &SceneInput<'_, '_>,
+/// The proposal indices of [`filter_order`] under filter settings `config`, and the filter's
+/// output (`None`, and the proposals' own order, when the cloud has no normals).
+pub fn filter_order_with(
     p: &CloudProposals,
-) -> anyhow::Result<(Vec<Grasp>, Option<FilterOutcome>)> {
+    config: &FilterConfig,
+) -> anyhow::Result<(Vec<usize>, Option<FilterOutcome>)> {
     if p.cloud.normals.is_none() {
-        return Ok((p.grasps.clone(), None));
+        return Ok(((0..p.grasps.len()).collect(), None));
     }
-    let f = normal_filter(&p.grasps, &p.cloud.points, &p.cloud, &input.config.filter)
-        .context("normal filter")?;
-    let mut feasible: Vec<usize> = (0..p.grasps.len())
-        .filter(|&i| f.verdicts[i].feasible)
-        .collect();
-    let mut rest: Vec<usize> = (0..p.grasps.len())
-        .filter(|&i| !f.verdicts[i].feasible)
-        .collect();
-    rest.sort_by(|&a, &b| {
-        let key = |i: usize| f.verdicts[i].angle_sum_rad.unwrap_or(f32::INFINITY);
-        key(a).total_cmp(&key(b))
-    });
-    if let Selection::NoGrasp { .. } = f.selection {
-        feasible.clear();
-    }
-    feasible.extend(rest);
-    Ok((feasible.into_iter().map(|i| p.grasps[i]).collect(), Some(f)))
+    let f = normal_filter(&p.grasps, &p.cloud.points, &p.cloud, config).context("normal filter")?;
+    Ok((f.execution_order(&p.grasps, config.fallback), Some(f)))
 }
 
 /// One grasp target's proposals on the field the pick and Fig. 5 use (`ours`' field), as

@@ -163,6 +163,7 @@ mod tests {
             view: 0,
             iou: 0.5,
             hit: true,
+            found: true,
             query_seconds: 0.1,
         });
         assert_eq!(check(&r, "smoke-00"), Ok(()));

@@ -145,6 +145,7 @@ impl SceneStage for Table1Stage {
                             view: q.view_index,
                             iou: f64::from(q.iou),
                             hit: q.hit,
+                            found: q.intersection_px > 0,
                             query_seconds: q.query_seconds,
                         });
                     }

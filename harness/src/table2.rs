@@ -16,10 +16,13 @@
 //! field's mask (relevance at least 0.85) of every scan view with rendered depth, `ours-no-normal-filter` and `ours` the
 //! EFD field's mask with rendered depth and normals), then the same proposal generator
 //! (`grasp::propose`, restricted to the object's box, the scene cloud for collisions) for every
-//! method, ordered by the method's `grasp_ordering` (`ours`: the normal-guided filter, feasible
-//! ones by score, then the infeasible ones by their angle sum; the others by score). The robot executes the first proposal of that order that plans (IK within limits, no
-//! collision of arm or gripper), the same rule for every method
-//! (`robots::execute_first_feasible`). Outcome reasons: `success` or one of the failure reasons
+//! method, ordered by the method's `grasp_ordering` (`ours`: the normal-guided filter, passing
+//! ones by score, then the others as `filter.fallback` ranks them, by default by score; the
+//! others by score). The robot executes the first proposal of that order that plans (IK
+//! within limits, no collision of arm or gripper), the same rule for every method
+//! (`robots::execute_first_feasible`). A filter ordering records in each trial how many
+//! proposals passed and whether the executed one did (`TrialRecord::normal_filter`; Table
+//! II's `filter` column counts the trials where none passed). Outcome reasons: `success` or one of the failure reasons
 //! of `robots::FailureReason`; `no_target_found` when the query leaves no object point.
 //! `--ablate normal-filter` runs `ours` without the filter. The first trial's proposals on the
 //! `ours` field are kept for Fig. 5, which this stage draws (see `crate::figures::fig5`).
@@ -28,12 +31,13 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use anyhow::Context as _;
+use grasp::Grasp;
 use grasper::clouds::{CloudView, ObjectCloud, cloud_views};
 use grasper::features::FeatureVariant;
 use grasper::method::{GraspInputs, GraspOrdering, Method};
 use grasper::pipeline::{Capture, Request, SceneFields, Step, reconstruct};
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
-use metrics::TrialRecord;
+use metrics::{FilterUse, TrialRecord};
 use perception::SimModels2d;
 use robots::{FailureReason, RobotModel, execute_first_feasible};
 use scenes::frame::Frame;
@@ -45,7 +49,7 @@ use crate::figures::{
     STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, ours_field, table2_draws_fig5,
 };
 use crate::grasping::{
-    CloudProposals, TargetProposals, cloud_cameras, cloud_proposals, filter_order_with_verdicts,
+    CloudProposals, TargetProposals, cloud_cameras, cloud_proposals, filter_order_with,
     graspable_objects, proposal_seed,
 };
 use crate::registry::TableId;
@@ -71,6 +75,8 @@ struct Attempt {
     proposals: Result<CloudProposals, FailureReason>,
     /// The normal filter's output, when the ordering ran it.
     filter: Option<grasp::FilterOutcome>,
+    /// The filter's part in the trial, when the ordering ran it.
+    normal_filter: Option<FilterUse>,
 }
 
 /// Proposals on `cloud`, ordered by `ordering`, executed on the scene.
@@ -91,14 +97,16 @@ fn attempt(
                 lift_m: 0.0,
                 proposals: Err(reason),
                 filter: None,
+                normal_filter: None,
             });
         }
     };
-    let (ordered, filter) = match ordering {
-        GraspOrdering::NormalFilter => filter_order_with_verdicts(input, &proposals)?,
-        GraspOrdering::Score => (proposals.grasps.clone(), None),
+    let (order, filter) = match ordering {
+        GraspOrdering::NormalFilter => filter_order_with(&proposals, &input.config.filter)?,
+        GraspOrdering::Score => ((0..proposals.grasps.len()).collect(), None),
     };
-    let (_, outcome) = execute_first_feasible(
+    let ordered: Vec<Grasp> = order.iter().map(|&i| proposals.grasps[i]).collect();
+    let (executed, outcome) = execute_first_feasible(
         model,
         input.scene,
         input.catalogue,
@@ -107,7 +115,17 @@ fn attempt(
         &input.config.execution,
     )
     .context("grasp execution")?;
+    // With no reachable grasp the robot tries the first of the order (its planning failure).
+    let executed = executed
+        .or((!order.is_empty()).then_some(0))
+        .map(|k| order[k]);
+    let normal_filter = filter.as_ref().map(|f| FilterUse {
+        proposals: f.verdicts.len() as u32,
+        passed: f.verdicts.iter().filter(|v| v.feasible).count() as u32,
+        executed_passed: executed.is_some_and(|i| f.verdicts[i].feasible),
+    });
     Ok(Attempt {
+        normal_filter,
         success: outcome.success,
         reason: outcome
             .failure
@@ -296,6 +314,7 @@ impl SceneStage for Table2Stage {
                         reason: a.reason,
                         lift_m: a.lift_m,
                         seconds: started.elapsed().as_secs_f64(),
+                        normal_filter: a.normal_filter,
                     });
                     if capture == 0
                         && trial == 0

@@ -48,6 +48,7 @@ impl SceneStage for OracleTable1 {
                         view: v as u32,
                         iou: metrics::stats::mask_iou(&pred, &gt)?,
                         hit: true,
+                        found: true,
                         query_seconds: 0.0,
                     });
                 }
@@ -104,6 +105,7 @@ impl SceneStage for NanStage {
             view: 0,
             iou: f64::NAN,
             hit: false,
+            found: false,
             query_seconds: 0.1,
         });
         Ok(())

@@ -24,8 +24,8 @@ pub use compare::{
 };
 pub use error::MetricsError;
 pub use records::{
-    Fit, GeometryErrors, MedianMean, MethodCost, QueryRecord, SceneFailure, TrainingDiagnostics,
-    TrialRecord, UpdateRecord,
+    FilterUse, Fit, GeometryErrors, MedianMean, MethodCost, QueryRecord, SceneFailure,
+    TrainingDiagnostics, TrialRecord, UpdateRecord,
 };
 pub use stats::{BootstrapConfig, Interval};
 pub use tables::{Table1Row, Table2Row, Table3Row, Tables};

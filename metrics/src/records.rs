@@ -25,6 +25,11 @@ pub struct QueryRecord {
     /// Whether the highest-relevance pixel lies inside the ground-truth object (LERF's
     /// localisation accuracy).
     pub hit: bool,
+    /// Whether some pixel of the target reaches the relevance threshold, i.e. the predicted
+    /// mask touches it (the target is found; false in records written before this was
+    /// recorded).
+    #[serde(default)]
+    pub found: bool,
     /// Wall time of the query (text to relevance map plus 3D box) (s).
     pub query_seconds: f64,
 }
@@ -152,6 +157,23 @@ pub struct TrialRecord {
     pub lift_m: f64,
     /// Wall time of the trial (plan and simulate) (s).
     pub seconds: f64,
+    /// What the normal filter decided, for methods that order their proposals by it (absent
+    /// for the others and when the trial had no proposals).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normal_filter: Option<FilterUse>,
+}
+
+/// The normal filter's part in one grasp trial.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FilterUse {
+    /// Proposals the filter judged.
+    pub proposals: u32,
+    /// Proposals that passed (contact angle sum at most `theta_thre_rad`); 0 means the
+    /// robot fell back on the proposal score order.
+    pub passed: u32,
+    /// Whether the executed grasp was one that passed (false when none passed, or when none
+    /// that passed was reachable and the robot went on down the fallback order).
+    pub executed_passed: bool,
 }
 
 /// One scene update measurement (Table III): a full rebuild or an update after a move.

@@ -38,17 +38,18 @@ fn opt(x: Option<f64>, f: impl Fn(f64) -> String) -> String {
 /// Table I as markdown (percentages; CIs are 95% cluster bootstrap over queries).
 pub fn table1_markdown(rows: &[Table1Row]) -> String {
     let mut s = String::from(
-        "| Method | mIoU % [95% CI] | Loc. acc. % [95% CI] | s / query | train s / scene | peak memory | queries | paper mIoU | paper acc. | paper s / step | paper s / query | paper memory |\n\
-         |---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| Method | mIoU % [95% CI] | Loc. acc. % [95% CI] | found % | s / query | train s / scene | peak memory | queries | paper mIoU | paper acc. | paper s / step | paper s / query | paper memory |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for r in rows {
         let p = paper::table1(&r.method);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.3} | {:.1} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {:.1} | {:.3} | {:.1} | {} | {} | {} | {} | {} | {} | {} |",
             r.method,
             pct_ci(r.miou, &r.miou_ci),
             pct_ci(r.accuracy, &r.accuracy_ci),
+            100.0 * r.found,
             r.time_per_query_s,
             r.train_seconds,
             bytes(r.peak_memory_bytes),
@@ -66,8 +67,8 @@ pub fn table1_markdown(rows: &[Table1Row]) -> String {
 /// Table II as markdown (percentages; bootstrap CI over trials, Wilson interval beside it).
 pub fn table2_markdown(rows: &[Table2Row]) -> String {
     let mut s = String::from(
-        "| Method | success % [95% CI] | Wilson 95% | trials | failures | paper success % |\n\
-         |---|---:|---:|---:|---|---:|\n",
+        "| Method | success % [95% CI] | Wilson 95% | trials | failures | filter: none passed / executed passed | paper success % |\n\
+         |---|---:|---:|---:|---|---:|---:|\n",
     );
     for r in rows {
         let failures = if r.failures.is_empty() {
@@ -81,13 +82,21 @@ pub fn table2_markdown(rows: &[Table2Row]) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} | {} | [{}, {}] | {} | {} | {} |",
+            "| {} | {} | [{}, {}] | {} | {} | {} | {} |",
             r.method,
             pct_ci(r.success_rate, &r.success_ci),
             pct(r.success_ci_wilson.lo),
             pct(r.success_ci_wilson.hi),
             r.trials,
             failures,
+            if r.filter_trials == 0 {
+                "—".to_owned()
+            } else {
+                format!(
+                    "{} / {} of {}",
+                    r.filter_none_passed, r.filter_executed_passed, r.filter_trials
+                )
+            },
             opt(paper::table2(&r.method), |x| format!("{x:.1}")),
         );
     }
@@ -138,6 +147,7 @@ mod tests {
             miou_ci: ci,
             accuracy: 0.875,
             accuracy_ci: ci,
+            found: 0.9,
             time_per_query_s: 0.05,
             peak_memory_bytes: 3 << 30,
             train_seconds: 40.0,
@@ -145,7 +155,7 @@ mod tests {
             records: 60,
         }]);
         assert!(
-            t1.contains("| ours | 60.0 [50.0, 70.0] | 87.5 [50.0, 70.0] | 0.050 |"),
+            t1.contains("| ours | 60.0 [50.0, 70.0] | 87.5 [50.0, 70.0] | 90.0 | 0.050 |"),
             "{t1}"
         );
         assert!(
@@ -160,8 +170,27 @@ mod tests {
             trials: 4,
             successes: 1,
             failures: BTreeMap::from([("missed".to_owned(), 2), ("slipped".to_owned(), 1)]),
+            filter_trials: 0,
+            filter_none_passed: 0,
+            filter_executed_passed: 0,
         }]);
-        assert!(t2.contains("| 4 | missed 2, slipped 1 | 26.7 |"), "{t2}");
+        assert!(
+            t2.contains("| 4 | missed 2, slipped 1 | — | 26.7 |"),
+            "{t2}"
+        );
+        let t2 = table2_markdown(&[Table2Row {
+            method: "ours".into(),
+            success_rate: 0.5,
+            success_ci: ci,
+            success_ci_wilson: ci,
+            trials: 4,
+            successes: 2,
+            failures: BTreeMap::new(),
+            filter_trials: 4,
+            filter_none_passed: 1,
+            filter_executed_passed: 2,
+        }]);
+        assert!(t2.contains("| 1 / 2 of 4 | 85.0 |"), "{t2}");
         let t3 = table3_markdown(&[Table3Row {
             method: "ours-update".into(),
             viewpoints: 5,

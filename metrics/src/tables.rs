@@ -8,7 +8,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use serde::{Deserialize, Serialize};
 
 use crate::MetricsError;
-use crate::records::{MethodCost, QueryRecord, TrialRecord, UpdateRecord};
+use crate::records::{FilterUse, MethodCost, QueryRecord, TrialRecord, UpdateRecord};
 use crate::stats::{
     BootstrapConfig, Cluster, Interval, cluster_bootstrap_ci, mean, wilson_interval,
 };
@@ -26,6 +26,10 @@ pub struct Table1Row {
     pub accuracy: f64,
     /// 95% cluster bootstrap CI of `accuracy` over queries.
     pub accuracy_ci: Interval,
+    /// Found share: fraction of records where some target pixel reaches the relevance
+    /// threshold (the predicted mask touches the target), in \[0, 1\].
+    #[serde(default)]
+    pub found: f64,
     /// Mean wall time per query (s).
     pub time_per_query_s: f64,
     /// Largest peak memory over scenes (bytes; 0 without cost records).
@@ -55,6 +59,15 @@ pub struct Table2Row {
     pub successes: u32,
     /// Failed trials per reason (sorted by reason).
     pub failures: BTreeMap<String, u32>,
+    /// Trials whose proposals the normal filter ordered (0 for methods without it).
+    #[serde(default)]
+    pub filter_trials: u32,
+    /// Of those, trials where no proposal passed the filter (the score-order fallback).
+    #[serde(default)]
+    pub filter_none_passed: u32,
+    /// Of those, trials whose executed grasp passed the filter.
+    #[serde(default)]
+    pub filter_executed_passed: u32,
 }
 
 /// A row of Table III (scene update against full rebuilds).
@@ -137,6 +150,7 @@ pub fn table1(
         // (scene, query) -> (iou sum, hit sum, count)
         let mut groups: BTreeMap<(&str, &str), (f64, f64, f64)> = BTreeMap::new();
         let mut seconds = Vec::new();
+        let mut found = 0u32;
         for r in records.iter().filter(|r| r.method == method) {
             check_finite(r.iou, "query record iou")?;
             check_finite(r.query_seconds, "query record query_seconds")?;
@@ -144,6 +158,7 @@ pub fn table1(
             g.0 += r.iou;
             g.1 += f64::from(u8::from(r.hit));
             g.2 += 1.0;
+            found += u32::from(r.found);
             seconds.push(r.query_seconds);
         }
         let iou: Vec<Cluster> = groups
@@ -168,6 +183,7 @@ pub fn table1(
             miou_ci: cluster_bootstrap_ci(&iou, cfg, &format!("table1/miou/{method}"))?,
             accuracy: hit.iter().map(|c| c.sum).sum::<f64>() / n,
             accuracy_ci: cluster_bootstrap_ci(&hit, cfg, &format!("table1/accuracy/{method}"))?,
+            found: f64::from(found) / n,
             time_per_query_s: mean(&seconds).unwrap_or(0.0),
             peak_memory_bytes: method_costs
                 .iter()
@@ -203,7 +219,14 @@ pub fn table2(
         for t in mine.iter().filter(|t| !t.success) {
             *failures.entry(t.reason.clone()).or_insert(0) += 1;
         }
+        let filtered: Vec<&FilterUse> = mine
+            .iter()
+            .filter_map(|t| t.normal_filter.as_ref())
+            .collect();
         rows.push(Table2Row {
+            filter_trials: filtered.len() as u32,
+            filter_none_passed: filtered.iter().filter(|f| f.passed == 0).count() as u32,
+            filter_executed_passed: filtered.iter().filter(|f| f.executed_passed).count() as u32,
             success_rate: f64::from(successes) / f64::from(n),
             success_ci: crate::stats::bootstrap_mean_ci(
                 &values,
@@ -270,6 +293,7 @@ mod tests {
             view,
             iou,
             hit,
+            found: iou > 0.0,
             query_seconds: 0.1,
         }
     }
@@ -285,6 +309,11 @@ mod tests {
             reason: reason.into(),
             lift_m: 0.1,
             seconds: 0.5,
+            normal_filter: (method == "ours").then_some(FilterUse {
+                proposals: 10,
+                passed: trial,
+                executed_passed: trial > 1,
+            }),
         }
     }
 
@@ -355,6 +384,15 @@ mod tests {
         assert_eq!(r.failures["arm_collision"], 1);
         assert_eq!(r.failures.keys().next().unwrap(), "arm_collision");
         assert!(r.success_ci_wilson.contains(0.4) && r.success_ci.contains(0.4));
+        // passed = trial: trial 0 had none passing; trials 2-4 executed a passing grasp.
+        assert_eq!(
+            (
+                r.filter_trials,
+                r.filter_none_passed,
+                r.filter_executed_passed
+            ),
+            (5, 1, 3)
+        );
     }
 
     #[test]

@@ -330,4 +330,30 @@ fn normal_filter_ablation_grasps_ours_in_score_order() {
         outcomes(r, "ours-no-normal-filter"),
         "the flag touches only the filter"
     );
+    // Only a filter ordering records the filter's part, and a trial with proposals always has it.
+    let filter_use = |run: &Run, method: &str| -> Vec<Value> {
+        run.scenes
+            .iter()
+            .flat_map(|s| s["trial_records"].as_array().unwrap().clone())
+            .filter(|t| t["method"] == method && t["reason"] != "no_target_found")
+            .map(|t| t["normal_filter"].clone())
+            .collect()
+    };
+    let with = filter_use(r, "ours");
+    assert!(
+        with.iter().all(|f| f["proposals"].as_u64().unwrap() > 0
+            && f["passed"].as_u64().unwrap() <= f["proposals"].as_u64().unwrap()),
+        "{with:?}"
+    );
+    for (run, method) in [
+        (r, "ours-no-normal-filter"),
+        (&a, "ours"),
+        (r, "lseg+depth"),
+    ] {
+        assert!(
+            filter_use(run, method).iter().all(Value::is_null),
+            "{method} records no filter"
+        );
+    }
+    assert!(!with.is_empty());
 }

@@ -1,5 +1,5 @@
 //! Noisy object and scene clouds sampled from `scenes` ground-truth meshes, shared by the
-//! `theta_sweep` example and the `propose` bench.
+//! `mesh_theta_sweep` example and the `propose` bench.
 
 #![allow(dead_code)]
 

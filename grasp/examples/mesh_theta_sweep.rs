@@ -1,5 +1,7 @@
 //! Sweep of the normal filter's `theta_thre` on training seeds (1000+), never the evaluation
-//! seeds.
+//! seeds, with MESH normals: a check of the filter's geometry alone, not the source of the
+//! default (that is `harness`'s `theta_sweep` example, on the pipeline's own rendered normals
+//! and the simulated robot).
 //!
 //! For every graspable object of the quick preset's scenes at run seeds 1000..1000+N: sample a
 //! noisy object cloud (1 mm position noise, normals perturbed by ~8.5 degrees, visible
@@ -10,12 +12,12 @@
 //! That check is a proxy for execution (no arm, no dynamics): it says whether the chosen
 //! grasp line is frictionally sound on the real surface.
 //!
-//! It also writes `theta_sweep_fig5.png` (into `out/`, ignored by git, or the folder given
+//! It also writes `mesh_theta_sweep_fig5.png` (into `out/`, ignored by git, or the folder given
 //! as the second argument): one object of the first scene seen by an ideal camera, with the top
 //! five proposals coloured by score, rejected ones dashed and crossed, the chosen one thick,
 //! and the estimated contact normals in blue (the paper's Fig. 5).
 //!
-//! Run: `cargo run --release -p grasp --example theta_sweep -- [N_SEEDS] [OUT_DIR]` (default 10).
+//! Run: `cargo run --release -p grasp --example mesh_theta_sweep -- [N_SEEDS] [OUT_DIR]` (default 10).
 
 #[path = "support/mod.rs"]
 mod support;
@@ -137,7 +139,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         5,
                         &proposal_config.gripper,
                     );
-                    let path = out_dir.join("theta_sweep_fig5.png");
+                    let path = out_dir.join("mesh_theta_sweep_fig5.png");
                     save_png(&image, &path)?;
                     println!(
                         "wrote {} ({}, {:?})",
@@ -150,7 +152,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 for (row, theta) in rows.iter_mut().zip(THETAS_DEG) {
                     let cfg = FilterConfig {
                         theta_thre_rad: theta.to_radians(),
-                        fallback: Fallback::SmallestAngleSum,
+                        fallback: Fallback::BestScore,
                         ..FilterConfig::default()
                     };
                     let out = normal_filter(&props.grasps, &obj.object.points, &obj.object, &cfg)?;
