@@ -12,8 +12,8 @@ use splat::{Backend, BackendChoice};
 
 use crate::config::{BenchConfig, ConfigFile, Shard, set_ablations};
 use crate::run::{
-    CONFIG_FILE, OutMode, REPORT_FILE, RESULTS_FILE, RunOptions, TABLES_FILE, merge, run_benchmark,
-    table_stages,
+    COMPARE_FILE, CONFIG_FILE, OutMode, REPORT_FILE, RESULTS_FILE, RunOptions, TABLES_FILE, merge,
+    rewrite_report, run_benchmark, run_hash, table_stages,
 };
 use crate::scenes_cmd::{
     Resolution, ScenesOptions, inspect, progress_bar, run_scenes, sensor_config,
@@ -220,6 +220,12 @@ pub struct RunArgs {
     /// CPU), cpu or wgpu [default: auto].
     #[arg(long, value_parser = ["auto", "cpu", "wgpu"])]
     pub backend: Option<String>,
+    /// Baseline results.json (or run folder) of the same preset, seed and configuration:
+    /// checked before the run, then compared with it (paired, as `bench compare`) into
+    /// OUT/compare.md and a section of OUT/report.html. The exit status stays the run's; gate
+    /// with `bench compare`.
+    #[arg(long, value_name = "FILE")]
+    pub baseline: Option<PathBuf>,
 }
 
 impl RunArgs {
@@ -319,8 +325,35 @@ pub fn run_command(args: &RunArgs, registry: &MethodRegistry) -> anyhow::Result<
             .context("cannot size the thread pool")?;
     }
     let stages = table_stages();
+    let baseline = match &args.baseline {
+        Some(path) => Some(crate::compare_cmd::baseline_for_run(
+            path,
+            &opts.config.preset,
+            opts.config.seed,
+            &run_hash(&opts.config, &stages)?,
+        )?),
+        None => None,
+    };
     let summary = run_benchmark(&opts, &stages, &indicatif::MultiProgress::new())?;
     let r = &summary.results;
+    if let Some(base) = &baseline {
+        let c = crate::compare_cmd::compare_with_baseline(base, &opts.out)?;
+        crate::capture::write_atomic(&opts.out.join(COMPARE_FILE), c.markdown.as_bytes())?;
+        let shown = base.path.display().to_string();
+        rewrite_report(&opts.out, r, (&shown, &c.html))?;
+        eprintln!(
+            "against baseline {shown}: {} (written to {COMPARE_FILE} and {REPORT_FILE})",
+            if c.regressions.is_empty() {
+                "no regression".to_owned()
+            } else {
+                format!(
+                    "{} regressions: {}",
+                    c.regressions.len(),
+                    c.regressions.join(", ")
+                )
+            }
+        );
+    }
     eprintln!(
         "{} scenes computed, {} resumed; wrote {CONFIG_FILE}, {RESULTS_FILE}, {TABLES_FILE} and {REPORT_FILE} to {}; \
          {} failures; tables not built: {}",

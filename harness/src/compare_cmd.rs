@@ -220,6 +220,83 @@ pub fn mismatches(base: &RunFile, now: &RunFile) -> (Vec<String>, Vec<String>) {
     (differ, notes)
 }
 
+/// `bench run --baseline FILE`: the baseline, read and checked against the run about to
+/// start (preset, seed and `config_hash`) before any scene is computed; a mismatch is refused
+/// naming what differs.
+pub fn baseline_for_run(
+    path: &Path,
+    preset: &str,
+    seed: u64,
+    config_hash: &str,
+) -> Result<RunFile, Refused> {
+    let base = read_run(path)?;
+    let now = [
+        ("preset", preset.to_owned()),
+        ("seed", seed.to_string()),
+        ("config_hash", config_hash.to_owned()),
+    ];
+    let differ: Vec<String> = base
+        .identity
+        .iter()
+        .zip(&now)
+        .filter(|(b, n)| b.1 != n.1)
+        .map(|(b, n)| format!("{}: {} vs {}", b.0, b.1, n.1))
+        .collect();
+    if !differ.is_empty() {
+        return Err(Refused(format!(
+            "--baseline {}: not comparable with this run, they differ in {}; run without              --baseline and use `bench compare --allow-mismatch` to compare anyway",
+            base.path.display(),
+            differ.join(", ")
+        )));
+    }
+    Ok(base)
+}
+
+/// A finished run compared with its baseline (paired, [`CompareConfig::default`]).
+pub struct BaselineComparison {
+    /// The markdown report (as `bench compare` prints it).
+    pub markdown: String,
+    /// The same as an HTML section for the run's report.
+    pub html: String,
+    /// The regressions, one line each (empty: none).
+    pub regressions: Vec<String>,
+}
+
+/// Compares the run folder `out` with `base` (checked by [`baseline_for_run`]).
+pub fn compare_with_baseline(base: &RunFile, out: &Path) -> anyhow::Result<BaselineComparison> {
+    let now = read_run(out)?;
+    let (differ, notes) = mismatches(base, &now);
+    if !differ.is_empty() {
+        return Err(Refused(format!(
+            "--baseline {}: not comparable with {}: they differ in {}",
+            base.path.display(),
+            now.path.display(),
+            differ.join(", ")
+        ))
+        .into());
+    }
+    let c = metrics::compare(&base.records, &now.records, &CompareConfig::default())
+        .map_err(|e| Refused(format!("cannot compare with the baseline: {e}")))?;
+    let notes: Vec<String> = notes.iter().map(|n| format!("note: {n}")).collect();
+    let mut markdown = format!(
+        "# Regression report: {} against baseline {}\n\n",
+        now.path.display(),
+        base.path.display()
+    );
+    for n in &notes {
+        markdown += &format!("- {n}\n");
+    }
+    if !notes.is_empty() {
+        markdown += "\n";
+    }
+    markdown += &c.report();
+    Ok(BaselineComparison {
+        markdown,
+        html: c.html_section(&notes),
+        regressions: c.regressions(),
+    })
+}
+
 /// `bench compare`: prints the report; a [`Refused`] error for bad or incomparable input, an
 /// error naming the regressions otherwise.
 pub fn compare_command(args: &CompareArgs) -> anyhow::Result<()> {

@@ -41,7 +41,8 @@ fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<(String, String, &'
             r.table1.len(),
             table1_markdown(&r.table1),
             "mIoU and localisation accuracy over every (query, eval view) record; 95% CI: \
-             percentile cluster bootstrap over queries (B resamples as configured). Columns \
+             percentile cluster bootstrap over queries (B resamples as configured). Found: share of \
+             records where some target pixel reaches the relevance threshold. Columns \
              marked paper are the paper's numbers (RA-L 2024, Table I), for reference.",
         ),
         (
@@ -360,6 +361,17 @@ fn gallery_html(r: &RunResults, out: &Path) -> String {
 /// The self-contained `report.html` (inline CSS and SVG plots; `<img>` links to the PNG
 /// figures under `figures/`).
 pub fn report_html(config: &RunConfig, r: &RunResults, out: &Path) -> String {
+    report_html_with(config, r, out, None)
+}
+
+/// [`report_html`] with a section comparing the run with a baseline (`bench run --baseline`):
+/// `(baseline path, the comparison's HTML section)`, placed after the tables.
+pub fn report_html_with(
+    config: &RunConfig,
+    r: &RunResults,
+    out: &Path,
+    comparison: Option<(&str, &str)>,
+) -> String {
     let mut h = format!(
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
          <title>ggbench: preset {p}, seed {s}</title>\n<style>\
@@ -392,6 +404,16 @@ pub fn report_html(config: &RunConfig, r: &RunResults, out: &Path) -> String {
         if !note.is_empty() {
             let _ = writeln!(h, "<p><small>{}</small></p>", escape(note));
         }
+    }
+    if let Some((baseline, section)) = comparison {
+        let _ = writeln!(
+            h,
+            "<h2>Against baseline {}</h2>\n<p><small>Paired record by record (as <code>bench \
+             compare</code>): differences with their 95% CIs; rows marked regressed or missing \
+             fail the gate.</small></p>",
+            escape(baseline)
+        );
+        h += section;
     }
     h += "<h2>Plots</h2>\n";
     h += &plots_html(r);

@@ -20,6 +20,8 @@ pub const RESULTS_FILE: &str = "results.json";
 pub const TABLES_FILE: &str = "tables.md";
 /// File name of the HTML report.
 pub const REPORT_FILE: &str = "report.html";
+/// `OUT/compare.md`: the comparison with the baseline of `bench run --baseline`.
+pub const COMPARE_FILE: &str = "compare.md";
 /// Sub-folder of the output holding the rendered dataset.
 pub const SCENES_DIR: &str = "scenes";
 /// Sub-folder of the per-scene result files.

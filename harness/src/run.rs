@@ -123,11 +123,12 @@ pub fn write_json(path: &Path, value: &impl Serialize) -> anyhow::Result<()> {
 }
 
 /// Entries of a run folder that `--force` deletes.
-const RUN_ENTRIES: [&str; 7] = [
+const RUN_ENTRIES: [&str; 8] = [
     CONFIG_FILE,
     RESULTS_FILE,
     TABLES_FILE,
     REPORT_FILE,
+    COMPARE_FILE,
     SCENES_DIR,
     PER_SCENE_DIR,
     FIGURES_DIR,
@@ -207,6 +208,19 @@ pub struct RunSummary {
     pub results: RunResults,
 }
 
+/// The `config_hash` a run of `config` with `stages` records (the configuration and the
+/// stage names, the 2D-model stage first).
+pub fn run_hash(config: &BenchConfig, stages: &[Box<dyn SceneStage>]) -> anyhow::Result<String> {
+    config.hash(&stage_names(stages))
+}
+
+/// The stage names a run records, the 2D-model stage first.
+fn stage_names(stages: &[Box<dyn SceneStage>]) -> Vec<String> {
+    std::iter::once(PERCEPTION_STAGE.to_owned())
+        .chain(stages.iter().map(|s| s.name().to_owned()))
+        .collect()
+}
+
 /// Runs the pipeline (see the module docs) with the given table stages.
 pub fn run_benchmark(
     opts: &RunOptions,
@@ -214,10 +228,7 @@ pub fn run_benchmark(
     multi: &MultiProgress,
 ) -> anyhow::Result<RunSummary> {
     let config = &opts.config;
-    let stage_names: Vec<String> = std::iter::once(PERCEPTION_STAGE.to_owned())
-        .chain(stages.iter().map(|s| s.name().to_owned()))
-        .collect();
-    let hash = config.hash(&stage_names)?;
+    let hash = run_hash(config, stages)?;
     crate::memory::check_run(config, &opts.registry)?;
     crate::capture::refuse_dangling_link(&opts.out)?;
     let _lock = crate::lock::RunLock::acquire(&opts.out)?;
@@ -263,7 +274,7 @@ pub fn run_benchmark(
     let band_px = default_band_px(config.resolution.width, config.resolution.height);
     let run_config = RunConfig {
         config: config.clone(),
-        stages: stage_names.clone(),
+        stages: stage_names(stages),
         tables_built: built_tables(stages),
         config_hash: hash,
         scene_order,
@@ -695,6 +706,20 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
         crate::report::report_html(&config, &results, out).as_bytes(),
     )?;
     Ok(results)
+}
+
+/// Rewrites `OUT/report.html` of an aggregated run with a section comparing it with a
+/// baseline (`(baseline path, HTML section)`), atomically.
+pub fn rewrite_report(
+    out: &Path,
+    results: &RunResults,
+    comparison: (&str, &str),
+) -> anyhow::Result<()> {
+    let config: RunConfig = read_json(&out.join(CONFIG_FILE))?;
+    write_atomic(
+        &out.join(REPORT_FILE),
+        crate::report::report_html_with(&config, results, out, Some(comparison)).as_bytes(),
+    )
 }
 
 fn copy_dir(from: &Path, to: &Path) -> anyhow::Result<()> {

@@ -410,6 +410,16 @@ impl Comparison {
              .regressed,.missing{{background:#fdd}}.improved{{background:#dfd}}</style></head><body>\n<h1>{t}</h1>\n",
             t = escape(title)
         );
+        s += &self.html_section(notes);
+        s += "</body></html>\n";
+        s
+    }
+
+    /// The body of [`Self::html`] without page, title or style (for embedding, e.g. in a
+    /// run's report): the notes, the verdict, the table of deltas (rows with class
+    /// `regressed`, `missing`, `improved`, ...), unmatched records and exact differences.
+    pub fn html_section(&self, notes: &[String]) -> String {
+        let mut s = String::new();
         if !notes.is_empty() {
             s += "<ul>\n";
             for n in notes {
@@ -485,7 +495,6 @@ impl Comparison {
                 escape(&e.now)
             );
         }
-        s += "</body></html>\n";
         s
     }
 }
@@ -1065,6 +1074,7 @@ mod tests {
             view,
             iou,
             hit,
+            found: iou > 0.0,
             query_seconds: 0.01,
         }
     }
@@ -1080,6 +1090,7 @@ mod tests {
             reason: if success { "success" } else { "missed" }.into(),
             lift_m: if success { 0.12 } else { 0.0 },
             seconds: 1.0,
+            normal_filter: None,
         }
     }
 
@@ -1125,6 +1136,7 @@ mod tests {
             miou_ci: Interval { lo: 0.4, hi: 0.6 },
             accuracy: 0.6,
             accuracy_ci: Interval { lo: 0.5, hi: 0.7 },
+            found: 0.8,
             time_per_query_s: 0.05,
             peak_memory_bytes: 163_430_400,
             train_seconds: 10.0,
@@ -1142,6 +1154,9 @@ mod tests {
                     trials: 30,
                     successes: 24,
                     failures: BTreeMap::new(),
+                    filter_trials: 30,
+                    filter_none_passed: 3,
+                    filter_executed_passed: 25,
                 }],
                 table3: vec![Table3Row {
                     method: "ours-update".into(),

@@ -46,6 +46,32 @@ fn scratch() -> &'static Path {
 const FAST_TOML: &str = "grasp_trials = 1\n[grasper.geometry]\niterations = 8\n\
                          [grasper.features]\niterations = 4\n";
 
+/// `bench run` arguments of the shared smoke run, into `out`, with `extra` flags.
+fn smoke_args(out: &Path, extra: &[&str]) -> Vec<String> {
+    let config = scratch().join("fast.toml");
+    if !config.exists() {
+        std::fs::write(&config, FAST_TOML).unwrap();
+    }
+    let args = [
+        "run",
+        "--preset",
+        "smoke",
+        "--resolution",
+        "160x120",
+        "--seed",
+        "5",
+        "--config",
+        s(&config),
+        "--tables",
+        "1",
+        "--methods",
+        "ours,lseg",
+        "--out",
+        s(out),
+    ];
+    args.iter().chain(extra).map(|a| (*a).to_owned()).collect()
+}
+
 /// The shared smoke run (Table I, `ours` and `lseg`), made once per test binary.
 fn smoke_run() -> &'static Path {
     static RUN: OnceLock<PathBuf> = OnceLock::new();
@@ -261,4 +287,41 @@ fn files_of_another_schema_or_shape_are_refused_naming_them() {
     let (code, _, err) = bench(&["compare", s(&base), s(&empty)]);
     assert_eq!(code, 2);
     assert!(err.contains("is a folder without results.json"), "{err}");
+}
+
+#[test]
+fn run_with_a_baseline_compares_into_its_report_and_refuses_another_preset_first() {
+    let base = smoke_run().join("results.json");
+    // The same run again, against the first: paired, no regression, a section in the report.
+    let out = scratch().join("with-baseline");
+    let args = smoke_args(&out, &["--baseline", s(&base)]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, _, err) = bench(&args);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("against baseline") && err.contains("no regression"),
+        "{err}"
+    );
+    let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
+    assert!(md.contains("| table1 | ours | miou |"), "{md}");
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("<h2>Against baseline"),
+        "the report has the section"
+    );
+    assert!(html.trim_end().ends_with("</html>"));
+    // Another preset's baseline is refused before any scene runs.
+    let refused = scratch().join("refused-baseline");
+    let args = smoke_args(&refused, &["--baseline", s(&paper_baseline())]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, _, err) = bench(&args);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--baseline") && err.contains("preset: paper vs smoke"),
+        "{err}"
+    );
+    assert!(
+        !refused.join("per_scene").exists(),
+        "nothing ran before the refusal"
+    );
 }
