@@ -26,9 +26,10 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// The committed paper-preset baseline.
+/// A paper-preset results file: the paper run of rev f78c70c (before the converged-training
+/// defaults; kept as a fixture of another preset and configuration).
 fn paper_baseline() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../results/baseline.json")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/paper-f78c70c.results.json")
 }
 
 /// A folder for this test binary's files, removed at the start of the next test run.
