@@ -299,12 +299,22 @@ fn run_with_a_baseline_compares_into_its_report_and_refuses_another_preset_first
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let (code, _, err) = bench(&args);
     assert_eq!(code, 0, "{err}");
-    assert!(
-        err.contains("against baseline") && err.contains("no regression"),
-        "{err}"
-    );
+    assert!(err.contains("against baseline"), "{err}");
     let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
     assert!(md.contains("| table1 | ours | miou |"), "{md}");
+    // Same seed and configuration: no rate or record differs; only a wall time may exceed its
+    // tolerance (the tests share the cores).
+    for line in md
+        .lines()
+        .filter(|l| l.contains("| Regressed |") || l.contains("| Missing |"))
+    {
+        assert!(
+            ["seconds", "time_per_query_s", "time_s"]
+                .iter()
+                .any(|t| line.contains(t)),
+            "{line}"
+        );
+    }
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(
         html.contains("<h2>Against baseline"),
