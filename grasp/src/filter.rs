@@ -57,9 +57,12 @@ pub enum Fallback {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct FilterConfig {
-    /// Largest feasible sum of the two contact angles (rad; default 25 degrees, picked by the
-    /// `theta_sweep` example on training seeds 1000-1009: the threshold whose chosen grasps
-    /// were most often in force closure on the true meshes, ties to the larger one).
+    /// Largest feasible sum of the two contact angles (rad; default 90 degrees, picked by
+    /// `harness`'s `theta_sweep` example on training seeds 1000-1009 of the quick preset: the
+    /// threshold whose executed grasps, on `ours`' own rendered normals and the simulated UR5,
+    /// most often succeeded (57.4 % of 639 trials; score order 54.8 %, paired difference +2.7
+    /// points, 95 % CI [0.3, 5.3]; tighter thresholds fall back on the score order in most
+    /// trials: 25 degrees in 49.8 %, 5 degrees in 98.2 %)).
     pub theta_thre_rad: f32,
     /// Distance from the closing line within which object points count as on the line
     /// (m; default 0.003).
@@ -73,7 +76,7 @@ pub struct FilterConfig {
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {
-            theta_thre_rad: 25f32.to_radians(),
+            theta_thre_rad: 90f32.to_radians(),
             line_radius_m: 0.003,
             normal_radius_m: 0.005,
             fallback: Fallback::BestScore,
@@ -395,7 +398,7 @@ mod tests {
             a.normal.dot(-Vec3::Y) > 0.99,
             "oriented away from the centre"
         );
-        // Both pass the default 25 degrees; at 15 only the square, lower-scored one does.
+        // Both pass the default 90 degrees; at 15 only the square, lower-scored one does.
         let strict = FilterConfig {
             theta_thre_rad: 15f32.to_radians(),
             ..cfg.clone()
@@ -414,9 +417,11 @@ mod tests {
         // The closing line misses the walls entirely.
         let miss = grasp(Vec3::Y, Vec3::new(0.0, 0.0, 0.5), 1.0);
         let props = [g1, g2, miss];
+        // Angle sums 80 and 60 degrees: neither passes 25.
         let run = |fallback| {
             let cfg = FilterConfig {
                 fallback,
+                theta_thre_rad: 25f32.to_radians(),
                 ..FilterConfig::default()
             };
             normal_filter(&props, &points, normals.as_slice(), &cfg).unwrap()

@@ -187,13 +187,14 @@ fn a_grasp_across_a_box_corner_fails_the_filter_and_the_analytic_check() {
         0.04,
     );
     let aligned = top_down_grasp(centre, Vec3::X, 0.07);
-    let out = normal_filter(
-        &[across, aligned],
-        &obj.points,
-        normals.as_slice(),
-        &FilterConfig::default(),
-    )
-    .unwrap();
+    // A threshold of 50 degrees, inside the two friction cones of mu = 0.5 (2 atan 0.5 = 53
+    // degrees). The default, 90 degrees from the sweep on rendered normals, is looser: this
+    // corner grasp sits on its edge.
+    let cfg = FilterConfig {
+        theta_thre_rad: 50f32.to_radians(),
+        ..FilterConfig::default()
+    };
+    let out = normal_filter(&[across, aligned], &obj.points, normals.as_slice(), &cfg).unwrap();
     let v = out.verdicts[0];
     let sum = v.angle_sum_rad.expect("contacts").to_degrees();
     assert!((sum - 90.0).abs() < 8.0, "angle sum {sum}");
@@ -205,13 +206,7 @@ fn a_grasp_across_a_box_corner_fails_the_filter_and_the_analytic_check() {
     assert!(!grasp::force_closure(&a, &b, 0.5));
     assert!(grasp_force_closure_on_mesh(&mesh, &aligned, 0.5));
     // Only the corner grasp offered: the fallback still picks it, flagged as a fallback.
-    let only = normal_filter(
-        &[across],
-        &obj.points,
-        normals.as_slice(),
-        &FilterConfig::default(),
-    )
-    .unwrap();
+    let only = normal_filter(&[across], &obj.points, normals.as_slice(), &cfg).unwrap();
     assert!(matches!(
         only.selection,
         grasp::Selection::Fallback { index: 0, .. }

@@ -55,7 +55,8 @@ pub struct BenchConfig {
     pub grasper: Table1Config,
     /// Grasp proposals (default: `grasp`'s documented defaults).
     pub proposals: grasp::ProposalConfig,
-    /// The normal-guided filter (default: theta_thre 25 degrees, see `grasp`).
+    /// The normal-guided filter (default: theta_thre 90 degrees, fallback on the proposal
+    /// score order; see `grasp::FilterConfig`).
     pub filter: grasp::FilterConfig,
     /// Grasp execution on the simulated UR5 (default: `robots`' documented settings).
     pub execution: robots::ExecConfig,

@@ -26,8 +26,11 @@ const T1_TOML: &str = "grasp_trials = 1\n[grasper.geometry]\niterations = 8\n\
 
 /// Table II budget: enough training that ours' query finds an object on the smoke scene, so
 /// that grasps are proposed and the filter has something to order.
+/// Table II runs: a tight filter threshold (20 degrees), so that the filter reorders the
+/// proposals of this short-trained field on some trial whatever the default threshold.
 const T2_TOML: &str = "grasp_trials = 1\n[grasper.geometry]\niterations = 30\n\
-                       [grasper.features]\niterations = 100\n";
+                       [grasper.features]\niterations = 100\n\
+                       [filter]\ntheta_thre_rad = 0.349\n";
 
 /// What one run wrote.
 struct Run {
