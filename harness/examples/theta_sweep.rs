@@ -40,8 +40,9 @@ use harness::grasping::{
 use harness::run::{OutMode, RunOptions, run_benchmark};
 use harness::stages::{SceneInput, SceneResult, SceneStage};
 use harness::table1::Table1Stage;
+use harness::table2::reason_name;
 use metrics::{BootstrapConfig, FilterUse, TrialRecord};
-use robots::{FailureReason, RobotModel, TrialOutcome, check_grasp, execute_grasp_with};
+use robots::{RobotModel, TrialOutcome, check_grasp, execute_grasp_with};
 
 /// Thresholds swept (degrees; 180 passes every proposal that has contacts).
 const THETAS_DEG: [u32; 11] = [5, 10, 15, 20, 25, 30, 40, 50, 60, 90, 180];
@@ -50,13 +51,6 @@ const SCORE_ORDER: &str = "score-order";
 
 fn theta_method(theta_deg: u32) -> String {
     format!("ours@theta={theta_deg:03}")
-}
-
-fn reason_name(r: FailureReason) -> String {
-    serde_json::to_value(r)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_else(|| format!("{r:?}"))
 }
 
 /// The sweep as a scene stage after Table I: one trial record per (threshold, object, trial).

@@ -58,8 +58,8 @@ use crate::stages::{SceneInput, SceneResult, SceneStage};
 /// The Table II stage.
 pub struct Table2Stage;
 
-/// The serde name of a failure reason (`ik_unreachable`, ...).
-fn reason_name(r: FailureReason) -> String {
+/// The serde name of a failure reason (`ik_unreachable`, ...), as trial records give it.
+pub fn reason_name(r: FailureReason) -> String {
     serde_json::to_value(r)
         .ok()
         .and_then(|v| v.as_str().map(str::to_owned))

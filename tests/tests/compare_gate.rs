@@ -78,25 +78,8 @@ fn smoke_run() -> &'static Path {
     static RUN: OnceLock<PathBuf> = OnceLock::new();
     RUN.get_or_init(|| {
         let out = scratch().join("smoke");
-        let config = scratch().join("fast.toml");
-        std::fs::write(&config, FAST_TOML).unwrap();
-        let args = [
-            "run",
-            "--preset",
-            "smoke",
-            "--resolution",
-            "160x120",
-            "--seed",
-            "5",
-            "--config",
-            s(&config),
-            "--tables",
-            "1",
-            "--methods",
-            "ours,lseg",
-            "--out",
-            s(&out),
-        ];
+        let args = smoke_args(&out, &[]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let (code, _, err) = bench(&args);
         assert_eq!(code, 0, "bench {args:?} failed: {err}");
         out
