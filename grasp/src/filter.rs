@@ -61,8 +61,8 @@ pub struct FilterConfig {
     /// `harness`'s `theta_sweep` example on training seeds 1000-1009 of the quick preset: the
     /// threshold whose executed grasps, on `ours`' own rendered normals and the simulated UR5,
     /// most often succeeded (57.4 % of 639 trials; score order 54.8 %, paired difference +2.7
-    /// points, 95 % CI [0.3, 5.3]; tighter thresholds fall back on the score order in most
-    /// trials: 25 degrees in 49.8 %, 5 degrees in 98.2 %)).
+    /// points, 95 % CI [0.3, 5.3]; tighter thresholds fall back on the score order more often:
+    /// 25 degrees in 49.8 % of the trials, 5 degrees in 98.2 %)).
     pub theta_thre_rad: f32,
     /// Distance from the closing line within which object points count as on the line
     /// (m; default 0.003).

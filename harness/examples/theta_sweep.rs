@@ -88,8 +88,9 @@ impl Executions<'_, '_, '_> {
     }
 
     /// What `robots::execute_first_feasible` does on `order`: the first reachable proposal,
-    /// else the first (its planning failure). Returns the executed index and its outcome.
-    fn run(&mut self, order: &[usize]) -> anyhow::Result<Option<(usize, TrialOutcome)>> {
+    /// else the first (its planning failure). Returns the index, its outcome and whether it
+    /// was reachable (executed).
+    fn run(&mut self, order: &[usize]) -> anyhow::Result<Option<(usize, TrialOutcome, bool)>> {
         let mut chosen = None;
         for &i in order {
             if self.reachable(i)? {
@@ -112,7 +113,7 @@ impl Executions<'_, '_, '_> {
             )?;
             self.outcomes.insert(i, out);
         }
-        Ok(Some((i, self.outcomes[&i].clone())))
+        Ok(Some((i, self.outcomes[&i].clone(), chosen.is_some())))
     }
 }
 
@@ -219,11 +220,11 @@ impl SceneStage for SweepStage {
                         passed: f.verdicts.iter().filter(|v| v.feasible).count() as u32,
                         executed_passed: executed
                             .as_ref()
-                            .is_some_and(|(i, _)| f.verdicts[*i].feasible),
+                            .is_some_and(|(i, _, reached)| *reached && f.verdicts[*i].feasible),
                     });
                     let (reason, lift) = executed.as_ref().map_or_else(
                         || ("no_proposal".to_owned(), 0.0),
-                        |(_, o)| (outcome_reason(o), f64::from(o.lift_height_m)),
+                        |(_, o, _)| (outcome_reason(o), f64::from(o.lift_height_m)),
                     );
                     out.trial_records
                         .push(record(theta_method(theta), reason, lift, f));
@@ -231,7 +232,7 @@ impl SceneStage for SweepStage {
                 let by_score: Vec<usize> = (0..proposals.grasps.len()).collect();
                 let (reason, lift) = exec.run(&by_score)?.map_or_else(
                     || ("no_proposal".to_owned(), 0.0),
-                    |(_, o)| (outcome_reason(&o), f64::from(o.lift_height_m)),
+                    |(_, o, _)| (outcome_reason(&o), f64::from(o.lift_height_m)),
                 );
                 out.trial_records
                     .push(record(SCORE_ORDER.to_owned(), reason, lift, None));

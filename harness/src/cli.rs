@@ -325,6 +325,14 @@ pub fn run_command(args: &RunArgs, registry: &MethodRegistry) -> anyhow::Result<
             .context("cannot size the thread pool")?;
     }
     let stages = table_stages();
+    if args.baseline.is_some() && opts.shard.is_some() {
+        return Err(crate::compare_cmd::Refused(
+            "--baseline compares a whole run; a shard has only some of its scenes (merge the \
+             shards with `bench merge`, then `bench compare`)"
+                .into(),
+        )
+        .into());
+    }
     let baseline = match &args.baseline {
         Some(path) => Some(crate::compare_cmd::baseline_for_run(
             path,
@@ -337,22 +345,32 @@ pub fn run_command(args: &RunArgs, registry: &MethodRegistry) -> anyhow::Result<
     let summary = run_benchmark(&opts, &stages, &indicatif::MultiProgress::new())?;
     let r = &summary.results;
     if let Some(base) = &baseline {
-        let c = crate::compare_cmd::compare_with_baseline(base, &opts.out)?;
-        crate::capture::write_atomic(&opts.out.join(COMPARE_FILE), c.markdown.as_bytes())?;
+        // The run is done and written: a comparison that fails is reported, not the run's
+        // failure.
         let shown = base.path.display().to_string();
-        rewrite_report(&opts.out, r, (&shown, &c.html))?;
-        eprintln!(
-            "against baseline {shown}: {} (written to {COMPARE_FILE} and {REPORT_FILE})",
-            if c.regressions.is_empty() {
-                "no regression".to_owned()
-            } else {
-                format!(
-                    "{} regressions: {}",
-                    c.regressions.len(),
-                    c.regressions.join(", ")
-                )
-            }
-        );
+        let compared = crate::compare_cmd::compare_with_baseline(base, &opts.out).and_then(|c| {
+            crate::capture::write_atomic(&opts.out.join(COMPARE_FILE), c.markdown.as_bytes())?;
+            rewrite_report(&opts.out, r, (&shown, &c.html))?;
+            Ok(c)
+        });
+        match compared {
+            Ok(c) => eprintln!(
+                "against baseline {shown}: {} (written to {COMPARE_FILE} and {REPORT_FILE})",
+                if c.regressions.is_empty() {
+                    "no regression".to_owned()
+                } else {
+                    format!(
+                        "{} regressions: {}",
+                        c.regressions.len(),
+                        c.regressions.join(", ")
+                    )
+                }
+            ),
+            Err(e) => eprintln!(
+                "warning: the run is complete, but comparing it with baseline {shown} failed: {}",
+                error_line(&e)
+            ),
+        }
     }
     eprintln!(
         "{} scenes computed, {} resumed; wrote {CONFIG_FILE}, {RESULTS_FILE}, {TABLES_FILE} and {REPORT_FILE} to {}; \

@@ -244,7 +244,7 @@ pub fn baseline_for_run(
         .collect();
     if !differ.is_empty() {
         return Err(Refused(format!(
-            "--baseline {}: not comparable with this run, they differ in {}; run without              --baseline and use `bench compare --allow-mismatch` to compare anyway",
+            "--baseline {}: not comparable with this run, they differ in {}; run without --baseline and use `bench compare --allow-mismatch` to compare anyway",
             base.path.display(),
             differ.join(", ")
         )));

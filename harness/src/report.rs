@@ -382,7 +382,8 @@ pub fn report_html_with(
          .plot{{display:inline-block;margin:0.5em}}\
          .gallery{{display:flex;flex-wrap:wrap;gap:1em}}\
          figure{{margin:0;max-width:100%}}figure img{{max-width:100%;border:1px solid #ccc}}\
-         figcaption{{font-size:0.85em}}</style></head><body>\n\
+         figcaption{{font-size:0.85em}}.regressed,.missing{{background:#fdd}}\
+         .improved{{background:#dfd}}</style></head><body>\n\
          <h1>ggbench: preset {p}, seed {s}</h1>\n\
          <p>{n} scenes; config_hash {hash}; git {git}; {threads} threads on {os}/{arch}; \
          {secs:.1} s of scene work. Files: <a href=\"results.json\">results.json</a>, \

@@ -115,10 +115,8 @@ fn attempt(
         &input.config.execution,
     )
     .context("grasp execution")?;
-    // With no reachable grasp the robot tries the first of the order (its planning failure).
-    let executed = executed
-        .or((!order.is_empty()).then_some(0))
-        .map(|k| order[k]);
+    // `None`: no proposal was reachable, the trial is a planning failure (nothing executed).
+    let executed = executed.map(|k| order[k]);
     let normal_filter = filter.as_ref().map(|f| FilterUse {
         proposals: f.verdicts.len() as u32,
         passed: f.verdicts.iter().filter(|v| v.feasible).count() as u32,

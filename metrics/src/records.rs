@@ -171,8 +171,9 @@ pub struct FilterUse {
     /// Proposals that passed (contact angle sum at most `theta_thre_rad`); 0 means the
     /// robot fell back on the proposal score order.
     pub passed: u32,
-    /// Whether the executed grasp was one that passed (false when none passed, or when none
-    /// that passed was reachable and the robot went on down the fallback order).
+    /// Whether the executed grasp was one that passed (false when none passed, when none
+    /// that passed was reachable and the robot went on down the fallback order, and when no
+    /// proposal was reachable at all, a planning failure).
     pub executed_passed: bool,
 }
 

@@ -318,4 +318,12 @@ fn run_with_a_baseline_compares_into_its_report_and_refuses_another_preset_first
         !refused.join("per_scene").exists(),
         "nothing ran before the refusal"
     );
+    // A shard holds only some scenes: compared with a whole baseline, every other record
+    // would count as missing.
+    let args = smoke_args(&refused, &["--baseline", s(&base), "--shard", "1/2"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, _, err) = bench(&args);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--baseline compares a whole run"), "{err}");
+    assert!(!refused.join("per_scene").exists());
 }
