@@ -34,8 +34,8 @@ use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use harness::config::BenchConfig;
 use harness::figures::ours_field;
 use harness::grasping::{
-    CloudProposals, cloud_cameras, cloud_proposals, filter_order_with, graspable_objects,
-    proposal_seed,
+    CloudProposals, cloud_cameras, cloud_proposals, filter_order_with, filter_use,
+    graspable_objects, proposal_seed,
 };
 use harness::run::{OutMode, RunOptions, run_benchmark};
 use harness::stages::{SceneInput, SceneResult, SceneStage};
@@ -215,13 +215,8 @@ impl SceneStage for SweepStage {
                     };
                     let (order, filter) = filter_order_with(&proposals, &cfg)?;
                     let executed = exec.run(&order)?;
-                    let f = filter.map(|f| FilterUse {
-                        proposals: f.verdicts.len() as u32,
-                        passed: f.verdicts.iter().filter(|v| v.feasible).count() as u32,
-                        executed_passed: executed
-                            .as_ref()
-                            .is_some_and(|(i, _, reached)| *reached && f.verdicts[*i].feasible),
-                    });
+                    let reached = executed.as_ref().and_then(|(i, _, r)| r.then_some(*i));
+                    let f = filter.map(|f| filter_use(&f, reached));
                     let (reason, lift) = executed.as_ref().map_or_else(
                         || ("no_proposal".to_owned(), 0.0),
                         |(_, o, _)| (outcome_reason(o), f64::from(o.lift_height_m)),

@@ -278,23 +278,33 @@ pub fn compare_with_baseline(base: &RunFile, out: &Path) -> anyhow::Result<Basel
     let c = metrics::compare(&base.records, &now.records, &CompareConfig::default())
         .map_err(|e| Refused(format!("cannot compare with the baseline: {e}")))?;
     let notes: Vec<String> = notes.iter().map(|n| format!("note: {n}")).collect();
-    let mut markdown = format!(
-        "# Regression report: {} against baseline {}\n\n",
-        now.path.display(),
-        base.path.display()
-    );
-    for n in &notes {
-        markdown += &format!("- {n}\n");
-    }
-    if !notes.is_empty() {
-        markdown += "\n";
-    }
-    markdown += &c.report();
     Ok(BaselineComparison {
-        markdown,
+        markdown: report_markdown(&report_title(base, &now), &notes, &c),
         html: c.html_section(&notes),
         regressions: c.regressions(),
     })
+}
+
+/// The title of the report comparing `now` with `base`.
+fn report_title(base: &RunFile, now: &RunFile) -> String {
+    format!(
+        "Regression report: {} against baseline {}",
+        now.path.display(),
+        base.path.display()
+    )
+}
+
+/// The markdown report: the title, the `head` lines (mismatches, notes) as a list, then the
+/// comparison's table.
+fn report_markdown(title: &str, head: &[String], c: &metrics::compare::Comparison) -> String {
+    let mut text = format!("# {title}\n\n");
+    for h in head {
+        text += &format!("- {h}\n");
+    }
+    if !head.is_empty() {
+        text += "\n";
+    }
+    text + &c.report()
 }
 
 /// `bench compare`: prints the report; a [`Refused`] error for bad or incomparable input, an
@@ -327,25 +337,14 @@ pub fn compare_command(args: &CompareArgs) -> anyhow::Result<()> {
         .map(|d| format!("MISMATCH (compared anyway, --allow-mismatch): {d}"))
         .collect();
     head.extend(notes.iter().map(|n| format!("note: {n}")));
-    let title = format!(
-        "Regression report: {} against baseline {}",
-        now.path.display(),
-        base.path.display()
-    );
-    let mut text = format!("# {title}\n\n");
-    for h in &head {
-        text += &format!("- {h}\n");
-    }
-    if !head.is_empty() {
-        text += "\n";
-    }
+    let title = report_title(&base, &now);
     if let Some(html) = &args.html {
         write_atomic(html, c.html(&title, &head).as_bytes())?;
     }
     // A closed pipe (`| head`) ends the report, not the verdict.
     let mut stdout = std::io::stdout().lock();
     if let Err(e) = stdout
-        .write_all((text + &c.report()).as_bytes())
+        .write_all(report_markdown(&title, &head, &c).as_bytes())
         .and_then(|()| stdout.flush())
         && e.kind() != std::io::ErrorKind::BrokenPipe
     {

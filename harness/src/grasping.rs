@@ -110,6 +110,16 @@ pub fn filter_order(input: &SceneInput<'_, '_>, p: &CloudProposals) -> anyhow::R
     Ok(order.into_iter().map(|i| p.grasps[i]).collect())
 }
 
+/// The filter's part in one trial: what `f` judged, and whether `executed` (the index of the
+/// proposal the robot executed, `None` when none was reachable) passed.
+pub fn filter_use(f: &FilterOutcome, executed: Option<usize>) -> metrics::FilterUse {
+    metrics::FilterUse {
+        proposals: f.verdicts.len() as u32,
+        passed: f.verdicts.iter().filter(|v| v.feasible).count() as u32,
+        executed_passed: executed.is_some_and(|i| f.verdicts[i].feasible),
+    }
+}
+
 /// The proposal indices of [`filter_order`] under filter settings `config`, and the filter's
 /// output (`None`, and the proposals' own order, when the cloud has no normals).
 pub fn filter_order_with(

@@ -49,7 +49,7 @@ use crate::figures::{
     STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, ours_field, table2_draws_fig5,
 };
 use crate::grasping::{
-    CloudProposals, TargetProposals, cloud_cameras, cloud_proposals, filter_order_with,
+    CloudProposals, TargetProposals, cloud_cameras, cloud_proposals, filter_order_with, filter_use,
     graspable_objects, proposal_seed,
 };
 use crate::registry::TableId;
@@ -116,12 +116,9 @@ fn attempt(
     )
     .context("grasp execution")?;
     // `None`: no proposal was reachable, the trial is a planning failure (nothing executed).
-    let executed = executed.map(|k| order[k]);
-    let normal_filter = filter.as_ref().map(|f| FilterUse {
-        proposals: f.verdicts.len() as u32,
-        passed: f.verdicts.iter().filter(|v| v.feasible).count() as u32,
-        executed_passed: executed.is_some_and(|i| f.verdicts[i].feasible),
-    });
+    let normal_filter = filter
+        .as_ref()
+        .map(|f| filter_use(f, executed.map(|k| order[k])));
     Ok(Attempt {
         normal_filter,
         success: outcome.success,
