@@ -118,15 +118,67 @@ impl RelevanceMap {
         self.relevance.iter().map(|r| *r >= threshold).collect()
     }
 
-    /// Row-major index of the most relevant pixel (first on ties).
+    /// Row-major index of the most relevant pixel (`None` for an empty map or one with NaN
+    /// only).
+    ///
+    /// Ties: a piecewise-constant map (a per-view mask baseline, a saturated relevance) holds
+    /// the maximum on a whole region, and the first pixel in row-major order is that region's
+    /// top-left boundary pixel, where a mask's 1 px jitter puts it off the object half the time.
+    /// Among the pixels that equal the maximum the one deepest inside them is taken: the largest
+    /// city-block distance to a pixel below the maximum or to the image border (then the first
+    /// in row-major order). A map whose maximum is unique is unaffected.
     pub fn argmax(&self) -> Option<usize> {
-        let mut best: Option<(usize, f32)> = None;
-        for (i, r) in self.relevance.iter().enumerate() {
-            if best.is_none_or(|(_, b)| *r > b) {
-                best = Some((i, *r));
+        let best = self
+            .relevance
+            .iter()
+            .copied()
+            .filter(|r| !r.is_nan())
+            .fold(None, |m: Option<f32>, r| Some(m.map_or(r, |m| m.max(r))))?;
+        let tied: Vec<usize> = (0..self.relevance.len())
+            .filter(|i| self.relevance[*i] == best)
+            .collect();
+        if tied.len() == 1 {
+            return tied.first().copied();
+        }
+        let (w, h) = (self.width as usize, self.height as usize);
+        if w * h != self.relevance.len() {
+            return tied.first().copied();
+        }
+        // Two-pass city-block distance transform of the tied set; outside pixels and the
+        // border are at distance 0.
+        let mut dist = vec![0u32; w * h];
+        for &i in &tied {
+            dist[i] = u32::MAX;
+        }
+        for v in 0..h {
+            for u in 0..w {
+                let i = v * w + u;
+                if dist[i] == 0 {
+                    continue;
+                }
+                let up = if v == 0 { 0 } else { dist[i - w] };
+                let left = if u == 0 { 0 } else { dist[i - 1] };
+                dist[i] = up.min(left).saturating_add(1);
             }
         }
-        best.map(|(i, _)| i)
+        for v in (0..h).rev() {
+            for u in (0..w).rev() {
+                let i = v * w + u;
+                if dist[i] == 0 {
+                    continue;
+                }
+                let down = if v + 1 == h { 0 } else { dist[i + w] };
+                let right = if u + 1 == w { 0 } else { dist[i + 1] };
+                dist[i] = dist[i].min(down.min(right).saturating_add(1));
+            }
+        }
+        let mut pick = tied[0];
+        for &i in &tied {
+            if dist[i] > dist[pick] {
+                pick = i;
+            }
+        }
+        Some(pick)
     }
 
     /// The highest relevance (0 for an empty map).
@@ -815,6 +867,42 @@ impl CloneGeometry for GaussianField {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn argmax_takes_the_deepest_pixel_of_a_tied_maximum() {
+        // A 7 x 7 map whose maximum 0.9 covers a 5 x 5 block at u, v in 1..=5 plus a lone
+        // pixel at (0, 0) with the same value: the block's centre (3, 3) is deepest.
+        let (w, h) = (7u32, 7u32);
+        let mut relevance = vec![0.2f32; (w * h) as usize];
+        for v in 1..=5 {
+            for u in 1..=5 {
+                relevance[v * 7 + u] = 0.9;
+            }
+        }
+        relevance[0] = 0.9;
+        let map = RelevanceMap {
+            width: w,
+            height: h,
+            relevance,
+            scale_index: None,
+        };
+        assert_eq!(map.argmax(), Some(3 * 7 + 3));
+        // A unique maximum wins whatever its neighbours, even on the border.
+        let mut unique = map.clone();
+        unique.relevance[6] = 0.95;
+        assert_eq!(unique.argmax(), Some(6));
+        // NaN is never picked; an empty map has no argmax.
+        let mut nan = map.clone();
+        nan.relevance[1] = f32::NAN;
+        assert_eq!(nan.argmax(), Some(3 * 7 + 3));
+        let empty = RelevanceMap {
+            width: 0,
+            height: 0,
+            relevance: Vec::new(),
+            scale_index: None,
+        };
+        assert_eq!(empty.argmax(), None);
+    }
 
     #[test]
     fn cached_decoder_relevance_matches_a_full_decode() {
