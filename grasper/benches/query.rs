@@ -55,6 +55,7 @@ fn bench_query(c: &mut Criterion) {
             frame: f,
             features: &o.features,
             patches: None,
+            dense_clip: None,
         })
         .collect();
     let (ff, _) = train_features(

@@ -62,6 +62,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             frame: f,
             features: &o.features,
             patches: None,
+            dense_clip: None,
         })
         .collect();
     let (ff, _) = train_features(

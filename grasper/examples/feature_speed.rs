@@ -112,7 +112,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         geo.field.len(),
         t0.elapsed().as_secs_f64()
     );
-    let sup = ViewSupervision::of_views(&scans, &outs, &patches);
+    let sup = ViewSupervision::of_views(&scans, &outs, &patches, &[]);
     let paths = [
         (
             "full",

@@ -58,6 +58,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             frame: f,
             features: &o.features,
             patches: None,
+            dense_clip: None,
         })
         .collect();
     let (mut geo_s, mut feat_s) = (Vec::new(), Vec::new());

@@ -2,11 +2,25 @@
 //! field methods ([`crate::query::relevance`]).
 //!
 //! - `lseg`: the LSeg-like dense features (`perception::SimLseg`) of the evaluated view itself,
-//!   per-pixel relevance; 3D points from the view's MEASURED depth. Differs from LSeg: the
-//!   simulated model's error model replaces the real network (see perception).
+//!   per-pixel relevance (cells of 4 px bilinearly upsampled, so the map is smooth and its
+//!   maximum is almost always one pixel). Differs from LSeg: the simulated model's error model
+//!   replaces the real network (see perception). Its grasping row `lseg+depth` builds the
+//!   object's 3D point set from every SCAN view: the view's own LSeg >= 0.85 mask
+//!   back-projected with that view's MEASURED depth (no normals), the union over views, then
+//!   the same outlier removal and largest cluster as every method's localisation
+//!   ([`crate::clouds::lseg_object_cloud`]).
 //! - `sam-clip`: the SAM + CLIP pseudo-label feature map F of the evaluated view itself (the
 //!   paper's 2D comparison): every pixel of a mask carries the mask's CLIP embedding; pixels
-//!   outside every mask have relevance 0.
+//!   outside every mask have relevance 0. The map is piecewise constant, so its maximum is a
+//!   whole mask.
+//!
+//! Localisation accuracy of both (and of every method) takes the highest-relevance pixel
+//! ([`RelevanceMap::argmax`]); on a tie (a whole mask at the maximum) the pixel deepest inside
+//! the tied region (largest city-block distance to a lower pixel or the border), then the
+//! first in row-major order. Before this rule the first pixel in row-major order was taken:
+//! the tied mask's top-left boundary pixel, which the SAM masks' 1 px jitter puts off the
+//! object about half the time (quick preset: `sam-clip` accuracy 0.205 with mIoU 0.277; with
+//! the rule 0.563, mIoU unchanged).
 
 use glam::{Vec3, Vec4};
 use perception::{DenseFeatures, Embedding, FeatureMap, NO_MASK};

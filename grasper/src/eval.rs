@@ -13,7 +13,9 @@
 
 use std::sync::Arc;
 
-use perception::{PatchFeatures, SceneContext, SimModels2d, ViewInput, ViewOutput2d, run_views};
+use perception::{
+    DenseFeatures, PatchFeatures, SceneContext, SimModels2d, ViewInput, ViewOutput2d, run_views,
+};
 use scenes::camera::ViewRole;
 use scenes::frame::Frame;
 use scenes::scene::Scene;
@@ -176,7 +178,8 @@ impl GeometryQuality {
 pub struct FieldTraining {
     /// The feature variant that trained the field.
     pub variant: FeatureVariant,
-    /// The 2D supervision (`lerf` records its multi-scale patches as `None`).
+    /// The 2D supervision (`None` for the per-pixel variants: `lerf`'s multi-scale patches,
+    /// `ours-no-efd`'s dense features).
     pub supervision: Option<Supervision>,
     /// Feature dimension per Gaussian (32 latent, or 512 without the distillation module).
     pub feature_dim: usize,
@@ -321,6 +324,19 @@ pub fn patch_features(
     Ok(frames
         .iter()
         .map(|f| ViewInput::new(f, ctx).map(|v| models.patch.prepare(&v)))
+        .collect::<perception::Result<_>>()?)
+}
+
+/// The dense MaskCLIP-like features (`ours-no-efd` supervision) of `frames`.
+pub fn dense_clip_features(
+    frames: &[&Frame],
+    ctx: &SceneContext,
+    models: &SimModels2d,
+) -> Result<Vec<DenseFeatures>> {
+    use perception::DenseEncoder;
+    Ok(frames
+        .iter()
+        .map(|f| ViewInput::new(f, ctx).and_then(|v| models.maskclip.encode_dense(&v)))
         .collect::<perception::Result<_>>()?)
 }
 
@@ -580,7 +596,7 @@ fn run_method(
                 gaussians: ff.field.len(),
                 training: Some(Box::new(FieldTraining {
                     variant: ff.variant,
-                    supervision: (ff.variant != FeatureVariant::Lerf).then_some(fc.supervision),
+                    supervision: (!ff.variant.per_pixel()).then_some(fc.supervision),
                     feature_dim: ff.field.latent_dim,
                     decoder_parameters: ff.decoder.as_ref().map_or(0, |d| d.parameter_count()),
                     contrastive_weight: fc.contrastive_weight,

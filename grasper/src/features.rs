@@ -38,19 +38,35 @@
 //!   the SAM masks everywhere else: distillation pixels are spread evenly over the cells, and
 //!   contrastive pairs (and push-apart pairs) are drawn inside (and across) cells, so no SAM
 //!   mask enters training.
-//! - `lerf` (LERF-style): multi-scale patch features of `perception::SimPatchEncoder` distilled
-//!   into the field: pixels uniform over the image, each at a random one of the 7 patch scales,
-//!   target = the patch's CLIP embedding; no SAM masks, no contrastive loss; a scale-conditioned
-//!   decoder `Linear(D + 1, 128) - ReLU - Linear(128, 512)` whose extra input is the patch side
-//!   as a fraction of the image's shorter side. Differences from real LERF: LERF is a NeRF with
-//!   its own hash-grid language field (and a DINO head), trained jointly with its density on
-//!   4096 rays per batch for 30k steps, with scales in world units (0 to 1.5 m); here it shares
-//!   our Gaussian geometry (depth supervised, like the paper's LERF*), so the comparison isolates
-//!   the supervision, not the representation.
+//! - `lerf` (LERF, Kerr et al. 2023, on our geometry): the multi-scale CLIP crop pyramid of
+//!   `perception::SimPatchEncoder` (7 levels, 5 % to 50 % of the shorter image side) distilled
+//!   into the field as LERF does it: `lerf_samples_per_step` pixels (LERF's rays, default 4096)
+//!   uniform over the image, each at a patch side drawn uniformly between the smallest and the
+//!   largest level, its target the linear blend of the two adjacent levels' embeddings; the
+//!   decoder `Linear(D + 1, 128) - ReLU - Linear(128, 512)` is conditioned on the METRIC scale,
+//!   the patch's side at the pixel's depth (`side_px x depth / f_y`, m; depth rendered once per
+//!   view from the frozen geometry, the measured depth where the render's alpha is below 0.5);
+//!   no SAM masks, no contrastive loss. The same convergence rule as every field, with the
+//!   iteration maximum matched to the EFD variants' in samples seen (see
+//!   `FeatureConfig::lerf_samples_per_step`). At query time the relevance is searched over
+//!   `lerf_query_scales` (30, LERF's `get_max_across`) metric scales geometrically spaced over
+//!   the range seen in training, and the scale whose map maximum is highest is kept. Differences
+//!   from real LERF: LERF is a NeRF with its own hash-grid language field, trained jointly with
+//!   its density for 30k steps; here it shares our depth-supervised Gaussian geometry (like the
+//!   paper's LERF*), so the comparison isolates the supervision, not the representation. Its
+//!   DINO head is left out: DINO only regularises LERF's language field (no query reads it) and
+//!   this project simulates no DINO model; a stand-in from the renderer's instance map would
+//!   hand LERF the object boundaries that SAM gives `ours`. LERF's Huber loss on unit vectors
+//!   is replaced by the cosine loss every variant uses (both fall as the angle closes), and its
+//!   query scales span the trained range geometrically instead of 0 to 1.5 m linearly (the
+//!   floor seen at grazing angles stretches the range to about 2 m while objects need 2 to
+//!   20 cm; a linear grid would give them two scales, and an untrained scale is extrapolated).
 
 use std::time::Instant;
 
-use perception::{FeatureMap, NO_MASK, PatchFeatures, ViewOutput2d};
+use std::borrow::Cow;
+
+use perception::{DenseFeatures, FeatureMap, NO_MASK, PatchFeatures, ViewOutput2d};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use scenes::frame::Frame;
@@ -82,27 +98,40 @@ pub enum FeatureVariant {
     OursNoDistillModule,
     /// LERF-style multi-scale patch distillation with a scale-conditioned decoder.
     Lerf,
+    /// The paper's "w/o EFD": 512-d features per Gaussian distilled from dense MaskCLIP-like
+    /// per-pixel features, no SAM masks, no decoder (last, so the other variants' random
+    /// streams keep their index).
+    OursNoEfd,
 }
 
 impl FeatureVariant {
-    /// The method id (`ours`, `ours-no-contrastive`, `ours-no-distill-module`, `lerf`).
+    /// The method id (`ours`, `ours-no-contrastive`, `ours-no-distill-module`, `lerf`,
+    /// `ours-no-efd`).
     pub fn id(self) -> &'static str {
         match self {
             Self::Ours => "ours",
             Self::OursNoContrastive => "ours-no-contrastive",
             Self::OursNoDistillModule => "ours-no-distill-module",
             Self::Lerf => "lerf",
+            Self::OursNoEfd => "ours-no-efd",
         }
     }
 
     /// Every variant.
-    pub fn all() -> [Self; 4] {
+    pub fn all() -> [Self; 5] {
         [
             Self::Ours,
             Self::OursNoContrastive,
             Self::OursNoDistillModule,
             Self::Lerf,
+            Self::OursNoEfd,
         ]
+    }
+
+    /// Whether the variant is supervised per pixel (uniformly sampled pixels with their own
+    /// targets: `lerf`'s patches, `ours-no-efd`'s dense features) rather than per SAM mask.
+    pub fn per_pixel(self) -> bool {
+        matches!(self, Self::Lerf | Self::OursNoEfd)
     }
 }
 
@@ -278,6 +307,14 @@ pub struct FeatureConfig {
     pub latent_init: f32,
     /// Seed of the pixel sampling and the decoder initialisation (default: 0).
     pub seed: u64,
+    /// `lerf` only: pixels (LERF's rays) per training step, uniform over the image (default:
+    /// 4096, LERF's batch). Its iteration maximum is `convergence`'s maximum scaled so that
+    /// both reach it after the same number of samples: `ceil(max x (distill_pixels + 2 x
+    /// contrastive_pairs) / lerf_samples_per_step)` (the stopping rule is the same).
+    pub lerf_samples_per_step: usize,
+    /// `lerf` only: scales the query searches (LERF's `get_max_across`, default: 30),
+    /// geometrically spaced over the metric scales (m) the field was trained on.
+    pub lerf_query_scales: usize,
     /// Latent gradient path (default: full rasterizer). Not serialised at its default, so
     /// configuration hashes of runs that do not set it are unchanged.
     #[serde(skip_serializing_if = "is_default")]
@@ -311,6 +348,8 @@ impl Default for FeatureConfig {
             render_downsample: 1,
             latent_init: 0.05,
             seed: 0,
+            lerf_samples_per_step: 4096,
+            lerf_query_scales: 30,
             latent_backward: LatentBackward::FullRasterizer,
             latent_optimizer: LatentOptimizer::DenseAdam,
         }
@@ -334,6 +373,12 @@ impl FeatureConfig {
         }
         if self.distill_pixels == 0 {
             return bad("distill_pixels", "must be positive".into());
+        }
+        if self.lerf_samples_per_step == 0 {
+            return bad("lerf_samples_per_step", "must be positive".into());
+        }
+        if self.lerf_query_scales == 0 {
+            return bad("lerf_query_scales", "must be positive".into());
         }
         self.convergence.validate("convergence")?;
         if self.iterations == Some(0) {
@@ -380,8 +425,8 @@ pub struct FeatureField {
     pub field: GaussianField,
     /// The decoder Psi (`None` for `ours-no-distill-module`).
     pub decoder: Option<Decoder>,
-    /// Decoder scale inputs of the LERF scales (patch side / shorter image side); empty for
-    /// the other variants.
+    /// `lerf`: the metric scales (m) the query searches, geometrically spaced over those seen
+    /// in training; empty for the other variants.
     pub scales: Vec<f32>,
 }
 
@@ -402,6 +447,10 @@ pub struct FeatureStats {
     pub final_distill_loss: f32,
     /// Mean contrastive loss over the last 10% of iterations (0 when unused).
     pub final_contrastive_loss: f32,
+    /// Pixels rendered and supervised over the whole training (distillation, pair and
+    /// push-apart samples; LERF's rays), the start not counted.
+    #[serde(default)]
+    pub samples_seen: u64,
     /// Bytes of the training state: field with latents, full field gradient, latent Adam
     /// moments and accumulator, decoder with its gradient and Adam moments, sample buffers (an
     /// exact account of what this stage allocates; rasterizer scratch not included).
@@ -417,15 +466,19 @@ pub struct ViewSupervision<'a> {
     pub features: &'a FeatureMap,
     /// Multi-scale patch features of the frame (LERF; `None` for the others).
     pub patches: Option<&'a PatchFeatures>,
+    /// Dense MaskCLIP-like features of the frame (`ours-no-efd`; `None` for the others).
+    pub dense_clip: Option<&'a DenseFeatures>,
 }
 
 impl<'a> ViewSupervision<'a> {
     /// The supervision of every scan view: frame `i` with the feature map of `outputs[i]` and
-    /// the patch features `patches[i]` when given (LERF).
+    /// the patch features `patches[i]` (LERF) and dense features `dense_clip[i]`
+    /// (`ours-no-efd`) when given.
     pub fn of_views(
         frames: &[&'a Frame],
         outputs: &'a [ViewOutput2d],
         patches: &'a [PatchFeatures],
+        dense_clip: &'a [DenseFeatures],
     ) -> Vec<Self> {
         frames
             .iter()
@@ -435,6 +488,7 @@ impl<'a> ViewSupervision<'a> {
                 frame,
                 features: &out.features,
                 patches: patches.get(i),
+                dense_clip: dense_clip.get(i),
             })
             .collect()
     }
@@ -445,8 +499,8 @@ struct Samples {
     pixels: Vec<[u32; 2]>,
     /// (sample index, target mask id) for distillation (EFD variants).
     distill: Vec<(usize, usize)>,
-    /// (sample index, scale index) for LERF distillation.
-    lerf: Vec<(usize, usize)>,
+    /// (sample index, patch side in px) for LERF distillation.
+    lerf: Vec<(usize, f32)>,
     /// (a, b, mask id) contrastive pairs.
     pairs: Vec<(usize, usize, usize)>,
     /// (a, b) negative pairs.
@@ -609,27 +663,68 @@ struct WeightedStart<'v, 'a> {
 }
 
 /// The latent-space targets of one view's sampled pixels.
-enum Targets {
+enum Targets<'d> {
     /// `[P, D]` per pixel (LERF).
     PerPixel(Vec<f32>),
     /// Region index per pixel and the regions' targets (EFD variants).
     Regions(Vec<u32>, Vec<Vec<f32>>),
+    /// The pixels of a dense 512-d feature map, read on demand (`ours-no-efd`: a stored
+    /// `[P, 512]` would be 512 floats per pixel).
+    Dense(&'d DenseFeatures, Vec<[u32; 2]>),
 }
 
-impl Targets {
-    fn of(&self, k: usize, dim: usize) -> &[f32] {
-        match self {
-            Self::PerPixel(z) => &z[k * dim..(k + 1) * dim],
-            Self::Regions(r, table) => &table[r[k] as usize],
-        }
+impl Targets<'_> {
+    fn of(&self, k: usize, dim: usize) -> Result<Cow<'_, [f32]>> {
+        Ok(match self {
+            Self::PerPixel(z) => Cow::Borrowed(&z[k * dim..(k + 1) * dim]),
+            Self::Regions(r, table) => Cow::Borrowed(&table[r[k] as usize]),
+            Self::Dense(d, px) => Cow::Owned(d.feature_at(px[k][0], px[k][1])?),
+        })
     }
 
     fn memory_bytes(&self) -> usize {
         match self {
             Self::PerPixel(z) => 4 * z.len(),
             Self::Regions(r, table) => 4 * (r.len() + table.iter().map(Vec::len).sum::<usize>()),
+            Self::Dense(_, px) => 8 * px.len(),
         }
     }
+}
+
+/// The dense target of `ours-no-efd` at a pixel.
+fn dense_target(view: &ViewSupervision<'_>, u: u32, v: u32) -> Result<Vec<f32>> {
+    let dense = view.dense_clip.ok_or_else(|| GrasperError::InvalidInput {
+        input: format!("view {}", view.frame.camera.index),
+        problem: "ours-no-efd needs the view's dense CLIP features".into(),
+    })?;
+    Ok(dense.feature_at(u, v)?)
+}
+
+/// LERF: a pixel whose rendered alpha is below this reads the measured depth instead.
+const LERF_MIN_DEPTH_ALPHA: f32 = 0.5;
+
+/// LERF: depth (m) of a pixel with neither rendered nor measured depth.
+const LERF_FALLBACK_DEPTH_M: f32 = 1.0;
+
+/// The LERF target of a pixel at a patch side between the pyramid's levels (px): the linear
+/// blend of the two adjacent levels' embeddings (LERF interpolates its crop pyramid the same
+/// way); clamped to the smallest and largest level.
+fn lerf_patch_target(patches: &PatchFeatures, u: u32, v: u32, size_px: f32) -> Result<Vec<f32>> {
+    let sizes = patches.sizes_px();
+    let k = sizes
+        .iter()
+        .rposition(|s| *s as f32 <= size_px)
+        .unwrap_or(0);
+    if k + 1 >= sizes.len() || sizes[k + 1] <= sizes[k] || (size_px - sizes[k] as f32) <= 0.0 {
+        return Ok(patches.embedding_px(u, v, sizes[k])?);
+    }
+    let t = (size_px - sizes[k] as f32) / (sizes[k + 1] - sizes[k]) as f32;
+    let a = patches.embedding_px(u, v, sizes[k])?;
+    let b = patches.embedding_px(u, v, sizes[k + 1])?;
+    Ok(a.iter()
+        .zip(&b)
+        .map(|(x, y)| (1.0 - t) * x + t * y)
+        .collect())
 }
 
 /// LERF pixels sampled per view for the principal subspace.
@@ -663,6 +758,7 @@ impl WeightedStart<'_, '_> {
     ) -> Result<(usize, Option<Decoder>, usize)> {
         let dim = field.latent_dim;
         let lerf = self.variant == FeatureVariant::Lerf;
+        let per_pixel = self.variant.per_pixel();
         // The principal subspace of the targets (identity for a 512-d field).
         let projection = if dim >= perception::EMBED_DIM {
             crate::feature_init::Projection::identity(perception::EMBED_DIM)
@@ -703,7 +799,7 @@ impl WeightedStart<'_, '_> {
         };
         let mut average = crate::feature_init::LatentAverage::new(field.len(), dim);
         let mut peak = average.memory_bytes();
-        let mut kept: Vec<(Contributions, Targets)> = Vec::new();
+        let mut kept: Vec<(Contributions, Targets<'_>)> = Vec::new();
         let mut kept_bytes = 0usize;
         let rd = self.render_downsample.max(1);
         let stride = self.stride.max(1);
@@ -712,7 +808,7 @@ impl WeightedStart<'_, '_> {
             // Region of each pixel (EFD variants) and each region's projected target.
             let mut region_of = vec![u32::MAX; (w * h) as usize];
             let mut region_z: Vec<Vec<f32>> = Vec::new();
-            if !lerf {
+            if !per_pixel {
                 for (m, px) in self.lists[vi].iter().enumerate() {
                     for p in px {
                         region_of[*p as usize] = m as u32;
@@ -730,7 +826,7 @@ impl WeightedStart<'_, '_> {
             let mut pixels = Vec::new();
             for v in (stride / 2..h).step_by(stride as usize) {
                 for u in (stride / 2..w).step_by(stride as usize) {
-                    if lerf || region_of[(v * w + u) as usize] != u32::MAX {
+                    if per_pixel || region_of[(v * w + u) as usize] != u32::MAX {
                         pixels.push([u, v]);
                     }
                 }
@@ -744,6 +840,8 @@ impl WeightedStart<'_, '_> {
             let c = frozen.contributions(&low)?;
             let mut target = if lerf {
                 Targets::PerPixel(Vec::with_capacity(pixels.len() * dim))
+            } else if let Some(dense) = view.dense_clip.filter(|_| per_pixel) {
+                Targets::Dense(dense, Vec::with_capacity(pixels.len()))
             } else {
                 Targets::Regions(Vec::with_capacity(pixels.len()), region_z)
             };
@@ -760,6 +858,12 @@ impl WeightedStart<'_, '_> {
                         let r = region_of[(v * w + u) as usize];
                         average.add(ids, weights, &table[r as usize]);
                         regions.push(r);
+                    }
+                    Targets::Dense(_, px) => {
+                        // A 512-d field: the identity projection.
+                        projection.project(&dense_target(view, *u, *v)?, &mut z);
+                        average.add(ids, weights, &z);
+                        px.push([*u, *v]);
                     }
                 }
             }
@@ -794,8 +898,8 @@ impl WeightedStart<'_, '_> {
                             *o += wt * v;
                         }
                     }
-                    let zp = target.of(k, dim);
-                    for (o, t) in rendered.iter_mut().zip(zp) {
+                    let zp = target.of(k, dim)?;
+                    for (o, t) in rendered.iter_mut().zip(zp.iter()) {
                         *o = (t - *o) / alpha;
                     }
                     for (&g, &wt) in ids.iter().zip(weights) {
@@ -861,13 +965,19 @@ pub fn train_features(
                 ),
             });
         }
+        if variant == FeatureVariant::OursNoEfd && v.dense_clip.is_none() {
+            return Err(GrasperError::InvalidInput {
+                input: format!("view {}", v.frame.camera.index),
+                problem: "ours-no-efd needs the view's dense CLIP features".into(),
+            });
+        }
         if variant == FeatureVariant::Lerf && v.patches.is_none() {
             return Err(GrasperError::InvalidInput {
                 input: format!("view {}", v.frame.camera.index),
                 problem: "lerf needs the view's patch features".into(),
             });
         }
-        if variant != FeatureVariant::Lerf
+        if !variant.per_pixel()
             && config.supervision == Supervision::FixedPatches
             && v.patches.is_none()
         {
@@ -882,7 +992,7 @@ pub fn train_features(
     let stage = format!("features {}", variant.id());
     let mut rng = scenes::rng::rng_for(config.seed, "grasper-features", &[variant as u64]);
     let dim = match variant {
-        FeatureVariant::OursNoDistillModule => perception::EMBED_DIM,
+        FeatureVariant::OursNoDistillModule | FeatureVariant::OursNoEfd => perception::EMBED_DIM,
         _ => config.latent_dim,
     };
     let n = geometry.len();
@@ -896,23 +1006,14 @@ pub fn train_features(
         .find_map(|v| v.patches)
         .map(|p| p.sizes_px().to_vec())
         .unwrap_or_default();
-    let (w0, h0) = (views[0].frame.width(), views[0].frame.height());
-    let scales: Vec<f32> = if variant == FeatureVariant::Lerf {
-        sizes_px
-            .iter()
-            .map(|s| *s as f32 / w0.min(h0) as f32)
-            .collect()
-    } else {
-        Vec::new()
-    };
-    if variant == FeatureVariant::Lerf && scales.is_empty() {
+    if variant == FeatureVariant::Lerf && sizes_px.is_empty() {
         return Err(GrasperError::InvalidInput {
             input: "patch features".into(),
             problem: "no patch scale".into(),
         });
     }
     let mut decoder = match variant {
-        FeatureVariant::OursNoDistillModule => None,
+        FeatureVariant::OursNoDistillModule | FeatureVariant::OursNoEfd => None,
         FeatureVariant::Lerf => Some(Decoder::new(
             dim + 1,
             config.hidden_dim,
@@ -946,7 +1047,7 @@ pub fn train_features(
         .iter()
         .map(|v| camera_downsampled(&v.frame.camera, rd))
         .collect();
-    let fixed = variant != FeatureVariant::Lerf && config.supervision == Supervision::FixedPatches;
+    let fixed = !variant.per_pixel() && config.supervision == Supervision::FixedPatches;
     let grids: Vec<PatchGrid> = if fixed {
         views
             .iter()
@@ -992,7 +1093,10 @@ pub fn train_features(
         FeatureVariant::OursNoContrastive => {
             (config.distill_pixels + 2 * config.contrastive_pairs, 0)
         }
-        FeatureVariant::Lerf => (config.distill_pixels + 2 * config.contrastive_pairs, 0),
+        FeatureVariant::Lerf => (config.lerf_samples_per_step, 0),
+        // No SAM masks, so no pairs: their pixels go to distillation, as without the
+        // contrastive loss.
+        FeatureVariant::OursNoEfd => (config.distill_pixels + 2 * config.contrastive_pairs, 0),
         _ => (config.distill_pixels, config.contrastive_pairs),
     };
     let negative_pairs = match config.negative {
@@ -1053,13 +1157,58 @@ pub fn train_features(
     let latent_lr = LrSchedule::exponential(config.latent_lr[0], config.latent_lr[1], iters);
     let mut peak = 0usize;
     let mut batch_peak = 0usize;
-    let mut monitor = config.convergence.monitor_for(config.iterations);
+    let rule = if variant == FeatureVariant::Lerf {
+        // The same stopping rule; the maximum matched to the EFD variants' in samples seen.
+        let efd_samples = (config.distill_pixels + 2 * config.contrastive_pairs) as u64;
+        let max = (u64::from(config.convergence.max_iterations) * efd_samples)
+            .div_ceil(config.lerf_samples_per_step as u64);
+        splat::Convergence {
+            max_iterations: u32::try_from(max)
+                .unwrap_or(u32::MAX)
+                .max(config.convergence.window),
+            ..config.convergence.clone()
+        }
+    } else {
+        config.convergence.clone()
+    };
+    let mut monitor = rule.monitor_for(config.iterations);
+    // LERF: each scan view's depth rendered once from the frozen geometry (LERF reads its
+    // NeRF's depth), to turn a patch side in pixels into the metric scale the decoder sees.
+    let lerf_depth: Vec<Vec<f32>> = if variant == FeatureVariant::Lerf {
+        cameras
+            .iter()
+            .map(|cam| {
+                let (out, _) = rast.forward(&field, cam, ChannelSet::NONE.with(Channel::Depth))?;
+                Ok(out
+                    .depth
+                    .iter()
+                    .zip(&out.alpha)
+                    .map(|(d, a)| {
+                        if *a >= LERF_MIN_DEPTH_ALPHA {
+                            d / a
+                        } else {
+                            f32::NAN
+                        }
+                    })
+                    .collect())
+            })
+            .collect::<Result<_>>()?
+    } else {
+        Vec::new()
+    };
+    let lerf_depth_bytes: usize = lerf_depth.iter().map(|d| 4 * d.len()).sum();
+    let (lerf_lo_px, lerf_hi_px) = (
+        sizes_px.first().copied().unwrap_or(1) as f32,
+        sizes_px.last().copied().unwrap_or(1) as f32,
+    );
+    let mut lerf_scale_range = (f32::INFINITY, f32::NEG_INFINITY);
+    let mut samples_seen = 0u64;
     let mut step_losses: Vec<(f32, f32)> = Vec::new();
     for step in 0..monitor.max_iterations() {
         let vi = (step as usize * 7) % views.len();
         let view = &views[vi];
         let cam = &cameras[vi];
-        let mut samples = if variant == FeatureVariant::Lerf {
+        let mut samples = if variant.per_pixel() {
             let mut s = Samples {
                 pixels: Vec::with_capacity(distill_k),
                 distill: Vec::new(),
@@ -1072,7 +1221,11 @@ pub fn train_features(
                     rng.random_range(0..view.frame.width()),
                     rng.random_range(0..view.frame.height()),
                 ]);
-                s.lerf.push((i, rng.random_range(0..scales.len())));
+                if variant == FeatureVariant::Lerf {
+                    s.lerf.push((i, rng.random_range(lerf_lo_px..=lerf_hi_px)));
+                } else {
+                    s.distill.push((i, 0));
+                }
             }
             s
         } else {
@@ -1131,18 +1284,49 @@ pub fn train_features(
         let lat = |i: usize| &out.latent[i * dim..(i + 1) * dim];
         // Distillation.
         let mut distill_loss = 0.0f32;
+        samples_seen += samples.pixels.len() as u64;
+        // LERF: each sample's metric scale, the patch side at the pixel's rendered depth.
+        let mut lerf_scale_m = Vec::new();
         let targets: Vec<(usize, Vec<f32>)> = match variant {
             FeatureVariant::Lerf => {
                 let patches = view.patches.expect("checked above");
+                let fy = view.frame.camera.intrinsics.fy;
+                let (w, h) = (view.frame.width(), view.frame.height());
+                lerf_scale_m.reserve(samples.lerf.len());
                 samples
                     .lerf
                     .iter()
-                    .map(|&(i, k)| {
+                    .map(|&(i, size_px)| {
                         let [u, v] = samples.pixels[i];
-                        patches.embedding(u, v, k).map(|e| (i, e))
+                        let [lu, lv] = low[i];
+                        let rendered = lerf_depth[vi][(lv * cam.width + lu) as usize];
+                        let depth_m = if rendered.is_finite() && rendered > 0.0 {
+                            rendered
+                        } else {
+                            let measured =
+                                view.frame.depth_m[(v.min(h - 1) * w + u.min(w - 1)) as usize];
+                            if measured > 0.0 {
+                                measured
+                            } else {
+                                LERF_FALLBACK_DEPTH_M
+                            }
+                        };
+                        let scale_m = size_px * depth_m / fy;
+                        lerf_scale_range.0 = lerf_scale_range.0.min(scale_m);
+                        lerf_scale_range.1 = lerf_scale_range.1.max(scale_m);
+                        lerf_scale_m.push(scale_m);
+                        lerf_patch_target(patches, u, v, size_px).map(|e| (i, e))
                     })
-                    .collect::<std::result::Result<_, _>>()?
+                    .collect::<Result<_>>()?
             }
+            FeatureVariant::OursNoEfd => samples
+                .distill
+                .iter()
+                .map(|&(i, _)| {
+                    let [u, v] = samples.pixels[i];
+                    dense_target(view, u, v).map(|e| (i, e))
+                })
+                .collect::<Result<_>>()?,
             _ => samples
                 .distill
                 .iter()
@@ -1157,7 +1341,7 @@ pub fn train_features(
                 for (t, (i, _)) in targets.iter().enumerate() {
                     x.extend_from_slice(lat(*i));
                     if variant == FeatureVariant::Lerf {
-                        x.push(scales[samples.lerf[t].1]);
+                        x.push(lerf_scale_m[t]);
                     }
                 }
                 let (h, f) = dec.forward(&x);
@@ -1285,6 +1469,7 @@ pub fn train_features(
             + path_bytes
             + list_bytes
             + grid_bytes
+            + lerf_depth_bytes
             + 4 * 2 * (out.latent.len() + out.alpha.len())
             + 8 * samples.pixels.len();
         peak = peak.max(bytes + batch_peak);
@@ -1325,6 +1510,27 @@ pub fn train_features(
         });
     let tail = tail_losses.len().max(1) as f64;
     let dec_total = decoder.as_ref().map_or(0, |d| 4 * 4 * d.parameter_count()); // weights, gradient, Adam m and v
+    let scales = if variant == FeatureVariant::Lerf {
+        let (lo, hi) = if lerf_scale_range.0 <= lerf_scale_range.1 {
+            lerf_scale_range
+        } else {
+            (0.0, 0.0)
+        };
+        let n = config.lerf_query_scales;
+        let lo = lo.max(1e-6);
+        let hi = hi.max(lo);
+        (0..n)
+            .map(|j| {
+                if n == 1 {
+                    (lo * hi).sqrt()
+                } else {
+                    lo * (hi / lo).powf(j as f32 / (n - 1) as f32)
+                }
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let stats = FeatureStats {
         seconds: started.elapsed().as_secs_f64(),
         iterations: monitor.iterations(),
@@ -1333,6 +1539,7 @@ pub fn train_features(
         init_seconds,
         final_distill_loss: (tail_distill / tail) as f32,
         final_contrastive_loss: (tail_contrast / tail) as f32,
+        samples_seen,
         peak_memory_bytes: (peak + dec_total).max(init_bytes),
     };
     Ok((
@@ -1405,6 +1612,152 @@ mod tests {
     }
 
     #[test]
+    fn lerf_targets_blend_the_two_adjacent_pyramid_levels() {
+        let (_, _, patches) = supervision_inputs();
+        let p = &patches[0];
+        let sizes = p.sizes_px().to_vec();
+        assert!(sizes.len() >= 2 && sizes[0] < sizes[1], "{sizes:?}");
+        let (u, v) = (40, 30);
+        let at = |s: u32| p.embedding_px(u, v, s).unwrap();
+        // On a level: that level's embedding; below the smallest and above the largest: clamped.
+        assert_eq!(lerf_patch_target(p, u, v, sizes[1] as f32).unwrap(), at(sizes[1]));
+        assert_eq!(lerf_patch_target(p, u, v, 0.5).unwrap(), at(sizes[0]));
+        let last = *sizes.last().unwrap();
+        assert_eq!(lerf_patch_target(p, u, v, last as f32 + 7.0).unwrap(), at(last));
+        // A quarter of the way from level 0 to level 1: 3/4 of one plus 1/4 of the other.
+        let size = sizes[0] as f32 + 0.25 * (sizes[1] - sizes[0]) as f32;
+        let (a, b) = (at(sizes[0]), at(sizes[1]));
+        for (x, (ea, eb)) in lerf_patch_target(p, u, v, size).unwrap().iter().zip(a.iter().zip(&b)) {
+            assert!((x - (0.75 * ea + 0.25 * eb)).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn lerf_trains_on_metric_scales_and_matches_the_sample_budget() {
+        let (scans, outs, patches) = supervision_inputs();
+        let refs: Vec<&Frame> = scans.iter().collect();
+        let geo = tiny_geometry(&refs);
+        let sup = ViewSupervision::of_views(&refs, &outs, &patches, &[]);
+        let config = FeatureConfig {
+            iterations: Some(3),
+            lerf_samples_per_step: 300,
+            lerf_query_scales: 5,
+            ..FeatureConfig::default()
+        };
+        let (ff, stats) =
+            train_features(&geo.field, &sup, FeatureVariant::Lerf, &config, &Backend::CPU)
+                .unwrap();
+        assert_eq!(stats.samples_seen, 3 * 300);
+        // Five query scales, increasing geometrically, in metres: a patch of 5 % to 50 % of the
+        // 60 px side (3 to 30 px) seen from 0.3 m to the floor's 3 m with f_y = 57 px.
+        assert_eq!(ff.scales.len(), 5);
+        assert!(ff.scales.windows(2).all(|w| w[0] < w[1]), "{:?}", ff.scales);
+        assert!(ff.scales[0] > 0.001 && ff.scales[4] < 5.0, "{:?}", ff.scales);
+        let ratio = ff.scales[1] / ff.scales[0];
+        for w in ff.scales.windows(2) {
+            assert!((w[1] / w[0] - ratio).abs() < 1e-3 * ratio, "geometric: {:?}", ff.scales);
+        }
+        // The iteration maximum is the EFD maximum scaled to the same samples.
+        let budget = FeatureConfig {
+            iterations: None,
+            convergence: splat::Convergence::new(2, 1e-9, 6),
+            distill_pixels: 100,
+            contrastive_pairs: 100,
+            lerf_samples_per_step: 600,
+            ..config.clone()
+        };
+        let (_, stats) =
+            train_features(&geo.field, &sup, FeatureVariant::Lerf, &budget, &Backend::CPU)
+                .unwrap();
+        // 6 x 300 EFD samples = 3 LERF steps of 600, but never under the window's 2.
+        assert!(stats.iterations <= 3, "{}", stats.iterations);
+        for (key, bad) in [
+            (
+                "lerf_samples_per_step",
+                FeatureConfig {
+                    lerf_samples_per_step: 0,
+                    ..FeatureConfig::default()
+                },
+            ),
+            (
+                "lerf_query_scales",
+                FeatureConfig {
+                    lerf_query_scales: 0,
+                    ..FeatureConfig::default()
+                },
+            ),
+        ] {
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        }
+    }
+
+    #[test]
+    fn no_efd_distils_dense_features_at_512_d_without_masks() {
+        let (scans, outs, patches) = supervision_inputs();
+        let refs: Vec<&Frame> = scans.iter().collect();
+        let geo = tiny_geometry(&refs);
+        let config = FeatureConfig {
+            iterations: Some(3),
+            ..FeatureConfig::default()
+        };
+        let no_dense = ViewSupervision::of_views(&refs, &outs, &patches, &[]);
+        let err = train_features(
+            &geo.field,
+            &no_dense,
+            FeatureVariant::OursNoEfd,
+            &config,
+            &Backend::CPU,
+        )
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("dense CLIP") && err.contains("view"), "{err}");
+        let models = SimModels2d::new(
+            Vocabulary::from_catalogue(&Catalogue::standard()),
+            &Models2dConfig::default(),
+            5,
+        )
+        .unwrap();
+        let catalogue = Catalogue::standard();
+        let (scene, _) = crate::fixtures::capture_preset_scene(
+            Preset::Smoke,
+            0,
+            5,
+            (80, 60),
+            SensorConfig::ideal(),
+            &catalogue,
+        )
+        .unwrap();
+        let ctx = SceneContext::from_scene(0, &scene, models.text.vocabulary()).unwrap();
+        let dense = crate::eval::dense_clip_features(&refs, &ctx, &models).unwrap();
+        assert_eq!(dense[0].downsample_factor, 16);
+        let sup = ViewSupervision::of_views(&refs, &outs, &patches, &dense);
+        let (ff, stats) = train_features(
+            &geo.field,
+            &sup,
+            FeatureVariant::OursNoEfd,
+            &config,
+            &Backend::CPU,
+        )
+        .unwrap();
+        assert_eq!(ff.field.latent_dim, perception::EMBED_DIM);
+        assert!(ff.decoder.is_none());
+        assert_eq!(stats.final_contrastive_loss, 0.0, "no pairs without masks");
+        assert_eq!(stats.samples_seen, 3 * (1000 + 2 * 800) as u64);
+        // Its targets are not the SAM-mask features: the 512-d ablation ends elsewhere.
+        let (_, mask_stats) = train_features(
+            &geo.field,
+            &sup,
+            FeatureVariant::OursNoDistillModule,
+            &config,
+            &Backend::CPU,
+        )
+        .unwrap();
+        assert_ne!(stats.final_distill_loss, mask_stats.final_distill_loss);
+    }
+
+    #[test]
     fn patch_grid_cells_tile_the_image_and_embed_their_own_square() {
         let (scans, _, patches) = supervision_inputs();
         let (w, h) = (scans[0].width(), scans[0].height());
@@ -1463,7 +1816,7 @@ mod tests {
             supervision: Supervision::FixedPatches,
             ..FeatureConfig::default()
         };
-        let no_patches = ViewSupervision::of_views(&refs, &outs, &[]);
+        let no_patches = ViewSupervision::of_views(&refs, &outs, &[], &[]);
         let err = train_features(
             &geo.field,
             &no_patches,
@@ -1475,7 +1828,7 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(err.contains("fixed-patch") && err.contains("view"), "{err}");
-        let sup = ViewSupervision::of_views(&refs, &outs, &patches);
+        let sup = ViewSupervision::of_views(&refs, &outs, &patches, &[]);
         let (_, fixed_stats) = train_features(
             &geo.field,
             &sup,
@@ -1512,7 +1865,7 @@ mod tests {
         let (scans, outs, patches) = supervision_inputs();
         let refs: Vec<&Frame> = scans.iter().collect();
         let geo = tiny_geometry(&refs);
-        let sup = ViewSupervision::of_views(&refs, &outs, &patches);
+        let sup = ViewSupervision::of_views(&refs, &outs, &patches, &[]);
         for variant in [FeatureVariant::Ours, FeatureVariant::OursNoDistillModule] {
             let full = FeatureConfig {
                 iterations: Some(12),

@@ -12,14 +12,14 @@
 //! returned as an error, so that a caller can fail one method and go on; the 2D models and
 //! patch features are inputs, and their errors are returned.
 
-use perception::{PatchFeatures, SceneContext, SimModels2d, ViewOutput2d};
+use perception::{DenseFeatures, PatchFeatures, SceneContext, SimModels2d, ViewOutput2d};
 use scenes::frame::Frame;
 use scenes::scene::Scene;
 use serde::{Deserialize, Serialize};
 use splat::Backend;
 
 use crate::error::{GrasperError, Result};
-use crate::eval::{GeometryQuality, Table1Config, patch_features, perceive};
+use crate::eval::{GeometryQuality, Table1Config, dense_clip_features, patch_features, perceive};
 use crate::features::{FeatureField, FeatureStats, FeatureVariant, Supervision, ViewSupervision};
 use crate::geometry::{Geometry, evaluate_geometry, train_geometry};
 
@@ -92,6 +92,8 @@ pub struct SceneFields<'f> {
     pub scan_2d: Vec<ViewOutput2d>,
     /// The scan views' multi-scale patch features (empty unless a field needs them).
     pub patches: Vec<PatchFeatures>,
+    /// The scan views' dense MaskCLIP-like features (empty unless `ours-no-efd` is trained).
+    pub dense_clip: Vec<DenseFeatures>,
     /// The geometry (`None` when not requested), or why it failed.
     pub geometry: Option<std::result::Result<TrainedGeometry, String>>,
     /// The feature fields, in request order.
@@ -135,7 +137,7 @@ impl SceneFields<'_> {
 
     /// The per-view supervision of the scan views (their frames, 2D outputs and patches).
     pub fn supervision(&self) -> Vec<ViewSupervision<'_>> {
-        ViewSupervision::of_views(&self.scans, &self.scan_2d, &self.patches)
+        ViewSupervision::of_views(&self.scans, &self.scan_2d, &self.patches, &self.dense_clip)
     }
 }
 
@@ -211,11 +213,17 @@ pub fn reconstruct<'f>(
             })
             .map_err(|e| e.to_string())
     });
+    let dense_clip = if variants.contains(&FeatureVariant::OursNoEfd) {
+        dense_clip_features(&scans, &ctx, capture.models)?
+    } else {
+        Vec::new()
+    };
     let mut fields = SceneFields {
         scans,
         ctx,
         scan_2d,
         patches,
+        dense_clip,
         geometry,
         features: Vec::new(),
     };

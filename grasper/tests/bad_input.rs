@@ -85,6 +85,7 @@ fn nan_in_feature_training_is_an_error() {
             frame: f,
             features: &o.features,
             patches: None,
+            dense_clip: None,
         })
         .collect();
     let cfg = FeatureConfig {

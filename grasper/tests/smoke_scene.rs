@@ -181,6 +181,7 @@ fn field() -> &'static grasper::features::FeatureField {
                 frame: fr,
                 features: &o.features,
                 patches: None,
+                dense_clip: None,
             })
             .collect();
         // The mIoU test's sampling: with the default 1000 pixels per view the masks spill a

@@ -33,7 +33,13 @@ fn table_status(config: &RunConfig, t: TableId, rows: usize) -> Option<String> {
 }
 
 /// The tables of a run as markdown sections (title, table or status line, notes).
-fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<(String, String, &'static str)> {
+fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<(String, String, String)> {
+    let ids = |rows: Vec<&str>| -> Vec<String> { rows.into_iter().map(str::to_owned).collect() };
+    let row_ids = [
+        ids(r.table1.iter().map(|x| x.method.as_str()).collect()),
+        ids(r.table2.iter().map(|x| x.method.as_str()).collect()),
+        ids(r.table3.iter().map(|x| x.method.as_str()).collect()),
+    ];
     let sections = [
         (
             TableId::Table1,
@@ -65,13 +71,28 @@ fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<(String, String, &'
     ];
     sections
         .into_iter()
+        .zip(row_ids)
         .map(
-            |(t, title, rows, md, note)| match table_status(config, t, rows) {
-                Some(status) => (title.to_owned(), status, ""),
-                None => (title.to_owned(), md, note),
+            |((t, title, rows, md, note), ids)| match table_status(config, t, rows) {
+                Some(status) => (title.to_owned(), status, String::new()),
+                None => (title.to_owned(), md, rows_note(config, note, &ids)),
             },
         )
         .collect()
+}
+
+/// A table's note followed by one line per row: what the method is and how it differs from the
+/// original system (the registry's statement recorded in `config.json`).
+fn rows_note(config: &RunConfig, note: &str, ids: &[String]) -> String {
+    let mut s = note.to_owned();
+    let mut first = true;
+    for id in ids {
+        if let Some(d) = config.method_descriptions.get(id) {
+            let gap = if std::mem::take(&mut first) { "\n" } else { "" };
+            let _ = write!(s, "\n{gap}- `{id}`: {d}");
+        }
+    }
+    s
 }
 
 fn perception_markdown(config: &RunConfig, r: &RunResults) -> String {
@@ -137,9 +158,9 @@ fn training_markdown(r: &RunResults) -> String {
         None => "—".into(),
     };
     let mut s = String::from(
-        "| scene | method | geometry iterations | feature iterations | distill loss | \
-         PSNR (dB) | depth table+objects median / mean (mm) | normal objects median / mean \
-         (deg) |\n|---|---|---|---|---:|---:|---|---|\n",
+        "| scene | method | geometry iterations | feature iterations | feature samples | \
+         distill loss | PSNR (dB) | depth table+objects median / mean (mm) | normal objects \
+         median / mean (deg) |\n|---|---|---|---|---:|---:|---:|---|---|\n",
     );
     let mut unconverged = 0;
     for (c, t) in &trained {
@@ -166,11 +187,16 @@ fn training_markdown(r: &RunResults) -> String {
         );
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.3} | {:.2} | {depth} | {normal} |",
+            "| {} | {} | {} | {} | {} | {:.3} | {:.2} | {depth} | {normal} |",
             c.scene,
             c.method,
             fit(&t.geometry),
             fit(&t.features),
+            if t.feature_samples_seen == 0 {
+                "—".to_owned()
+            } else {
+                t.feature_samples_seen.to_string()
+            },
             t.final_distill_loss,
             t.geometry_psnr_db,
         );
@@ -403,7 +429,26 @@ pub fn report_html_with(
         let _ = writeln!(h, "<h3>{}</h3>", escape(&title));
         h += &markdown_block_html(&body);
         if !note.is_empty() {
-            let _ = writeln!(h, "<p><small>{}</small></p>", escape(note));
+            let mut lines = note.lines();
+            let _ = writeln!(
+                h,
+                "<p><small>{}</small></p>",
+                escape(lines.next().unwrap_or_default())
+            );
+            let rows: Vec<&str> = lines.filter_map(|l| l.strip_prefix("- ")).collect();
+            if !rows.is_empty() {
+                h += "<ul class=\"rows\">\n";
+                for row in rows {
+                    let (id, what) = row.split_once(": ").unwrap_or((row, ""));
+                    let _ = writeln!(
+                        h,
+                        "<li><small><code>{}</code>: {}</small></li>",
+                        escape(id.trim_matches('`')),
+                        escape(what)
+                    );
+                }
+                h += "</ul>\n";
+            }
         }
     }
     if let Some((baseline, section)) = comparison {

@@ -82,6 +82,11 @@ pub struct RunConfig {
     /// orders its rows; absent in runs before they were recorded: the built-in order).
     #[serde(default)]
     pub method_rows: BTreeMap<TableId, Vec<String>>,
+    /// Per method id, the registry's one-line statement of what the row is and how it differs
+    /// from the original system (`bench list`'s text), printed under each table (absent in
+    /// runs before it was recorded: no statements).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub method_descriptions: BTreeMap<String, String>,
 }
 
 /// One row of the 2D statistics: a scene, or all scenes pooled.

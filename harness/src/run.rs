@@ -291,6 +291,15 @@ pub fn run_benchmark(
                 (t, ids.into_iter().map(str::to_owned).collect())
             })
             .collect(),
+        method_descriptions: opts
+            .registry
+            .ids()
+            .into_iter()
+            .filter_map(|id| {
+                let m = opts.registry.check(id).ok()?;
+                Some((id.to_owned(), m.description().to_owned()))
+            })
+            .collect(),
     };
     write_json(&opts.out.join(CONFIG_FILE), &run_config)?;
     let per_scene_dir = opts.out.join(PER_SCENE_DIR);

@@ -36,13 +36,21 @@ pub fn diagnostics(t: &FieldTraining) -> TrainingDiagnostics {
         feature_variant: t.variant.id().to_owned(),
         supervision: t
             .supervision
-            .map_or("multi-scale-patches", Supervision::name)
+            .map_or(
+                if t.variant == grasper::features::FeatureVariant::OursNoEfd {
+                    "dense-maskclip"
+                } else {
+                    "multi-scale-patches"
+                },
+                Supervision::name,
+            )
             .to_owned(),
         feature_dim: t.feature_dim as u64,
         decoder_parameters: t.decoder_parameters as u64,
         contrastive_weight: f64::from(t.contrastive_weight),
         final_distill_loss: f64::from(t.features.final_distill_loss),
         final_contrastive_loss: f64::from(t.features.final_contrastive_loss),
+        feature_samples_seen: t.features.samples_seen,
         depth_weight: f64::from(t.depth_weight),
         normal_weight: f64::from(t.normal_weight),
         geometry_final_loss: f64::from(t.geometry.final_loss),

@@ -201,7 +201,7 @@ mod tests {
         assert_eq!(
             e,
             "--tables 1 --methods lerf-full: no requested method has a row in table 1; its \
-             methods: ours, lerf, lseg, sam-clip, ours-no-contrastive, ours-no-distill-module"
+             methods: ours, lerf, lseg, sam-clip, ours-no-contrastive, ours-no-distill-module, ours-no-efd"
         );
         let e = resolve_with_file("grasp_trials = 0\n", |c| c.tables = vec![TableId::Table2])
             .unwrap_err()

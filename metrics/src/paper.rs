@@ -59,7 +59,7 @@ pub const TABLE1: [PaperTable1; 5] = [
         memory_gb: Some(14.0),
     },
     PaperTable1 {
-        method: "ours-no-distill-module",
+        method: "ours-no-efd",
         label: "Ours w/o EFD",
         miou_pct: 48.8,
         accuracy_pct: 75.6,

@@ -58,10 +58,10 @@ pub struct MethodCost {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainingDiagnostics {
     /// Feature variant that trained the field (`ours`, `ours-no-contrastive`,
-    /// `ours-no-distill-module`, `lerf`).
+    /// `ours-no-distill-module`, `lerf`, `ours-no-efd`).
     pub feature_variant: String,
-    /// 2D supervision of the features: `sam-masks`, `fixed-patches` (no SAM prior) or
-    /// `multi-scale-patches` (LERF).
+    /// 2D supervision of the features: `sam-masks`, `fixed-patches` (no SAM prior),
+    /// `multi-scale-patches` (LERF) or `dense-maskclip` (`ours-no-efd`).
     pub supervision: String,
     /// Feature dimension per Gaussian (32 with the distillation module, 512 without).
     pub feature_dim: u64,
@@ -73,6 +73,10 @@ pub struct TrainingDiagnostics {
     pub final_distill_loss: f64,
     /// Mean contrastive loss over the last 10% of feature iterations (0 when unused).
     pub final_contrastive_loss: f64,
+    /// Pixels rendered and supervised by the feature training (its sample budget; 0 in
+    /// records written before it was recorded).
+    #[serde(default)]
+    pub feature_samples_seen: u64,
     /// Depth L1 loss weight the geometry stage used.
     pub depth_weight: f64,
     /// Normal loss weight the geometry stage used.

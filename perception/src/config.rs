@@ -137,6 +137,22 @@ impl RecognitionConfig {
         }
     }
 
+    /// The MaskCLIP-like defaults: the same embedding space and modality gap as CLIP on a crop,
+    /// but a token is read out of an attention layer that was only ever trained to pool the
+    /// whole image, so it recognises worse: base confusion 0.10 (CLIP 0.05), occlusion gain
+    /// 0.8 (0.6), noise 0.4 + 0.8 per hidden fraction (0.2 + 0.6); other fields as
+    /// [`Self::clip_default`]. Chosen from that reasoning, between CLIP on a crop and the
+    /// LSeg-like model, not fitted to any result.
+    pub fn maskclip_default() -> Self {
+        Self {
+            confusion_base_prob: 0.10,
+            confusion_occlusion_gain: 0.8,
+            noise_base_norm: 0.4,
+            noise_occlusion_norm: 0.8,
+            ..Self::clip_default()
+        }
+    }
+
     /// No recognition error: no confusion, no noise, no appearance offset (modality gap kept).
     pub fn ideal() -> Self {
         Self {
@@ -441,6 +457,53 @@ impl LsegConfig {
     }
 }
 
+/// The MaskCLIP-like dense CLIP encoder (Zhou et al., ECCV 2022): CLIP's own image tower read
+/// out per patch token (the last attention layer's value embeddings through the final
+/// projection), so every pixel gets a CLIP-space feature without masks or crops. The paper's
+/// "w/o EFD" row distils these features (`ours-no-efd`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MaskClipConfig {
+    /// Features are computed on a grid `downsample_factor` times coarser than the image (the
+    /// pixel-share mixture of a cell) and bilinearly upsampled; 1, 2, 4, 8 or 16 (default: 16,
+    /// the 16 px tokens of ViT-B/16 at the image's own resolution, with no decoder to recover
+    /// detail; ideal: 1).
+    pub downsample_factor: u32,
+    /// Recognition error model (default: [`RecognitionConfig::maskclip_default`]).
+    pub recognition: RecognitionConfig,
+}
+
+impl Default for MaskClipConfig {
+    fn default() -> Self {
+        Self {
+            downsample_factor: 16,
+            recognition: RecognitionConfig::maskclip_default(),
+        }
+    }
+}
+
+impl MaskClipConfig {
+    /// Full resolution and no recognition error.
+    pub fn ideal() -> Self {
+        Self {
+            downsample_factor: 1,
+            recognition: RecognitionConfig::ideal(),
+        }
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        if ![1, 2, 4, 8, 16].contains(&self.downsample_factor) {
+            return Err(invalid(
+                "downsample_factor",
+                self.downsample_factor,
+                "must be 1, 2, 4, 8 or 16",
+            ));
+        }
+        self.recognition.validate()
+    }
+}
+
 /// The LERF-style multi-scale patch encoder (CLIP on square crops).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -493,6 +556,47 @@ impl PatchConfig {
         {
             return Err(invalid("scales", s, "each scale must be in (0, 1]"));
         }
+        if let Some(w) = self.scales.windows(2).find(|w| !(w[0] < w[1])) {
+            return Err(invalid(
+                "scales",
+                format!("{:?}", self.scales),
+                if w[0] == w[1] {
+                    "scales must be distinct (strictly increasing)"
+                } else {
+                    "scales must be sorted in increasing order"
+                },
+            ));
+        }
         self.recognition.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_patch_scale_set_that_is_empty_unsorted_or_non_positive_is_refused_by_key() {
+        for (scales, why) in [
+            (vec![], "at least one scale"),
+            (vec![0.1, 0.05, 0.5], "sorted"),
+            (vec![0.1, 0.1], "distinct"),
+            (vec![0.0, 0.1], "(0, 1]"),
+            (vec![-0.2, 0.1], "(0, 1]"),
+        ] {
+            let config = PatchConfig {
+                scales: scales.clone(),
+                ..PatchConfig::default()
+            };
+            let e = config.validate().unwrap_err().to_string();
+            assert!(e.contains("scales") && e.contains(why), "{scales:?}: {e}");
+        }
+        PatchConfig::default().validate().unwrap();
+        let bad = MaskClipConfig {
+            downsample_factor: 3,
+            ..MaskClipConfig::default()
+        };
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("downsample_factor") && e.contains('3'), "{e}");
     }
 }

@@ -10,7 +10,7 @@
 
 use rayon::prelude::*;
 
-use crate::config::LsegConfig;
+use crate::config::{LsegConfig, MaskClipConfig};
 use crate::embed::{EMBED_DIM, Embedding, dot, normalize_in_place};
 use crate::error::{PerceptionError, Result};
 use crate::models::DenseEncoder;
@@ -261,24 +261,61 @@ impl DenseEncoder for SimLseg {
     }
 
     fn encode_dense(&self, view: &ViewInput<'_>) -> Result<DenseFeatures> {
-        let slots = self.visual.view_slots(view);
-        let k = slots.len();
-        let f = self.config.downsample_factor;
-        let (w, h) = (view.width(), view.height());
-        let gw = w.div_ceil(f) as usize;
-        let gh = h.div_ceil(f) as usize;
-        let mut counts = vec![0u32; gw * gh * k];
-        for (i, &s) in view.slot_of_pixel.iter().enumerate() {
-            let (u, v) = (i % w as usize, i / w as usize);
-            let c = (v / f as usize) * gw + u / f as usize;
-            counts[c * k + s as usize] += 1;
-        }
-        DenseFeatures::from_counts(
-            w,
-            h,
-            f,
-            slots.into_iter().map(|s| s.embedding).collect(),
-            &counts,
-        )
+        encode_cells(&self.visual, self.config.downsample_factor, view)
     }
+}
+
+/// The simulated MaskCLIP dense encoder: per-token CLIP features on a grid of
+/// `downsample_factor` px cells, bilinearly upsampled, with its own recognition error model
+/// ([`MaskClipConfig`]) and its own random streams ("maskclip").
+#[derive(Clone, Debug)]
+pub struct SimMaskClip {
+    config: MaskClipConfig,
+    visual: VisualModel,
+}
+
+impl SimMaskClip {
+    /// An encoder over the text encoder's vocabulary with the given error model and run seed.
+    pub fn new(text: &HashTextEncoder, config: MaskClipConfig, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let visual = VisualModel::new(text, config.recognition.clone(), "maskclip", seed);
+        Ok(Self { config, visual })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MaskClipConfig {
+        &self.config
+    }
+}
+
+impl DenseEncoder for SimMaskClip {
+    fn dim(&self) -> usize {
+        EMBED_DIM
+    }
+
+    fn encode_dense(&self, view: &ViewInput<'_>) -> Result<DenseFeatures> {
+        encode_cells(&self.visual, self.config.downsample_factor, view)
+    }
+}
+
+/// A cell's feature is the pixel-share mixture of the view's slot embeddings under `visual`.
+fn encode_cells(visual: &VisualModel, f: u32, view: &ViewInput<'_>) -> Result<DenseFeatures> {
+    let slots = visual.view_slots(view);
+    let k = slots.len();
+    let (w, h) = (view.width(), view.height());
+    let gw = w.div_ceil(f) as usize;
+    let gh = h.div_ceil(f) as usize;
+    let mut counts = vec![0u32; gw * gh * k];
+    for (i, &s) in view.slot_of_pixel.iter().enumerate() {
+        let (u, v) = (i % w as usize, i / w as usize);
+        let c = (v / f as usize) * gw + u / f as usize;
+        counts[c * k + s as usize] += 1;
+    }
+    DenseFeatures::from_counts(
+        w,
+        h,
+        f,
+        slots.into_iter().map(|s| s.embedding).collect(),
+        &counts,
+    )
 }

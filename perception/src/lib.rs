@@ -106,8 +106,10 @@ pub mod view;
 pub mod visual;
 
 pub use clip::SimClip;
-pub use config::{ClipConfig, LsegConfig, PatchConfig, RecognitionConfig, SamConfig};
-pub use dense::{DenseFeatures, SimLseg};
+pub use config::{
+    ClipConfig, LsegConfig, MaskClipConfig, PatchConfig, RecognitionConfig, SamConfig,
+};
+pub use dense::{DenseFeatures, SimLseg, SimMaskClip};
 pub use embed::{EMBED_DIM, Embedding};
 pub use error::{PerceptionError, Result};
 pub use mask::{Mask, mask_nms};

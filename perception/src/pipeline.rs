@@ -4,8 +4,8 @@
 use rayon::prelude::*;
 
 use crate::clip::SimClip;
-use crate::config::{ClipConfig, LsegConfig, PatchConfig, SamConfig};
-use crate::dense::{DenseFeatures, SimLseg};
+use crate::config::{ClipConfig, LsegConfig, MaskClipConfig, PatchConfig, SamConfig};
+use crate::dense::{DenseFeatures, SimLseg, SimMaskClip};
 use crate::error::Result;
 use crate::models::{DenseEncoder, ImageEncoder, Segmenter};
 use crate::patch::SimPatchEncoder;
@@ -26,6 +26,8 @@ pub struct Models2dConfig {
     pub lseg: LsegConfig,
     /// The LERF-style patch encoder.
     pub patch: PatchConfig,
+    /// The MaskCLIP-like dense CLIP encoder (the `ours-no-efd` supervision).
+    pub maskclip: MaskClipConfig,
 }
 
 impl Models2dConfig {
@@ -36,6 +38,7 @@ impl Models2dConfig {
             clip: ClipConfig::ideal(),
             lseg: LsegConfig::ideal(),
             patch: PatchConfig::ideal(),
+            maskclip: MaskClipConfig::ideal(),
         }
     }
 }
@@ -53,6 +56,8 @@ pub struct SimModels2d {
     pub lseg: SimLseg,
     /// LERF-style patch encoder.
     pub patch: SimPatchEncoder,
+    /// MaskCLIP-like dense CLIP encoder.
+    pub maskclip: SimMaskClip,
 }
 
 impl SimModels2d {
@@ -64,6 +69,7 @@ impl SimModels2d {
             clip: SimClip::new(&text, config.clip.clone(), seed)?,
             lseg: SimLseg::new(&text, config.lseg.clone(), seed)?,
             patch: SimPatchEncoder::new(&text, config.patch.clone(), seed)?,
+            maskclip: SimMaskClip::new(&text, config.maskclip.clone(), seed)?,
             text,
         })
     }

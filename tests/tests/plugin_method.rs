@@ -3,7 +3,6 @@
 //! Table I row through `bench run --preset smoke`; without it the id is refused with the list
 //! of registered methods; a second method under one id is refused naming the id.
 
-use std::path::Path;
 use std::process::Command;
 use std::sync::Arc;
 
@@ -88,7 +87,24 @@ fn the_plugged_in_method_is_listed_accepted_and_gets_a_table1_row() {
             .unwrap(),
         "largest-sam-mask"
     );
-    assert!(Path::new(&out.join("tables.md")).exists());
+    // Every row of a table carries its one-line statement, the plug-in's included.
+    let tables = std::fs::read_to_string(out.join("tables.md")).unwrap();
+    let section = tables
+        .split("## Table I")
+        .nth(1)
+        .and_then(|t| t.split("\n## ").next())
+        .unwrap_or_default();
+    for line in [
+        "- `sam-clip`: the 2D pseudo-labels themselves",
+        "- `largest-sam-mask`: test plug-in: relevance 1 inside the view's largest SAM mask",
+    ] {
+        assert!(section.contains(line), "{line}:\n{section}");
+    }
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("<li><small><code>largest-sam-mask</code>: test plug-in"),
+        "report.html lists the rows"
+    );
 }
 
 #[test]

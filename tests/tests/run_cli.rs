@@ -148,7 +148,8 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
             "lseg",
             "sam-clip",
             "ours-no-contrastive",
-            "ours-no-distill-module"
+            "ours-no-distill-module",
+            "ours-no-efd"
         ]
     );
     let t2: Vec<&str> = r["table2"]

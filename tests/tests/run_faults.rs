@@ -266,7 +266,7 @@ fn impossible_requests_are_refused() {
     assert_eq!(
         expect(&o, 1).trim_end(),
         "error: --tables 1 --methods lerf-full: no requested method has a row in table 1; its \
-         methods: ours, lerf, lseg, sam-clip, ours-no-contrastive, ours-no-distill-module"
+         methods: ours, lerf, lseg, sam-clip, ours-no-contrastive, ours-no-distill-module, ours-no-efd"
     );
     let config = tmp.path().join("c.toml");
     std::fs::write(&config, "grasp_trials = 0\n").unwrap();

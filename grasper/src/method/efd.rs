@@ -72,9 +72,24 @@ impl Efd {
     pub fn no_distill_module() -> Self {
         Self {
             id: "ours-no-distill-module",
-            description: "ours without the distillation module: full 512-d features per Gaussian",
+            description: "ours without the distillation module (ablation row): SAM-mask CLIP \
+                          features at full 512-d per Gaussian with the contrastive loss, no \
+                          decoder; not the paper's \"w/o EFD\" protocol (see ours-no-efd)",
             tables: &[TableId::Table1],
             variant: EfdVariant::Fixed(FeatureVariant::OursNoDistillModule),
+            ..Self::ours()
+        }
+    }
+
+    /// `ours-no-efd` (Table I): the paper's "w/o EFD" protocol.
+    pub fn no_efd() -> Self {
+        Self {
+            id: "ours-no-efd",
+            description: "the paper's \"w/o EFD\" row: 512-d features per Gaussian distilled \
+                          from dense per-pixel MaskCLIP-like features (16 px tokens), no SAM \
+                          masks, no contrastive loss, no decoder",
+            tables: &[TableId::Table1],
+            variant: EfdVariant::Fixed(FeatureVariant::OursNoEfd),
             ..Self::ours()
         }
     }

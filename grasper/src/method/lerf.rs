@@ -21,8 +21,10 @@ impl Lerf {
     pub fn table1() -> Self {
         Self {
             id: "lerf",
-            description: "LERF-style: multi-scale patch features distilled per pixel into the \
-                          field (LERF*)",
+            description: "LERF* (LERF with depth supervision): multi-scale CLIP crop pyramid \
+                          distilled per pixel with metric-scale conditioning, 30-scale search \
+                          at query time; on our Gaussian geometry instead of a NeRF, no DINO \
+                          head",
             tables: &[TableId::Table1],
             role: None,
         }
@@ -32,7 +34,8 @@ impl Lerf {
     pub fn full_rebuild() -> Self {
         Self {
             id: "lerf-full",
-            description: "LERF-style full retrain from 16 views",
+            description: "LERF* full retrain from the new scene's 16 views (geometry and \
+                          language field; LERF has no update step)",
             tables: &[TableId::Table3],
             role: Some(UpdateRole::FullRebuild),
         }

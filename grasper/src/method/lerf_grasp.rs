@@ -18,7 +18,8 @@ impl Method for LerfGrasp {
     }
 
     fn description(&self) -> &str {
-        "LERF-style mask with rendered depth, then grasp proposals"
+        "LERF* + grasps: the lerf field's >= 0.85 mask on the scan views back-projected with \
+         rendered depth, then our AnyGrasp stand-in in score order (the paper feeds AnyGrasp)"
     }
 
     fn tables(&self) -> Vec<TableId> {

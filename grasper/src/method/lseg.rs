@@ -16,7 +16,8 @@ impl Method for Lseg {
     }
 
     fn description(&self) -> &str {
-        "LSeg-like dense per-view features, no 3D field"
+        "LSeg on the evaluated view itself (no 3D field): simulated LSeg-like dense features \
+         on 4 px cells, per-pixel relevance; accuracy at the deepest pixel of a tied maximum"
     }
 
     fn tables(&self) -> Vec<TableId> {

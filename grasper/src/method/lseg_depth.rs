@@ -17,7 +17,9 @@ impl Method for LsegDepth {
     }
 
     fn description(&self) -> &str {
-        "LSeg-like mask projected with measured depth, then grasp proposals"
+        "LSeg + grasps: every scan view's LSeg >= 0.85 mask back-projected with its measured \
+         depth (no normals, no fusion beyond the union and the outlier filter), then our \
+         AnyGrasp stand-in in score order"
     }
 
     fn tables(&self) -> Vec<TableId> {

@@ -419,6 +419,7 @@ impl MethodRegistry {
             (Arc::new(sam_clip::SamClip), &[Table1]),
             (Arc::new(efd::Efd::no_contrastive()), &[Table1]),
             (Arc::new(efd::Efd::no_distill_module()), &[Table1]),
+            (Arc::new(efd::Efd::no_efd()), &[Table1]),
             (Arc::new(lseg_depth::LsegDepth), &[Table2]),
             (Arc::new(lerf_grasp::LerfGrasp), &[Table2]),
             (Arc::new(efd::Efd::no_normal_filter()), &[Table2]),
@@ -534,7 +535,8 @@ mod tests {
                 "lseg",
                 "sam-clip",
                 "ours-no-contrastive",
-                "ours-no-distill-module"
+                "ours-no-distill-module",
+                "ours-no-efd"
             ]
         );
         assert_eq!(
@@ -545,7 +547,7 @@ mod tests {
             r.row_ids(TableId::Table3),
             ["ours-full", "ours-update", "lerf-full"]
         );
-        assert_eq!(r.ids().len(), 12);
+        assert_eq!(r.ids().len(), 13);
     }
 
     #[test]

@@ -17,7 +17,9 @@ impl Method for SamClip {
     }
 
     fn description(&self) -> &str {
-        "the 2D pseudo-labels themselves: SAM masks scored by CLIP, per view"
+        "the 2D pseudo-labels themselves on the evaluated view: SAM masks scored by CLIP \
+         (piecewise-constant relevance, 0 outside every mask); accuracy at the deepest pixel \
+         of the best mask"
     }
 
     fn tables(&self) -> Vec<TableId> {
