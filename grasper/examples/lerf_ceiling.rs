@@ -61,14 +61,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 relevance(cosine(e, &q.embedding), &sc, 10.0)
             };
             let mut best_any = 0.0f32;
-            for k in 0..levels {
+            for (k, reached) in reach.iter_mut().take(levels).enumerate() {
                 let mut best = 0.0f32;
                 for p in px.iter().step_by(3) {
                     let (u, v) = ((p % w as usize) as u32, (p / w as usize) as u32);
                     best = best.max(rel(&patches[vi].embedding(u, v, k)?));
                 }
                 best_any = best_any.max(best);
-                reach[k] += usize::from(best >= 0.85);
+                *reached += usize::from(best >= 0.85);
             }
             reach[levels] += usize::from(best_any >= 0.85);
             let fm = &outs[vi].features;

@@ -1166,10 +1166,10 @@ pub fn train_features(
             max_iterations: u32::try_from(max)
                 .unwrap_or(u32::MAX)
                 .max(config.convergence.window),
-            ..config.convergence.clone()
+            ..config.convergence
         }
     } else {
-        config.convergence.clone()
+        config.convergence
     };
     let mut monitor = rule.monitor_for(config.iterations);
     // LERF: each scan view's depth rendered once from the frozen geometry (LERF reads its

@@ -556,7 +556,7 @@ impl PatchConfig {
         {
             return Err(invalid("scales", s, "each scale must be in (0, 1]"));
         }
-        if let Some(w) = self.scales.windows(2).find(|w| !(w[0] < w[1])) {
+        if let Some(w) = self.scales.windows(2).find(|w| w[0] >= w[1]) {
             return Err(invalid(
                 "scales",
                 format!("{:?}", self.scales),
