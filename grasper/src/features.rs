@@ -1620,14 +1620,24 @@ mod tests {
         let (u, v) = (40, 30);
         let at = |s: u32| p.embedding_px(u, v, s).unwrap();
         // On a level: that level's embedding; below the smallest and above the largest: clamped.
-        assert_eq!(lerf_patch_target(p, u, v, sizes[1] as f32).unwrap(), at(sizes[1]));
+        assert_eq!(
+            lerf_patch_target(p, u, v, sizes[1] as f32).unwrap(),
+            at(sizes[1])
+        );
         assert_eq!(lerf_patch_target(p, u, v, 0.5).unwrap(), at(sizes[0]));
         let last = *sizes.last().unwrap();
-        assert_eq!(lerf_patch_target(p, u, v, last as f32 + 7.0).unwrap(), at(last));
+        assert_eq!(
+            lerf_patch_target(p, u, v, last as f32 + 7.0).unwrap(),
+            at(last)
+        );
         // A quarter of the way from level 0 to level 1: 3/4 of one plus 1/4 of the other.
         let size = sizes[0] as f32 + 0.25 * (sizes[1] - sizes[0]) as f32;
         let (a, b) = (at(sizes[0]), at(sizes[1]));
-        for (x, (ea, eb)) in lerf_patch_target(p, u, v, size).unwrap().iter().zip(a.iter().zip(&b)) {
+        for (x, (ea, eb)) in lerf_patch_target(p, u, v, size)
+            .unwrap()
+            .iter()
+            .zip(a.iter().zip(&b))
+        {
             assert!((x - (0.75 * ea + 0.25 * eb)).abs() < 1e-6);
         }
     }
@@ -1644,18 +1654,31 @@ mod tests {
             lerf_query_scales: 5,
             ..FeatureConfig::default()
         };
-        let (ff, stats) =
-            train_features(&geo.field, &sup, FeatureVariant::Lerf, &config, &Backend::CPU)
-                .unwrap();
+        let (ff, stats) = train_features(
+            &geo.field,
+            &sup,
+            FeatureVariant::Lerf,
+            &config,
+            &Backend::CPU,
+        )
+        .unwrap();
         assert_eq!(stats.samples_seen, 3 * 300);
         // Five query scales, increasing geometrically, in metres: a patch of 5 % to 50 % of the
         // 60 px side (3 to 30 px) seen from 0.3 m to the floor's 3 m with f_y = 57 px.
         assert_eq!(ff.scales.len(), 5);
         assert!(ff.scales.windows(2).all(|w| w[0] < w[1]), "{:?}", ff.scales);
-        assert!(ff.scales[0] > 0.001 && ff.scales[4] < 5.0, "{:?}", ff.scales);
+        assert!(
+            ff.scales[0] > 0.001 && ff.scales[4] < 5.0,
+            "{:?}",
+            ff.scales
+        );
         let ratio = ff.scales[1] / ff.scales[0];
         for w in ff.scales.windows(2) {
-            assert!((w[1] / w[0] - ratio).abs() < 1e-3 * ratio, "geometric: {:?}", ff.scales);
+            assert!(
+                (w[1] / w[0] - ratio).abs() < 1e-3 * ratio,
+                "geometric: {:?}",
+                ff.scales
+            );
         }
         // The iteration maximum is the EFD maximum scaled to the same samples.
         let budget = FeatureConfig {
@@ -1666,9 +1689,14 @@ mod tests {
             lerf_samples_per_step: 600,
             ..config.clone()
         };
-        let (_, stats) =
-            train_features(&geo.field, &sup, FeatureVariant::Lerf, &budget, &Backend::CPU)
-                .unwrap();
+        let (_, stats) = train_features(
+            &geo.field,
+            &sup,
+            FeatureVariant::Lerf,
+            &budget,
+            &Backend::CPU,
+        )
+        .unwrap();
         // 6 x 300 EFD samples = 3 LERF steps of 600, but never under the window's 2.
         assert!(stats.iterations <= 3, "{}", stats.iterations);
         for (key, bad) in [
