@@ -8,17 +8,12 @@
 use grasper::eval::{patch_features, perceive};
 use grasper::fixtures::{Fidelity, capture_with_models};
 use grasper::query::{canonical_embeddings, encode_query, relevance};
+use perception::embed::cosine;
 use perception::{NO_MASK, SceneContext};
 use scenes::camera::ViewRole;
 use scenes::catalogue::Catalogue;
 use scenes::frame::Frame;
 use scenes::presets::Preset;
-
-fn cosine(a: &[f32], b: &[f32]) -> f32 {
-    let na = a.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
-    let nb = b.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
-    a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>() / (na * nb)
-}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().skip(1).collect();

@@ -33,12 +33,29 @@ fn table_status(config: &RunConfig, t: TableId, rows: usize) -> Option<String> {
 }
 
 /// The tables of a run as markdown sections (title, table or status line, notes).
-fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<(String, String, String)> {
-    let ids = |rows: Vec<&str>| -> Vec<String> { rows.into_iter().map(str::to_owned).collect() };
-    let row_ids = [
-        ids(r.table1.iter().map(|x| x.method.as_str()).collect()),
-        ids(r.table2.iter().map(|x| x.method.as_str()).collect()),
-        ids(r.table3.iter().map(|x| x.method.as_str()).collect()),
+/// One table of the report: its title, its markdown body, the note under it and, per row, the
+/// method id with the registry's statement of what it is and how it differs from the original
+/// system (recorded in `config.json`; rows without one are left out).
+struct Section {
+    title: String,
+    body: String,
+    note: &'static str,
+    rows: Vec<(String, String)>,
+}
+
+fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<Section> {
+    let rows = |ids: Vec<&str>| -> Vec<(String, String)> {
+        ids.into_iter()
+            .filter_map(|id| {
+                let d = config.method_descriptions.get(id)?;
+                Some((id.to_owned(), d.clone()))
+            })
+            .collect()
+    };
+    let row_statements = [
+        rows(r.table1.iter().map(|x| x.method.as_str()).collect()),
+        rows(r.table2.iter().map(|x| x.method.as_str()).collect()),
+        rows(r.table3.iter().map(|x| x.method.as_str()).collect()),
     ];
     let sections = [
         (
@@ -71,28 +88,24 @@ fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<(String, String, St
     ];
     sections
         .into_iter()
-        .zip(row_ids)
+        .zip(row_statements)
         .map(
-            |((t, title, rows, md, note), ids)| match table_status(config, t, rows) {
-                Some(status) => (title.to_owned(), status, String::new()),
-                None => (title.to_owned(), md, rows_note(config, note, &ids)),
+            |((t, title, count, md, note), rows)| match table_status(config, t, count) {
+                Some(status) => Section {
+                    title: title.to_owned(),
+                    body: status,
+                    note: "",
+                    rows: Vec::new(),
+                },
+                None => Section {
+                    title: title.to_owned(),
+                    body: md,
+                    note,
+                    rows,
+                },
             },
         )
         .collect()
-}
-
-/// A table's note followed by one line per row: what the method is and how it differs from the
-/// original system (the registry's statement recorded in `config.json`).
-fn rows_note(config: &RunConfig, note: &str, ids: &[String]) -> String {
-    let mut s = note.to_owned();
-    let mut first = true;
-    for id in ids {
-        if let Some(d) = config.method_descriptions.get(id) {
-            let gap = if std::mem::take(&mut first) { "\n" } else { "" };
-            let _ = write!(s, "\n{gap}- `{id}`: {d}");
-        }
-    }
-    s
 }
 
 fn perception_markdown(config: &RunConfig, r: &RunResults) -> String {
@@ -221,10 +234,16 @@ pub fn tables_markdown(config: &RunConfig, r: &RunResults) -> String {
         r.config_hash,
         config.git_revision
     );
-    for (title, body, note) in table_sections(config, r) {
-        let _ = write!(s, "## {title}\n\n{}\n\n", body.trim_end());
-        if !note.is_empty() {
-            let _ = write!(s, "{note}\n\n");
+    for t in table_sections(config, r) {
+        let _ = write!(s, "## {}\n\n{}\n\n", t.title, t.body.trim_end());
+        if !t.note.is_empty() {
+            let _ = write!(s, "{}\n\n", t.note);
+        }
+        for (id, what) in &t.rows {
+            let _ = writeln!(s, "- `{id}`: {what}");
+        }
+        if !t.rows.is_empty() {
+            s.push('\n');
         }
     }
     let _ = write!(
@@ -425,30 +444,23 @@ pub fn report_html_with(
         secs = r.timings.total_seconds,
     );
     h += "<h2>Tables</h2>\n";
-    for (title, body, note) in table_sections(config, r) {
-        let _ = writeln!(h, "<h3>{}</h3>", escape(&title));
-        h += &markdown_block_html(&body);
-        if !note.is_empty() {
-            let mut lines = note.lines();
-            let _ = writeln!(
-                h,
-                "<p><small>{}</small></p>",
-                escape(lines.next().unwrap_or_default())
-            );
-            let rows: Vec<&str> = lines.filter_map(|l| l.strip_prefix("- ")).collect();
-            if !rows.is_empty() {
-                h += "<ul class=\"rows\">\n";
-                for row in rows {
-                    let (id, what) = row.split_once(": ").unwrap_or((row, ""));
-                    let _ = writeln!(
-                        h,
-                        "<li><small><code>{}</code>: {}</small></li>",
-                        escape(id.trim_matches('`')),
-                        escape(what)
-                    );
-                }
-                h += "</ul>\n";
+    for t in table_sections(config, r) {
+        let _ = writeln!(h, "<h3>{}</h3>", escape(&t.title));
+        h += &markdown_block_html(&t.body);
+        if !t.note.is_empty() {
+            let _ = writeln!(h, "<p><small>{}</small></p>", escape(t.note));
+        }
+        if !t.rows.is_empty() {
+            h += "<ul class=\"rows\">\n";
+            for (id, what) in &t.rows {
+                let _ = writeln!(
+                    h,
+                    "<li><small><code>{}</code>: {}</small></li>",
+                    escape(id),
+                    escape(what)
+                );
             }
+            h += "</ul>\n";
         }
     }
     if let Some((baseline, section)) = comparison {
