@@ -5,6 +5,7 @@
 //! maps hidden `j` to output `k`. Initialisation is PyTorch's `nn.Linear` default
 //! (uniform in `+-1/sqrt(fan_in)` for weights and biases), from a seeded stream.
 
+use multiversion::multiversion;
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -84,12 +85,31 @@ impl Decoder {
         }
     }
 
+    /// `w2` transposed to `[hidden, out]` (column `j` of `w2` contiguous).
+    fn w2_by_hidden(&self) -> Vec<f32> {
+        let (nh, no) = (self.hidden_dim, self.out_dim);
+        let mut t = vec![0.0f32; nh * no];
+        for k in 0..no {
+            for j in 0..nh {
+                t[j * no + k] = self.w2[k * nh + j];
+            }
+        }
+        t
+    }
+
     /// Forward pass of a batch `x` `[B, in]`: returns hidden activations `[B, hidden]` (after
     /// ReLU) and outputs `[B, out]`.
+    ///
+    /// Bit-identical to [`Decoder::pre_activation`], ReLU and [`Decoder::output`] per sample
+    /// (checked in the tests): each output's terms are summed in the same order (hidden unit
+    /// 0, 1, ...), only many outputs at once (vectorised over outputs, not over the sum), and
+    /// a hidden unit the ReLU zeroed is skipped (its terms are zeros, which leave a non-zero
+    /// sum unchanged).
     pub fn forward(&self, x: &[f32]) -> (Vec<f32>, Vec<f32>) {
         let b = x.len() / self.in_dim.max(1);
         let mut h = vec![0.0f32; b * self.hidden_dim];
         let mut f = vec![0.0f32; b * self.out_dim];
+        let w2t = self.w2_by_hidden();
         h.par_chunks_mut(self.hidden_dim)
             .zip(f.par_chunks_mut(self.out_dim))
             .zip(x.par_chunks(self.in_dim))
@@ -98,65 +118,39 @@ impl Decoder {
                 for v in hr.iter_mut() {
                     *v = v.max(0.0);
                 }
-                self.output(hr, fr);
+                output_by_hidden(&w2t, &self.b2, hr, fr);
             });
         (h, f)
     }
 
     /// Backward pass of a batch: given inputs `x` `[B, in]`, the hidden activations `h` of
     /// [`Decoder::forward`] and `grad_f` = d loss / d outputs `[B, out]`, returns the parameter
-    /// gradient and d loss / d inputs `[B, in]`. Deterministic (fixed-order reductions).
+    /// gradient and d loss / d inputs `[B, in]`. Deterministic (fixed-order reductions: every
+    /// sum over samples runs in sample order, every sum over outputs in output order).
     pub fn backward(&self, x: &[f32], h: &[f32], grad_f: &[f32]) -> (DecoderGrad, Vec<f32>) {
         let (ni, nh, no) = (self.in_dim, self.hidden_dim, self.out_dim);
         let b = x.len() / ni.max(1);
         // d loss / d pre-activation, per sample.
         let mut grad_a = vec![0.0f32; b * nh];
         grad_a.par_chunks_mut(nh).enumerate().for_each(|(s, ga)| {
-            let gf = &grad_f[s * no..(s + 1) * no];
-            let hs = &h[s * nh..(s + 1) * nh];
-            // Rows of w2 are contiguous: accumulate gf[k] * w2[k, :] in output order.
-            for (k, g) in gf.iter().enumerate() {
-                if *g != 0.0 {
-                    for (a, w) in ga.iter_mut().zip(&self.w2[k * nh..(k + 1) * nh]) {
-                        *a += g * w;
-                    }
-                }
-            }
-            for (a, hv) in ga.iter_mut().zip(hs) {
-                if *hv <= 0.0 {
-                    *a = 0.0;
-                }
-            }
+            hidden_grad(
+                &self.w2,
+                &grad_f[s * no..(s + 1) * no],
+                &h[s * nh..(s + 1) * nh],
+                ga,
+            );
         });
         // Parameter gradients: per output row, summed over samples in order.
         let mut w2 = vec![0.0f32; no * nh];
         w2.par_chunks_mut(nh).enumerate().for_each(|(k, row)| {
-            for s in 0..b {
-                let g = grad_f[s * no + k];
-                if g != 0.0 {
-                    for (r, hv) in row.iter_mut().zip(&h[s * nh..(s + 1) * nh]) {
-                        *r += g * hv;
-                    }
-                }
-            }
+            outer_row(row, grad_f, k, no, h, nh);
         });
-        let b2: Vec<f32> = (0..no)
-            .map(|k| (0..b).map(|s| grad_f[s * no + k]).sum())
-            .collect();
+        let b2 = sample_sums(grad_f, no);
         let mut w1 = vec![0.0f32; nh * ni];
         w1.par_chunks_mut(ni).enumerate().for_each(|(j, row)| {
-            for s in 0..b {
-                let g = grad_a[s * nh + j];
-                if g != 0.0 {
-                    for (r, xv) in row.iter_mut().zip(&x[s * ni..(s + 1) * ni]) {
-                        *r += g * xv;
-                    }
-                }
-            }
+            outer_row(row, &grad_a, j, nh, x, ni);
         });
-        let b1: Vec<f32> = (0..nh)
-            .map(|j| (0..b).map(|s| grad_a[s * nh + j]).sum())
-            .collect();
+        let b1 = sample_sums(&grad_a, nh);
         let mut grad_x = vec![0.0f32; b * ni];
         grad_x
             .par_chunks_mut(ni)
@@ -172,6 +166,77 @@ impl Decoder {
             });
         (DecoderGrad { w1, b1, w2, b2 }, grad_x)
     }
+}
+
+/// `out = b2 + w2 h` of one sample from `w2` in `[hidden, out]` layout: each output's
+/// products summed from `-0.0` (as `Iterator::sum`) in hidden order, zero hidden units skipped.
+#[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn output_by_hidden(w2t: &[f32], b2: &[f32], h: &[f32], out: &mut [f32]) {
+    let no = out.len();
+    out.fill(-0.0);
+    for (j, hj) in h.iter().enumerate() {
+        if *hj != 0.0 {
+            for (o, w) in out.iter_mut().zip(&w2t[j * no..(j + 1) * no]) {
+                *o += w * hj;
+            }
+        }
+    }
+    for (o, b) in out.iter_mut().zip(b2) {
+        *o += b;
+    }
+}
+
+/// d loss / d pre-activation of one sample: `sum_k grad_f[k] w2[k, :]` in output order, zeroed
+/// where the ReLU was inactive.
+#[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn hidden_grad(w2: &[f32], grad_f: &[f32], h: &[f32], ga: &mut [f32]) {
+    let nh = ga.len();
+    for (k, g) in grad_f.iter().enumerate() {
+        if *g != 0.0 {
+            for (a, w) in ga.iter_mut().zip(&w2[k * nh..(k + 1) * nh]) {
+                *a += g * w;
+            }
+        }
+    }
+    for (a, hv) in ga.iter_mut().zip(h) {
+        if *hv <= 0.0 {
+            *a = 0.0;
+        }
+    }
+}
+
+/// One row of an outer-product gradient: `row += sum_s coef[s, k] * input[s, :]`, in sample
+/// order (`coef` is `[B, coef_width]`, `input` `[B, width]`).
+#[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn outer_row(
+    row: &mut [f32],
+    coef: &[f32],
+    k: usize,
+    coef_width: usize,
+    input: &[f32],
+    width: usize,
+) {
+    for (s, inp) in input.chunks_exact(width).enumerate() {
+        let g = coef[s * coef_width + k];
+        if g != 0.0 {
+            for (r, v) in row.iter_mut().zip(inp) {
+                *r += g * v;
+            }
+        }
+    }
+}
+
+/// Per column of a `[B, width]` matrix, the sum over rows in row order, from `-0.0` (as
+/// `Iterator::sum`).
+#[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn sample_sums(rows: &[f32], width: usize) -> Vec<f32> {
+    let mut out = vec![-0.0f32; width];
+    for r in rows.chunks_exact(width.max(1)) {
+        for (o, v) in out.iter_mut().zip(r) {
+            *o += v;
+        }
+    }
+    out
 }
 
 /// Adam for a [`Decoder`] (beta1 0.9, beta2 0.999, eps 1e-15 as the official code).
@@ -307,6 +372,36 @@ mod tests {
                 &format!("x[{i}]"),
             );
         }
+    }
+
+    #[test]
+    fn forward_matches_the_per_sample_reference_bit_for_bit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let d = Decoder::new(9, 128, 512, &mut rng);
+        let b = 37;
+        let x: Vec<f32> = (0..b * 9).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let (h, f) = d.forward(&x);
+        let mut zeros = 0;
+        for s in 0..b {
+            let mut hr = vec![0.0f32; 128];
+            d.pre_activation(&x[s * 9..(s + 1) * 9], &mut hr);
+            for v in &mut hr {
+                *v = v.max(0.0);
+            }
+            zeros += hr.iter().filter(|v| **v == 0.0).count();
+            let mut fr = vec![0.0f32; 512];
+            d.output(&hr, &mut fr);
+            assert_eq!(&h[s * 128..(s + 1) * 128], &hr[..], "hidden of sample {s}");
+            for (k, (a, r)) in f[s * 512..(s + 1) * 512].iter().zip(&fr).enumerate() {
+                assert_eq!(
+                    a.to_bits(),
+                    r.to_bits(),
+                    "output {k} of sample {s}: {a} vs {r}"
+                );
+            }
+        }
+        // The ReLU zeroed some hidden units, so the skip path was exercised.
+        assert!(zeros > 0);
     }
 
     #[test]
