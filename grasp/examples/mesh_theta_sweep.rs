@@ -113,6 +113,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         role: ViewRole::Eval,
                         intrinsics: Intrinsics::d455_640x480(),
                         world_from_camera: scenes::rig::look_at(eye, target)?,
+                        wrist_joints_rad: None,
                     };
                     let frame = Sensor::new(SensorConfig::ideal())?.capture(
                         &RenderScene::from_scene(scene, &catalogue)?,

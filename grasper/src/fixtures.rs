@@ -1,5 +1,11 @@
 //! Scene capture for tests, examples and benches: a preset scene, the rig aimed at its objects
 //! (`RigConfig::for_objects`, as `bench scenes` does) and every view rendered by the sensor.
+//!
+//! The views are the rig's nominal poses (`RigConfig::views`): this crate sits below
+//! `robots`, so it cannot ask the arm which poses it reaches. `bench` captures with
+//! `RigConfig::reachable_views` instead, which moves the scan and update views the UR5
+//! cannot take (on the smoke scene 4 of 21, on the paper preset 46 of 210), so a fixture's
+//! capture of such a scene differs from the run's in those views.
 
 use scenes::camera::Intrinsics;
 use scenes::catalogue::Catalogue;

@@ -8,7 +8,10 @@ use std::str::FromStr;
 use anyhow::Context as _;
 use indicatif::ProgressBar;
 use rayon::prelude::*;
-use scenes::camera::Intrinsics;
+use robots::execute::ExecConfig;
+use robots::model::RobotModel;
+use robots::reach::WristReach;
+use scenes::camera::{CameraView, Intrinsics};
 use scenes::catalogue::Catalogue;
 use scenes::frame::Frame;
 use scenes::rig::{RigConfig, fov_y_rad};
@@ -63,24 +66,65 @@ impl FromStr for Resolution {
     }
 }
 
-/// Captures every rig view of one scene (scan, update, eval; in rig order) with the sensor,
-/// in parallel, advancing `progress` by one per view.
+/// The arm that carries the wrist camera: the UR5 + 2F-85 description and its execution
+/// settings (the home configuration IK solutions are taken nearest to).
+pub struct Arm {
+    /// The robot description.
+    pub model: RobotModel,
+    /// Execution settings (home pose).
+    pub exec: ExecConfig,
+}
+
+impl Arm {
+    /// The built-in UR5 + 2F-85 with `exec`.
+    pub fn ur5(exec: &ExecConfig) -> anyhow::Result<Self> {
+        Ok(Self {
+            model: RobotModel::ur5_2f85().context("loading the UR5 + 2F-85 description")?,
+            exec: exec.clone(),
+        })
+    }
+}
+
+/// The camera views of a scene: the rig aimed at `rig_scene`'s objects
+/// ([`RigConfig::for_objects`]), with every scan and update view posed where the arm
+/// (`model`, homed as `exec` says) reaches
+/// it without touching `reach_scene`'s table or objects, joints recorded
+/// ([`RigConfig::reachable_views`]). `rig_scene` and `reach_scene` differ after a
+/// pick-and-place (the rig stays, the obstacles move).
+pub fn scene_views(
+    rig_scene: &Scene,
+    reach_scene: &Scene,
+    catalogue: &Catalogue,
+    intrinsics: Intrinsics,
+    seed: u64,
+    model: &RobotModel,
+    exec: &ExecConfig,
+) -> anyhow::Result<Vec<CameraView>> {
+    let positions: Vec<_> = rig_scene
+        .objects
+        .iter()
+        .map(|o| o.world_from_object.w_axis.truncate())
+        .collect();
+    let reach = WristReach::new(model, reach_scene, catalogue, exec);
+    RigConfig::for_objects(&positions, fov_y_rad(&intrinsics))
+        .reachable_views(intrinsics, seed, &|v| reach.joints(v))
+        .with_context(|| format!("camera rig of scene {}", reach_scene.name))
+}
+
+/// Captures every rig view of one scene (scan, update, eval; in rig order; [`scene_views`])
+/// with the sensor, in parallel, advancing `progress` by one per view.
 pub fn capture_scene(
     scene: &Scene,
     catalogue: &Catalogue,
     sensor: &Sensor,
     intrinsics: Intrinsics,
     seed: u64,
+    arm: &Arm,
     progress: &ProgressBar,
 ) -> anyhow::Result<Vec<Frame>> {
-    let positions: Vec<_> = scene
-        .objects
-        .iter()
-        .map(|o| o.world_from_object.w_axis.truncate())
-        .collect();
-    let views = RigConfig::for_objects(&positions, fov_y_rad(&intrinsics))
-        .views(intrinsics, seed)
-        .with_context(|| format!("camera rig of scene {}", scene.name))?;
+    let views = scene_views(
+        scene, scene, catalogue, intrinsics, seed, &arm.model, &arm.exec,
+    )?;
     let render = RenderScene::from_scene(scene, catalogue)
         .with_context(|| format!("scene {}", scene.name))?;
     views

@@ -336,6 +336,7 @@ pub fn run_benchmark(
             }
         }
     }
+    let arm = crate::capture::Arm::ur5(&config.execution)?;
     let (mut computed, mut skipped) = (Vec::new(), Vec::new());
     let mut unfinished = Vec::new();
     for (index, scene) in &mine {
@@ -365,6 +366,7 @@ pub fn run_benchmark(
             backend: &backend,
             band_px,
             out: &opts.out,
+            arm: &arm,
         };
         match run_scene(&ctx, &active, &capture_bar, &perception_bar, &bars, &detail) {
             Ok(result) => {
@@ -436,6 +438,7 @@ struct SceneCtx<'a> {
     backend: &'a Backend,
     band_px: u32,
     out: &'a Path,
+    arm: &'a crate::capture::Arm,
 }
 
 /// Captures every view and writes the scene's dataset folder; `Err(Ok(e))`: rendering failed
@@ -454,6 +457,7 @@ fn capture(
         ctx.sensor,
         ctx.intrinsics,
         ctx.config.seed,
+        ctx.arm,
         detail,
     )
     .map_err(Ok)?;

@@ -122,9 +122,12 @@ pub fn render_scenes(
         .with_context(|| format!("cannot create output folder {}", opts.out.display()))?;
     let views_per_scene = SCAN_VIEWS + UPDATE_VIEWS + EVAL_VIEWS;
     progress.set_length((scene_list.len() * views_per_scene) as u64);
+    let arm = crate::capture::Arm::ur5(&robots::ExecConfig::default())?;
     for scene in scene_list {
         progress.set_message(scene.name.clone());
-        let frames = capture_scene(scene, catalogue, &sensor, intrinsics, opts.seed, progress)?;
+        let frames = capture_scene(
+            scene, catalogue, &sensor, intrinsics, opts.seed, &arm, progress,
+        )?;
         write_scene(&opts.out.join(&scene.name), scene, &frames, opts.mode)?;
     }
     write_manifest(scene_list, opts)?;

@@ -433,12 +433,23 @@ impl SceneStage for Table3Stage {
         let render = RenderScene::from_scene(&new_scene, input.catalogue)
             .with_context(|| format!("moved scene {}", scene.name))?;
         let capture_seed = derive_seed(input.seed, "table3-capture", &[u64::from(input.index)]);
+        // The same rig, every scan and update view re-checked against the moved scene (a
+        // view whose arm pose now touches the moved object is searched anew).
+        let new_views = crate::capture::scene_views(
+            scene,
+            &new_scene,
+            input.catalogue,
+            input.intrinsics,
+            input.seed,
+            &model,
+            &input.config.execution,
+        )
+        .with_context(|| format!("views of the moved scene {}", scene.name))?;
         let new_frames: Vec<Frame> = {
             use rayon::prelude::*;
-            input
-                .frames
+            new_views
                 .par_iter()
-                .map(|f| input.sensor.capture(&render, &f.camera, capture_seed))
+                .map(|v| input.sensor.capture(&render, v, capture_seed))
                 .collect::<Result<Vec<_>, _>>()
                 .with_context(|| format!("capturing the moved scene {}", scene.name))?
         };

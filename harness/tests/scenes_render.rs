@@ -68,6 +68,18 @@ fn rendered_scene_folders_read_back_with_every_view() {
         let count = |r| back.frames.iter().filter(|f| f.camera.role == r).count();
         assert_eq!((count(ViewRole::Scan), count(ViewRole::Update)), (16, 5));
         assert!(count(ViewRole::Eval) >= 4);
+        // Scan and update views are wrist-camera poses the UR5 reaches: their joints are in
+        // the dataset; eval views are not arm poses.
+        for f in &back.frames {
+            let arm_view = f.camera.role != ViewRole::Eval;
+            assert_eq!(
+                f.camera.wrist_joints_rad.is_some(),
+                arm_view,
+                "view {} ({:?})",
+                f.camera.index,
+                f.camera.role
+            );
+        }
         // Every object is seen by most scan views.
         for o in &scene.objects {
             let seen = back

@@ -3,10 +3,13 @@
 //! wrist-camera poses without touching the table or an object.
 //! `cargo run --release -p robots --example scan_reach [paper|quick|smoke] [max_reach_m]`
 //! (the optional second argument overrides the rig's `max_reach_m`, default 0.85).
+//! Then the same for the views `bench` captures (`RigConfig::reachable_views`): how many scan
+//! and update views kept their nominal pose, how far the others moved, and whether every view
+//! found a reachable pose.
 
 use robots::execute::ExecConfig;
 use robots::model::RobotModel;
-use robots::reach::view_reachability;
+use robots::reach::{WristReach, view_reachability};
 use scenes::generate::SceneGenConfig;
 use scenes::presets::Preset;
 use scenes::rig::{RigConfig, fov_y_rad};
@@ -24,6 +27,7 @@ fn main() {
     let cfg = ExecConfig::default();
     let intrinsics = Intrinsics::d455_640x480();
     let (mut total, mut reachable) = (0, 0);
+    let (mut arm_views, mut kept, mut moved_m, mut failed) = (0usize, 0usize, Vec::new(), 0usize);
     for scene in &scenes {
         let positions: Vec<_> = scene
             .objects
@@ -41,6 +45,27 @@ fn main() {
                 continue;
             }
         };
+        let wrist = WristReach::new(&model, scene, &catalogue, &cfg);
+        match rig.reachable_views(intrinsics, scene.seed, &|v| wrist.joints(v)) {
+            Ok(placed) => {
+                for (p, v) in placed.iter().zip(&views) {
+                    if p.role == ViewRole::Eval {
+                        continue;
+                    }
+                    arm_views += 1;
+                    let d = (p.centre_world() - v.centre_world()).length();
+                    if d == 0.0 {
+                        kept += 1;
+                    } else {
+                        moved_m.push(d);
+                    }
+                }
+            }
+            Err(e) => {
+                failed += 1;
+                println!("{}: no reachable views: {e}", scene.name);
+            }
+        }
         let views: Vec<_> = views
             .into_iter()
             .filter(|v| v.role == ViewRole::Scan)
@@ -84,5 +109,16 @@ fn main() {
     }
     println!(
         "{name} (max_reach_m {max_reach_m:?}): {reachable}/{total} scan views reachable as wrist-camera poses"
+    );
+    moved_m.sort_by(f32::total_cmp);
+    let median = moved_m.get(moved_m.len() / 2).copied().unwrap_or(0.0);
+    let max = moved_m.last().copied().unwrap_or(0.0);
+    println!(
+        "reachable_views: {kept}/{arm_views} scan+update views at their nominal pose, {} moved \
+         (camera moved median {:.3} m, max {:.3} m); {failed} scenes without a reachable pose \
+         for some view",
+        moved_m.len(),
+        median,
+        max
     );
 }

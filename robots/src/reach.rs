@@ -28,6 +28,71 @@ impl ViewReach {
     }
 }
 
+/// Whether and how the arm puts its wrist camera at a pose in one scene: the IK solutions
+/// of `world_from_flange = world_from_camera * flange_from_camera^-1` within the joint limits,
+/// nearest the home configuration first, and the first whose links (gripper open) touch
+/// neither the table nor an object. Built once per scene; [`WristReach::joints`] is the
+/// predicate [`scenes::rig::RigConfig::reachable_views`] takes.
+pub struct WristReach<'a> {
+    model: &'a RobotModel,
+    obstacles: Obstacles,
+    camera_from_flange: DMat4,
+    home: Joints,
+}
+
+impl<'a> WristReach<'a> {
+    /// The arm `model` (homed as `cfg` says) in `scene`.
+    pub fn new(
+        model: &'a RobotModel,
+        scene: &Scene,
+        catalogue: &scenes::Catalogue,
+        cfg: &ExecConfig,
+    ) -> Self {
+        Self {
+            model,
+            obstacles: Obstacles::from_scene(scene, catalogue),
+            camera_from_flange: model.flange_from_camera().inverse(),
+            home: home_joints(model, cfg).unwrap_or([0.0; 6]),
+        }
+    }
+
+    /// Joint angles (rad) that put the camera at `view`'s pose without collision, nearest
+    /// home among such solutions; `None` when there is none.
+    pub fn joints(&self, view: &CameraView) -> Option<[f64; 6]> {
+        let flange = self.flange_pose(view);
+        let mut solutions: Vec<(f64, Joints)> = ik::inverse_all(&flange, self.home[5])
+            .iter()
+            .filter_map(|q| ik::nearest_within_limits(q, &self.home))
+            .filter(|q| ik::pose_error(&ik::dh_forward(q), &flange) <= 1e-6)
+            .map(|q| (ik::joint_distance(&q, &self.home), q))
+            .collect();
+        solutions.sort_by(|a, b| a.0.total_cmp(&b.0));
+        solutions
+            .into_iter()
+            .map(|(_, q)| q)
+            .find(|q| self.first_contact(q).is_none())
+    }
+
+    fn flange_pose(&self, view: &CameraView) -> DMat4 {
+        let c = view.world_from_camera.to_cols_array().map(f64::from);
+        crate::model::orthonormalised(DMat4::from_cols_array(&c)) * self.camera_from_flange
+    }
+
+    fn first_contact(&self, q: &Joints) -> Option<String> {
+        collision::contacts(
+            self.model,
+            &self.obstacles,
+            q,
+            0.0,
+            LinkSet::All,
+            0.0,
+            &|_| false,
+        )
+        .first()
+        .map(|c| format!("{} ({}) against {:?}", c.link, c.element, c.obstacle))
+    }
+}
+
 /// For each view: the IK solution of `world_from_flange = world_from_camera *
 /// flange_from_camera^-1` nearest home, and a collision check of every link (gripper open)
 /// against the scene's table and objects.

@@ -415,3 +415,65 @@ fn planned_paths_respect_the_joint_speed_limit_and_stay_straight() {
         mv.max_joint_speed_radps()
     );
 }
+
+#[test]
+fn reachable_scan_and_update_views_put_the_camera_on_the_pose_without_collision() {
+    use robots::collision::{LinkSet, Obstacles, contacts};
+    use robots::execute::ExecConfig;
+    use robots::reach::WristReach;
+    use scenes::generate::SceneGenConfig;
+    use scenes::presets::Preset;
+    use scenes::rig::{RigConfig, fov_y_rad};
+    use scenes::{Catalogue, Intrinsics, ViewRole};
+    let model = RobotModel::ur5_2f85().unwrap();
+    let cfg = ExecConfig::default();
+    let catalogue = Catalogue::standard();
+    let scene = Preset::Smoke
+        .generate(0, &SceneGenConfig::default(), &catalogue)
+        .unwrap()
+        .remove(0);
+    let intr = Intrinsics::d455_640x480();
+    let positions: Vec<_> = scene
+        .objects
+        .iter()
+        .map(|o| o.world_from_object.w_axis.truncate())
+        .collect();
+    let rig = RigConfig::for_objects(&positions, fov_y_rad(&intr));
+    let wrist = WristReach::new(&model, &scene, &catalogue, &cfg);
+    let nominal = rig.views(intr, 0).unwrap();
+    let placed = rig.reachable_views(intr, 0, &|v| wrist.joints(v)).unwrap();
+    let obstacles = Obstacles::from_scene(&scene, &catalogue);
+    let camera_from_flange = model.flange_from_camera().inverse();
+    let mut moved = 0;
+    for (p, n) in placed.iter().zip(&nominal) {
+        if p.role == ViewRole::Eval {
+            assert!(p.wrist_joints_rad.is_none());
+            continue;
+        }
+        let q = p.wrist_joints_rad.expect("arm views carry joints");
+        let cam = model.flange_pose(&q) * camera_from_flange.inverse();
+        let want = DMat4::from_cols_array(&p.world_from_camera.to_cols_array().map(f64::from));
+        let err = ik::pose_error(&cam, &want);
+        assert!(err < 1e-5, "view {}: camera pose error {err}", p.index);
+        let touching = contacts(&model, &obstacles, &q, 0.0, LinkSet::All, 0.0, &|_| false);
+        assert!(
+            touching.is_empty(),
+            "view {} collides: {}",
+            p.index,
+            touching.len()
+        );
+        for (j, (v, (lo, hi))) in q.iter().zip(ik::JOINT_LIMITS_RAD).enumerate() {
+            assert!((lo..=hi).contains(v), "view {} joint {j} = {v}", p.index);
+        }
+        if p.world_from_camera != n.world_from_camera {
+            moved += 1;
+            assert!(
+                wrist.joints(n).is_none(),
+                "view {} moved though its nominal pose is reachable",
+                p.index
+            );
+        }
+    }
+    // The smoke scene's rig has views the arm cannot take at their nominal pose.
+    assert!(moved > 0);
+}

@@ -93,6 +93,12 @@ pub struct CameraView {
     pub intrinsics: Intrinsics,
     /// Camera-to-world rigid transform (OpenCV camera axes), 4 x 4.
     pub world_from_camera: Mat4,
+    /// The UR5 joint angles (rad, base to wrist 3) that put the wrist camera at this pose
+    /// without touching the table or an object, for views the arm takes
+    /// ([`crate::rig::RigConfig::reachable_views`]: scan and update views); `None` for views
+    /// placed without the arm (held-out eval views, test cameras). Default: `None`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wrist_joints_rad: Option<[f64; 6]>,
 }
 
 impl CameraView {

@@ -14,6 +14,9 @@
 //!
 //! `world_from_camera` in `cameras.json` is written row-major as four rows of four numbers
 //! (OpenCV camera axes: x right, y down, z forward; world = robot base frame, z up, metres).
+//! Views the arm took (scan and update views of a `bench` capture) also carry
+//! `wrist_joints_rad`: the six UR5 joint angles (rad, base to wrist 3) that put the wrist
+//! camera at that pose without collision; other views leave it out.
 //!
 //! [`write_scene`] writes into a hidden sibling folder and renames it into place at the end,
 //! so a folder with the final name is always complete. [`read_scene`] validates everything
@@ -176,6 +179,10 @@ pub struct ViewRecord {
     pub instance: String,
     /// Relative path of the normal image.
     pub normal: String,
+    /// UR5 joint angles (rad) that put the wrist camera at this pose, for views the arm takes
+    /// (scan and update views of a `bench` capture); absent for the others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wrist_joints_rad: Option<[f64; 6]>,
 }
 
 /// A scene with its captured frames, as read back from disk.
@@ -440,6 +447,7 @@ fn write_into(root: &Path, scene: &Scene, frames: &[Frame]) -> Result<(), Datase
                 gt_depth: image_path("gt_depth", f.camera.index),
                 instance: image_path("instance", f.camera.index),
                 normal: image_path("normal", f.camera.index),
+                wrist_joints_rad: f.camera.wrist_joints_rad,
             })
             .collect(),
     };
@@ -540,6 +548,14 @@ fn check_record(path: &Path, position: usize, v: &ViewRecord) -> Result<(), Data
         || m.row(3) != glam::Vec4::W
     {
         return invalid("world_from_camera is not a rigid transform".into());
+    }
+    if let Some(q) = v.wrist_joints_rad
+        && q.iter()
+            .any(|a| !(a.is_finite() && a.abs() <= 4.0 * std::f64::consts::PI))
+    {
+        return invalid(format!(
+            "wrist_joints_rad {q:?} must be finite angles within +-4 pi rad"
+        ));
     }
     let names = [&v.rgb, &v.depth, &v.gt_depth, &v.instance, &v.normal];
     for (kind, name) in IMAGE_DIRS.iter().zip(names) {
@@ -648,6 +664,7 @@ fn read_frame(
             role: v.role,
             intrinsics: v.intrinsics,
             world_from_camera: from_row_major(v.world_from_camera),
+            wrist_joints_rad: v.wrist_joints_rad,
         },
         rgb: rgb.pixels().map(|p| p.0).collect(),
         depth_m: depth

@@ -21,6 +21,15 @@
 //! Seeded jitter (`rng_for(seed, "rig", &[view])`) perturbs azimuth, elevation and distance.
 //! For targets far from the base ([`RigConfig::for_objects`]), views that cannot be placed
 //! at the minimum distance within reach are turned in azimuth towards the robot base.
+//!
+//! These limits are on the camera, not the arm. [`RigConfig::reachable_views`] (what `bench`
+//! captures) makes the scan and update views wrist-camera poses the arm really takes: given
+//! the arm's IK-and-collision check, a view keeps its nominal pose when the arm reaches it,
+//! and otherwise takes the first reachable pose of a nearest-first search around it (closer
+//! to the target, then lower or higher, then turned towards the base); each such view carries
+//! its joint solution ([`CameraView::wrist_joints_rad`]). On the paper preset (seed 0) 115 of
+//! the 160 nominal scan views are reachable; the search places the other 45 (and one of the
+//! 50 update views), the camera moving a median 9 cm.
 
 use glam::{Mat4, Vec3, Vec4};
 use rand::Rng as _;
@@ -56,6 +65,18 @@ pub enum RigError {
         max_reach_m: f32,
         /// The minimum distance (m).
         min_distance_m: f32,
+    },
+    /// No pose the reachability search tried for a view was reachable by the arm.
+    #[error(
+        "{role:?} view {view}: none of the {tried} wrist-camera poses searched around it is reachable by the arm without collision"
+    )]
+    NoReachablePose {
+        /// The view index.
+        view: u32,
+        /// Its role.
+        role: ViewRole,
+        /// Poses tried.
+        tried: usize,
     },
     /// The eye and target coincide or the view direction is vertical, so no pose exists.
     #[error("degenerate look-at: eye {eye:?}, target {target:?}")]
@@ -110,6 +131,32 @@ pub const SCAN_VIEWS: usize = 16;
 pub const UPDATE_VIEWS: usize = 5;
 /// Number of held-out evaluation views.
 pub const EVAL_VIEWS: usize = 6;
+
+/// How much closer to the target (m) each distance step of the reachability search puts
+/// the camera ([`RigConfig::reachable_views`]); index = steps.
+pub const SEARCH_DISTANCE_STEPS_M: [f32; 5] = [0.0, 0.05, 0.10, 0.15, 0.20];
+/// Elevation offsets (degrees) of the reachability search: 0, then one step down and up,
+/// then two.
+pub const SEARCH_ELEVATION_STEPS_DEG: [f32; 5] = [0.0, -10.0, 10.0, -20.0, 20.0];
+/// Azimuth turns (degrees) towards the robot base of the reachability search (never past the
+/// base direction); index = steps.
+pub const SEARCH_AZIMUTH_STEPS_DEG: [f32; 4] = [0.0, 15.0, 30.0, 45.0];
+/// Nearest camera distance to the target (m) a searched pose may have (the sensor's depth
+/// range starts at 0.2 m, and closer views see too little of the table).
+pub const SEARCH_MIN_DISTANCE_M: f32 = 0.30;
+/// Elevations (degrees, inclusive) a searched pose may have (above 85 the look-at is close
+/// to vertical; below 15 the view grazes the table).
+pub const SEARCH_ELEVATION_RANGE_DEG: (f32, f32) = (15.0, 85.0);
+
+/// A camera position on the sphere around the rig target.
+#[derive(Clone, Copy, Debug)]
+struct SpherePose {
+    azimuth_rad: f32,
+    elevation_rad: f32,
+    distance_m: f32,
+    /// Unit direction from the target to the camera.
+    dir: Vec3,
+}
 
 /// Nominal (azimuth deg, elevation deg) of every view, by role, before jitter.
 fn nominal_layout() -> Vec<(ViewRole, f32, f32)> {
@@ -179,53 +226,181 @@ impl RigConfig {
         Ok(())
     }
 
-    /// All views of the rig (scan, then update, then eval), indexed 0.. in that order.
+    /// All views of the rig (scan, then update, then eval), indexed 0.. in that order, at
+    /// their nominal (jittered) poses, placed without the arm (`wrist_joints_rad` is `None`).
     ///
     /// Deterministic in `seed`. Fails on an invalid config, or if the reach and height
     /// limits cannot both be met at the minimum distance.
     pub fn views(&self, intrinsics: Intrinsics, seed: u64) -> Result<Vec<CameraView>, RigError> {
         self.validate()?;
+        nominal_layout()
+            .into_iter()
+            .enumerate()
+            .map(|(i, (role, az_deg, el_deg))| {
+                let pose = self.nominal_pose(i, az_deg, el_deg, seed)?;
+                self.view_at(i, role, intrinsics, pose)
+            })
+            .collect()
+    }
+
+    /// The views of [`RigConfig::views`], with every view the arm takes (scan and update)
+    /// posed where the arm can put its wrist camera: `wrist_joints` returns the joint angles
+    /// (rad) that place the camera at a pose without collision, or `None`. A view keeps its
+    /// nominal pose when the arm reaches it; otherwise the first reachable pose of a
+    /// nearest-first search around it is taken ([`SEARCH_DISTANCE_STEPS_M`],
+    /// [`SEARCH_ELEVATION_STEPS_DEG`], [`SEARCH_AZIMUTH_STEPS_DEG`]: the camera moved closer
+    /// to the target, then up or down in elevation, then turned towards the robot base, in
+    /// order of the number of steps, still looking at the target). Eval views are held-out
+    /// measurement cameras, not wrist poses: they keep their nominal pose and no joints.
+    ///
+    /// Fails with [`RigError::NoReachablePose`] when no searched pose of some view is reachable.
+    pub fn reachable_views(
+        &self,
+        intrinsics: Intrinsics,
+        seed: u64,
+        wrist_joints: &(dyn Fn(&CameraView) -> Option<[f64; 6]> + Sync),
+    ) -> Result<Vec<CameraView>, RigError> {
+        self.validate()?;
         let layout = nominal_layout();
         let mut views = Vec::with_capacity(layout.len());
         for (i, (role, az_deg, el_deg)) in layout.into_iter().enumerate() {
-            let mut rng = rng_for(seed, "rig", &[i as u64]);
-            let mut jitter = |half: f32| {
-                if half > 0.0 {
-                    rng.random_range(-half..=half)
-                } else {
-                    0.0
-                }
-            };
-            let az = (az_deg + jitter(self.azimuth_jitter_deg)).to_radians();
-            let el = (el_deg + jitter(self.elevation_jitter_deg)).to_radians();
-            // Distances cycle through [min, max] with a 5-step pattern so rings mix near and far views.
-            let t = (i % 5) as f32 / 4.0;
-            let nominal = self.min_distance_m + t * (self.max_distance_m - self.min_distance_m);
-            let jittered = nominal + jitter(self.distance_jitter_m);
-            let dir = self.reachable_direction(az, el);
-            let distance = jittered
-                .clamp(self.min_distance_m, self.max_distance_m)
-                .min(self.max_distance_within_reach(dir));
-            let eye = self.target_world + distance * dir;
-            if eye.length() > self.max_reach_m + 1e-4
-                || eye.z < self.min_height_m
-                || distance < self.min_distance_m - 1e-4
-            {
-                return Err(RigError::Unreachable {
-                    view: i as u32,
-                    target: self.target_world,
-                    max_reach_m: self.max_reach_m,
-                    min_distance_m: self.min_distance_m,
-                });
+            let nominal = self.nominal_pose(i, az_deg, el_deg, seed)?;
+            if role == ViewRole::Eval {
+                views.push(self.view_at(i, role, intrinsics, nominal)?);
+                continue;
             }
-            views.push(CameraView {
-                index: i as u32,
+            let mut placed = None;
+            for pose in self.search_poses(nominal) {
+                let Ok(mut view) = self.view_at(i, role, intrinsics, pose) else {
+                    continue;
+                };
+                if let Some(q) = wrist_joints(&view) {
+                    view.wrist_joints_rad = Some(q);
+                    placed = Some(view);
+                    break;
+                }
+            }
+            views.push(placed.ok_or(RigError::NoReachablePose {
+                view: i as u32,
                 role,
-                intrinsics,
-                world_from_camera: look_at(eye, self.target_world)?,
-            });
+                tried: self.search_poses(nominal).len(),
+            })?);
         }
         Ok(views)
+    }
+
+    /// The jittered nominal pose of view `i`, checked against the reach and height limits.
+    fn nominal_pose(
+        &self,
+        i: usize,
+        az_deg: f32,
+        el_deg: f32,
+        seed: u64,
+    ) -> Result<SpherePose, RigError> {
+        let mut rng = rng_for(seed, "rig", &[i as u64]);
+        let mut jitter = |half: f32| {
+            if half > 0.0 {
+                rng.random_range(-half..=half)
+            } else {
+                0.0
+            }
+        };
+        let az = (az_deg + jitter(self.azimuth_jitter_deg)).to_radians();
+        let el = (el_deg + jitter(self.elevation_jitter_deg)).to_radians();
+        // Distances cycle through [min, max] with a 5-step pattern so rings mix near and far views.
+        let t = (i % 5) as f32 / 4.0;
+        let nominal = self.min_distance_m + t * (self.max_distance_m - self.min_distance_m);
+        let jittered = nominal + jitter(self.distance_jitter_m);
+        let dir = self.reachable_direction(az, el);
+        let distance = jittered
+            .clamp(self.min_distance_m, self.max_distance_m)
+            .min(self.max_distance_within_reach(dir));
+        let eye = self.target_world + distance * dir;
+        if eye.length() > self.max_reach_m + 1e-4
+            || eye.z < self.min_height_m
+            || distance < self.min_distance_m - 1e-4
+        {
+            return Err(RigError::Unreachable {
+                view: i as u32,
+                target: self.target_world,
+                max_reach_m: self.max_reach_m,
+                min_distance_m: self.min_distance_m,
+            });
+        }
+        Ok(SpherePose {
+            azimuth_rad: dir.y.atan2(dir.x),
+            elevation_rad: dir.z.clamp(-1.0, 1.0).asin(),
+            distance_m: distance,
+            dir,
+        })
+    }
+
+    /// The camera of view `i` at `pose` (looking at the target, no joints).
+    fn view_at(
+        &self,
+        i: usize,
+        role: ViewRole,
+        intrinsics: Intrinsics,
+        pose: SpherePose,
+    ) -> Result<CameraView, RigError> {
+        let eye = self.target_world + pose.distance_m * pose.dir;
+        Ok(CameraView {
+            index: i as u32,
+            role,
+            intrinsics,
+            world_from_camera: look_at(eye, self.target_world)?,
+            wrist_joints_rad: None,
+        })
+    }
+
+    /// The poses [`RigConfig::reachable_views`] tries for a view, nearest first: the nominal
+    /// pose, then every combination of one distance, elevation and azimuth step (each list's
+    /// index is its number of steps) in order of the total number of steps, ties in the order
+    /// distance, elevation, azimuth; poses closer than [`SEARCH_MIN_DISTANCE_M`], below
+    /// `min_height_m` or outside elevations [`SEARCH_ELEVATION_RANGE_DEG`] are left out.
+    fn search_poses(&self, nominal: SpherePose) -> Vec<SpherePose> {
+        let base = self.target_world;
+        let towards_base = (-base.y).atan2(-base.x);
+        let mut turn = towards_base - nominal.azimuth_rad;
+        turn =
+            (turn + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
+        let mut combos = Vec::new();
+        for (di, dd) in SEARCH_DISTANCE_STEPS_M.iter().enumerate() {
+            for (ei, de) in SEARCH_ELEVATION_STEPS_DEG.iter().enumerate() {
+                for (ai, da) in SEARCH_AZIMUTH_STEPS_DEG.iter().enumerate() {
+                    // Elevation steps alternate down/up: entries 1, 2 are one step, 3, 4 two.
+                    let steps = di + ei.div_ceil(2) + ai;
+                    combos.push((steps, di, ei, ai, *dd, *de, *da));
+                }
+            }
+        }
+        combos.sort_by_key(|c| (c.0, c.1, c.2, c.3));
+        let (lo, hi) = SEARCH_ELEVATION_RANGE_DEG;
+        combos
+            .into_iter()
+            .filter_map(|(steps, _, _, _, dd, de, da)| {
+                if steps == 0 {
+                    return Some(nominal);
+                }
+                let distance_m = nominal.distance_m - dd;
+                let el_deg = nominal.elevation_rad.to_degrees() + de;
+                if distance_m < SEARCH_MIN_DISTANCE_M || !(lo..=hi).contains(&el_deg) {
+                    return None;
+                }
+                // Turn towards the base, never past it.
+                let step = da.to_radians().min(turn.abs()) * turn.signum();
+                let az = nominal.azimuth_rad + step;
+                let el = el_deg.to_radians();
+                let dir = Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+                let eye = base + distance_m * dir;
+                (eye.z >= self.min_height_m).then_some(SpherePose {
+                    azimuth_rad: az,
+                    elevation_rad: el,
+                    distance_m,
+                    dir,
+                })
+            })
+            .collect()
     }
 
     /// The unit direction from the target at azimuth `az` and elevation `el` (rad), turned

@@ -60,6 +60,7 @@ fn render_catalogue_preview() {
             intrinsics: intr,
             world_from_camera: look_at(Vec3::new(-0.15, 0.0, 0.55), Vec3::new(0.42, 0.0, 0.0))
                 .expect("pose"),
+            wrist_joints_rad: None,
         };
         let frame = sensor.capture(&render, &view, 0).expect("capture");
         let img = image::RgbImage::from_fn(intr.width, intr.height, |u, v| {

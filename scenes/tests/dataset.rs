@@ -71,11 +71,14 @@ fn fixture() -> (Scene, Vec<Frame>) {
     )
     .unwrap();
     render.objects.push(table);
-    let views: Vec<_> = standard_views(Intrinsics::d455_640x480().scaled_to(160, 120), 0)
+    let mut views: Vec<_> = standard_views(Intrinsics::d455_640x480().scaled_to(160, 120), 0)
         .unwrap()
         .into_iter()
         .take(4)
         .collect();
+    // Two views as the arm took them (joints recorded), two without.
+    views[1].wrist_joints_rad = Some([0.1, -1.2, 1.3, -1.6, -1.45, 0.25]);
+    views[2].wrist_joints_rad = Some([-0.3, -1.0, 1.1, -1.7, -1.5, 3.0]);
     let frames = Sensor::new(SensorConfig::d455())
         .unwrap()
         .capture_all(&render, &views, 3)
@@ -113,6 +116,11 @@ fn round_trip_preserves_everything_up_to_the_png_encoding() {
         assert_eq!(a.camera.index, b.camera.index);
         assert_eq!(a.camera.role, b.camera.role);
         assert_eq!(a.camera.intrinsics, b.camera.intrinsics);
+        assert_eq!(
+            a.camera.wrist_joints_rad, b.camera.wrist_joints_rad,
+            "joints of view {} are read back exactly",
+            a.camera.index
+        );
         assert!(
             a.camera
                 .world_from_camera
@@ -304,6 +312,20 @@ fn wrong_bit_depth_size_and_content_are_named() {
     });
     assert!(
         matches!(e, DatasetError::Invalid { .. }) && t.contains("rigid"),
+        "{t}"
+    );
+    // Joint angles that are not angles.
+    let (e, t) = damaged(|d| {
+        let p = d.join(CAMERAS_FILE);
+        let mut v: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(&p).unwrap()).unwrap();
+        v["views"][2]["wrist_joints_rad"][3] = serde_json::json!(1.0e9);
+        fs::write(&p, v.to_string()).unwrap();
+    });
+    assert!(
+        matches!(e, DatasetError::Invalid { .. })
+            && t.contains("view 2")
+            && t.contains("wrist_joints_rad"),
         "{t}"
     );
 }

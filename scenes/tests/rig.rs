@@ -204,3 +204,61 @@ fn rig_aimed_at_spread_objects_stays_plausible() {
     }
     assert_eq!(RigConfig::for_objects(&[], fov), RigConfig::default());
 }
+
+#[test]
+fn reachable_views_keep_reachable_poses_and_search_the_others() {
+    let intr = Intrinsics::d455_640x480();
+    let rig = RigConfig::default();
+    let nominal = rig.views(intr, 4).unwrap();
+    // An "arm" that reaches every camera below 0.55 m and records its height as a joint.
+    let limit_m = 0.55;
+    let arm = |v: &scenes::camera::CameraView| {
+        let z = v.centre_world().z;
+        (z < limit_m).then_some([f64::from(z), 0.0, 0.0, 0.0, 0.0, 0.0])
+    };
+    let placed = rig.reachable_views(intr, 4, &arm).unwrap();
+    assert_eq!(placed.len(), nominal.len());
+    let mut moved = 0;
+    for (p, n) in placed.iter().zip(&nominal) {
+        assert_eq!((p.index, p.role), (n.index, n.role));
+        if p.role == ViewRole::Eval {
+            assert_eq!(p, n, "eval view {} is not an arm pose", p.index);
+            assert!(p.wrist_joints_rad.is_none());
+            continue;
+        }
+        let joints = p.wrist_joints_rad.expect("every arm view has its joints");
+        assert_eq!(
+            joints[0],
+            f64::from(p.centre_world().z),
+            "the arm's own solution"
+        );
+        assert!(p.centre_world().z < limit_m);
+        if n.centre_world().z < limit_m {
+            assert_eq!(
+                p.world_from_camera, n.world_from_camera,
+                "view {} kept",
+                p.index
+            );
+        } else {
+            moved += 1;
+            // Still looking at the target, from no closer than the search allows.
+            let to_target = rig.target_world - p.centre_world();
+            let forward = p.world_from_camera.z_axis.truncate();
+            assert!(
+                forward.dot(to_target.normalize()) > 0.9999,
+                "view {}",
+                p.index
+            );
+            assert!(to_target.length() >= scenes::rig::SEARCH_MIN_DISTANCE_M - 1e-4);
+        }
+    }
+    assert!(moved > 0, "some nominal views are above {limit_m} m");
+    // Deterministic.
+    assert_eq!(rig.reachable_views(intr, 4, &arm).unwrap(), placed);
+    // An arm that reaches nothing: refused, naming the first arm view.
+    let err = rig
+        .reachable_views(intr, 4, &|_| None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("view 0") && err.contains("reachable"), "{err}");
+}

@@ -34,6 +34,7 @@ fn top_down(height_m: f32, intr: Intrinsics) -> CameraView {
             (-Vec3::Z).extend(0.0),
             Vec3::new(0.0, 0.0, height_m).extend(1.0),
         ),
+        wrist_joints_rad: None,
     }
 }
 

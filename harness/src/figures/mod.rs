@@ -208,6 +208,7 @@ pub(crate) mod test_frames {
                     cy: 1.5,
                 },
                 world_from_camera: glam::Mat4::IDENTITY,
+                wrist_joints_rad: None,
             },
             rgb: vec![[0; 3]; n],
             depth_m: gt_depth_m.clone(),

@@ -71,6 +71,7 @@ pub fn painted_frame(
             role: ViewRole::Scan,
             intrinsics: Intrinsics::d455_640x480().scaled_to(width, height),
             world_from_camera: Mat4::IDENTITY,
+            wrist_joints_rad: None,
         },
         rgb: vec![[128, 128, 128]; n],
         depth_m: vec![1.0; n],
