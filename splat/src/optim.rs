@@ -4,11 +4,30 @@
 
 use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::SplatError;
 use crate::field::{FieldGrad, GaussianField, Param};
 use crate::project::{rotation_matrix, sigmoid};
+
+/// Parameters per parallel chunk of an Adam step.
+const ADAM_CHUNK: usize = 16 * 1024;
+
+/// One Adam update of a chunk (`[beta1, beta2, eps, lr, 1 - beta1^t, 1 - beta2^t]`), the
+/// accumulated gradient reset to 0.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn adam_update(xs: &mut [f32], ms: &mut [f32], vs: &mut [f32], accs: &mut [f32], c: [f32; 6]) {
+    let [b1, b2, eps, lr, bc1, bc2] = c;
+    for (((x, m), v), a) in xs.iter_mut().zip(ms).zip(vs).zip(accs) {
+        *m = b1 * *m + (1.0 - b1) * *a;
+        *v = b2 * *v + (1.0 - b2) * *a * *a;
+        let m_hat = *m / bc1;
+        let v_hat = *v / bc2;
+        *x -= lr * m_hat / (v_hat.sqrt() + eps);
+        *a = 0.0;
+    }
+}
 
 /// An exponential learning-rate schedule: `lr(step) = exp(lerp(ln lr_init, ln lr_final, t))`
 /// with `t = min(step / max_steps, 1)`; constant when `lr_final == lr_init`.
@@ -181,9 +200,14 @@ impl Adam {
                     actual: gr.len().min(st.m.len()),
                 });
             }
-            for (a, x) in st.accum.iter_mut().zip(gr) {
-                *a += *x;
-            }
+            st.accum
+                .par_chunks_mut(ADAM_CHUNK)
+                .zip(gr.par_chunks(ADAM_CHUNK))
+                .for_each(|(acc, gc)| {
+                    for (a, x) in acc.iter_mut().zip(gc) {
+                        *a += *x;
+                    }
+                });
             st.accumulated += 1;
             if st.accumulated < g.accumulate_steps.max(1) {
                 continue;
@@ -193,19 +217,15 @@ impl Adam {
             let lr = g.lr.at(step);
             let bc1 = 1.0 - b1.powi(st.updates as i32);
             let bc2 = 1.0 - b2.powi(st.updates as i32);
-            for (((x, m), v), a) in values
-                .iter_mut()
-                .zip(&mut st.m)
-                .zip(&mut st.v)
-                .zip(&mut st.accum)
-            {
-                *m = b1 * *m + (1.0 - b1) * *a;
-                *v = b2 * *v + (1.0 - b2) * *a * *a;
-                let m_hat = *m / bc1;
-                let v_hat = *v / bc2;
-                *x -= lr * m_hat / (v_hat.sqrt() + eps);
-                *a = 0.0;
-            }
+            // Element-wise, so chunks in parallel give the same bytes as one loop.
+            values
+                .par_chunks_mut(ADAM_CHUNK)
+                .zip(st.m.par_chunks_mut(ADAM_CHUNK))
+                .zip(st.v.par_chunks_mut(ADAM_CHUNK))
+                .zip(st.accum.par_chunks_mut(ADAM_CHUNK))
+                .for_each(|(((xs, ms), vs), accs)| {
+                    adam_update(xs, ms, vs, accs, [b1, b2, eps, lr, bc1, bc2]);
+                });
         }
         Ok(())
     }
