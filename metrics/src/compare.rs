@@ -73,14 +73,23 @@ pub struct Tolerances {
     /// Relative growth of a time allowed before it regresses (default: 0.5, i.e. +50%;
     /// wall times vary with the machine and its load).
     pub time_relative: f64,
+    /// Growth of a time (s) always allowed, whatever its relative size (default: 0.01 s): a
+    /// query of 0.4 ms that takes 0.7 ms on a busy machine is noise, not a regression.
+    #[serde(default = "default_time_floor_s")]
+    pub time_floor_s: f64,
     /// Relative growth of a peak memory allowed (default: 0.1, i.e. +10%).
     pub memory_relative: f64,
+}
+
+fn default_time_floor_s() -> f64 {
+    0.01
 }
 
 impl Default for Tolerances {
     fn default() -> Self {
         Self {
             time_relative: 0.5,
+            time_floor_s: default_time_floor_s(),
             memory_relative: 0.1,
         }
     }
@@ -204,6 +213,9 @@ pub enum Rule {
     MinEffect(f64),
     /// Relative tolerance on the table row.
     Relative(f64),
+    /// Relative tolerance on the table row, with an absolute floor (in the metric's unit)
+    /// below which a growth never counts.
+    RelativeWithFloor(f64, f64),
 }
 
 impl Rule {
@@ -211,6 +223,13 @@ impl Rule {
         match self {
             Self::MinEffect(e) => format!("paired, effect {}", unit.show(Some(e))),
             Self::Relative(r) => format!("tolerance {:+.0}%", 100.0 * r),
+            Self::RelativeWithFloor(r, floor) => {
+                format!(
+                    "tolerance {:+.0}%, at least {}",
+                    100.0 * r,
+                    unit.show(Some(floor))
+                )
+            }
         }
     }
 }
@@ -679,11 +698,13 @@ fn judge_relative(
     baseline: f64,
     now: Option<f64>,
     tolerance: f64,
+    floor: f64,
 ) -> MetricDelta {
+    let allowed = (baseline * tolerance).max(floor);
     let verdict = match now {
         None => Verdict::Missing,
-        Some(n) if n.is_nan() || n > baseline * (1.0 + tolerance) => Verdict::Regressed,
-        Some(n) if n < baseline * (1.0 - tolerance) => Verdict::Improved,
+        Some(n) if n.is_nan() || n > baseline + allowed => Verdict::Regressed,
+        Some(n) if n < baseline - allowed => Verdict::Improved,
         Some(_) => Verdict::Unchanged,
     };
     MetricDelta {
@@ -697,7 +718,11 @@ fn judge_relative(
         now,
         difference: now.map(|n| n - baseline),
         ci: None,
-        rule: Rule::Relative(tolerance),
+        rule: if floor > 0.0 {
+            Rule::RelativeWithFloor(tolerance, floor)
+        } else {
+            Rule::Relative(tolerance)
+        },
         verdict,
     }
 }
@@ -847,6 +872,7 @@ pub fn compare(
                 b.time_per_query_s,
                 n.map(|r| r.time_per_query_s),
                 tol.time_relative,
+                tol.time_floor_s,
             ));
             deltas.push(judge_relative(
                 "table1",
@@ -856,6 +882,7 @@ pub fn compare(
                 b.peak_memory_bytes as f64,
                 n.map(|r| r.peak_memory_bytes as f64),
                 tol.memory_relative,
+                0.0,
             ));
         }
     }
@@ -956,6 +983,7 @@ pub fn compare(
                 b.time_s,
                 n.map(|r| r.time_s),
                 tol.time_relative,
+                tol.time_floor_s,
             ));
             deltas.push(judge_relative(
                 "table3",
@@ -965,6 +993,7 @@ pub fn compare(
                 b.peak_memory_bytes as f64,
                 n.map(|r| r.peak_memory_bytes as f64),
                 tol.memory_relative,
+                0.0,
             ));
         }
         let optional: [(&str, Unit, Better, Opt); 4] = [
@@ -1334,6 +1363,31 @@ mod tests {
                 .contains("two table1 records have the key (s0, ours, \"q0\", view 0)"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_sub_millisecond_time_that_grows_by_less_than_the_floor_is_not_a_regression() {
+        let mut base = run();
+        base.tables.table1[0].time_per_query_s = 0.0004;
+        let mut now = base.clone();
+        // +75 %, but only 0.3 ms: within the 10 ms floor.
+        now.tables.table1[0].time_per_query_s = 0.0007;
+        let c = compare(&base, &now, &CompareConfig::default()).unwrap();
+        assert!(c.regressions().is_empty(), "{}", c.report());
+        assert!(
+            c.report().contains("tolerance +50%, at least 0.010 s"),
+            "{}",
+            c.report()
+        );
+        // Past the floor it counts.
+        now.tables.table1[0].time_per_query_s = 0.0204;
+        let c = compare(&base, &now, &CompareConfig::default()).unwrap();
+        assert_eq!(c.regressions().len(), 1, "{}", c.report());
+        // Memory has no floor: +10 % is +10 %.
+        let mut now = base.clone();
+        now.tables.table1[0].peak_memory_bytes = base.tables.table1[0].peak_memory_bytes * 12 / 10;
+        let c = compare(&base, &now, &CompareConfig::default()).unwrap();
+        assert_eq!(c.regressions().len(), 1, "{}", c.report());
     }
 
     #[test]
