@@ -689,7 +689,8 @@ fn judge_paired(p: Paired<'_>, boot: &BootstrapConfig) -> Result<MetricDelta, Me
     })
 }
 
-/// Judges a table-row value by a relative tolerance (lower is better).
+/// Judges a table-row value by a relative tolerance with an absolute floor, `(relative,
+/// floor)`: it regresses when it grows by more than both (lower is better).
 fn judge_relative(
     table: &str,
     method: &str,
@@ -697,8 +698,7 @@ fn judge_relative(
     unit: Unit,
     baseline: f64,
     now: Option<f64>,
-    tolerance: f64,
-    floor: f64,
+    (tolerance, floor): (f64, f64),
 ) -> MetricDelta {
     let allowed = (baseline * tolerance).max(floor);
     let verdict = match now {
@@ -871,8 +871,7 @@ pub fn compare(
                 Unit::Seconds,
                 b.time_per_query_s,
                 n.map(|r| r.time_per_query_s),
-                tol.time_relative,
-                tol.time_floor_s,
+                (tol.time_relative, tol.time_floor_s),
             ));
             deltas.push(judge_relative(
                 "table1",
@@ -881,8 +880,7 @@ pub fn compare(
                 Unit::Bytes,
                 b.peak_memory_bytes as f64,
                 n.map(|r| r.peak_memory_bytes as f64),
-                tol.memory_relative,
-                0.0,
+                (tol.memory_relative, 0.0),
             ));
         }
     }
@@ -982,8 +980,7 @@ pub fn compare(
                 Unit::Seconds,
                 b.time_s,
                 n.map(|r| r.time_s),
-                tol.time_relative,
-                tol.time_floor_s,
+                (tol.time_relative, tol.time_floor_s),
             ));
             deltas.push(judge_relative(
                 "table3",
@@ -992,8 +989,7 @@ pub fn compare(
                 Unit::Bytes,
                 b.peak_memory_bytes as f64,
                 n.map(|r| r.peak_memory_bytes as f64),
-                tol.memory_relative,
-                0.0,
+                (tol.memory_relative, 0.0),
             ));
         }
         let optional: [(&str, Unit, Better, Opt); 4] = [
