@@ -168,19 +168,26 @@ impl Decoder {
     }
 }
 
-/// `out = b2 + w2 h` of one sample from `w2` in `[hidden, out]` layout: each output's
-/// products summed from `-0.0` (as `Iterator::sum`) in hidden order, zero hidden units skipped.
+/// `out += sum_j weights[j] * rows[j, :]` (`rows` is `[weights.len(), out.len()]`), summed
+/// over `j` in order, rows whose weight is zero skipped, vectorised over `out`: every entry's
+/// sum keeps the order of a per-entry loop, so the bytes are the same.
 #[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
-fn output_by_hidden(w2t: &[f32], b2: &[f32], h: &[f32], out: &mut [f32]) {
-    let no = out.len();
-    out.fill(-0.0);
-    for (j, hj) in h.iter().enumerate() {
-        if *hj != 0.0 {
-            for (o, w) in out.iter_mut().zip(&w2t[j * no..(j + 1) * no]) {
-                *o += w * hj;
+pub(crate) fn add_weighted_rows(rows: &[f32], weights: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    for (j, wj) in weights.iter().enumerate() {
+        if *wj != 0.0 {
+            for (o, r) in out.iter_mut().zip(&rows[j * n..(j + 1) * n]) {
+                *o += wj * r;
             }
         }
     }
+}
+
+/// `out = b2 + w2 h` of one sample from `w2` in `[hidden, out]` layout: each output's
+/// products summed from `-0.0` (as `Iterator::sum`) in hidden order, zero hidden units skipped.
+fn output_by_hidden(w2t: &[f32], b2: &[f32], h: &[f32], out: &mut [f32]) {
+    out.fill(-0.0);
+    add_weighted_rows(w2t, h, out);
     for (o, b) in out.iter_mut().zip(b2) {
         *o += b;
     }
@@ -188,16 +195,8 @@ fn output_by_hidden(w2t: &[f32], b2: &[f32], h: &[f32], out: &mut [f32]) {
 
 /// d loss / d pre-activation of one sample: `sum_k grad_f[k] w2[k, :]` in output order, zeroed
 /// where the ReLU was inactive.
-#[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
 fn hidden_grad(w2: &[f32], grad_f: &[f32], h: &[f32], ga: &mut [f32]) {
-    let nh = ga.len();
-    for (k, g) in grad_f.iter().enumerate() {
-        if *g != 0.0 {
-            for (a, w) in ga.iter_mut().zip(&w2[k * nh..(k + 1) * nh]) {
-                *a += g * w;
-            }
-        }
-    }
+    add_weighted_rows(w2, grad_f, ga);
     for (a, hv) in ga.iter_mut().zip(h) {
         if *hv <= 0.0 {
             *a = 0.0;

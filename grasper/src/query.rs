@@ -441,21 +441,6 @@ struct RowCache {
     canonical_cos: Vec<Vec<f32>>,
 }
 
-/// `y = G h` for the symmetric `[H, H]` Gram matrix `G`, summed over `j` in order (zero
-/// entries of `h` skipped), vectorised over `y`.
-#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
-fn gram_times(gram: &[f32], h: &[f32], y: &mut [f32]) {
-    let nh = h.len();
-    y.fill(0.0);
-    for (j, hj) in h.iter().enumerate() {
-        if *hj != 0.0 {
-            for (yy, g) in y.iter_mut().zip(&gram[j * nh..(j + 1) * nh]) {
-                *yy += hj * g;
-            }
-        }
-    }
-}
-
 fn decoded_rows(dec: &Decoder, dc: &DecoderCache, latents: &[f32], d: usize) -> RowCache {
     let nh = dec.hidden_dim;
     let m = latents.len() / d.max(1);
@@ -480,7 +465,9 @@ fn decoded_rows(dec: &Decoder, dc: &DecoderCache, latents: &[f32], d: usize) -> 
                     for j in 0..nh {
                         h[j] = (a[j] + s * dc.scale_col[j]).max(0.0);
                     }
-                    gram_times(&dc.gram, h, y);
+                    // y = G h (G symmetric).
+                    y.fill(0.0);
+                    crate::decoder::add_weighted_rows(&dc.gram, h, y);
                     let quad: f32 = h.iter().zip(y.iter()).map(|(a, b)| a * b).sum();
                     let lin: f32 = h.iter().zip(&dc.u).map(|(a, b)| a * b).sum();
                     let inv = 1.0 / (quad + 2.0 * lin + dc.b2_sq).max(1e-12).sqrt();

@@ -184,6 +184,25 @@ pub fn joint_distance(a: &Joints, b: &Joints) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Every IK solution within the joint limits whose forward kinematics reproduce the pose
+/// within `tolerance_m` (position and rotation matrix entries), nearest `current` (in
+/// [`joint_distance`]) first, ties in [`inverse_all`]'s order; empty when the pose is
+/// unreachable.
+pub fn inverse_sorted(
+    world_from_flange: &DMat4,
+    current: &Joints,
+    tolerance_m: f64,
+) -> Vec<Joints> {
+    let mut solutions: Vec<(f64, Joints)> = inverse_all(world_from_flange, current[5])
+        .iter()
+        .filter_map(|q| nearest_within_limits(q, current))
+        .filter(|q| pose_error(&dh_forward(q), world_from_flange) <= tolerance_m)
+        .map(|q| (joint_distance(&q, current), q))
+        .collect();
+    solutions.sort_by(|a, b| a.0.total_cmp(&b.0));
+    solutions.into_iter().map(|(_, q)| q).collect()
+}
+
 /// The IK solution nearest `current` (in [`joint_distance`]) within the joint limits whose
 /// forward kinematics reproduce the pose within `tolerance_m` (position) and `tolerance_m`
 /// (rotation matrix entries); `None` when the pose is unreachable.
@@ -192,20 +211,9 @@ pub fn inverse_nearest(
     current: &Joints,
     tolerance_m: f64,
 ) -> Option<Joints> {
-    let mut best: Option<(f64, Joints)> = None;
-    for q in inverse_all(world_from_flange, current[5]) {
-        let Some(q) = nearest_within_limits(&q, current) else {
-            continue;
-        };
-        if pose_error(&dh_forward(&q), world_from_flange) > tolerance_m {
-            continue;
-        }
-        let d = joint_distance(&q, current);
-        if best.is_none_or(|(bd, _)| d < bd) {
-            best = Some((d, q));
-        }
-    }
-    best.map(|(_, q)| q)
+    inverse_sorted(world_from_flange, current, tolerance_m)
+        .into_iter()
+        .next()
 }
 
 /// Largest absolute difference of the position (m) and rotation entries of two poses.

@@ -59,17 +59,8 @@ impl<'a> WristReach<'a> {
     /// Joint angles (rad) that put the camera at `view`'s pose without collision, nearest
     /// home among such solutions; `None` when there is none.
     pub fn joints(&self, view: &CameraView) -> Option<[f64; 6]> {
-        let flange = self.flange_pose(view);
-        let mut solutions: Vec<(f64, Joints)> = ik::inverse_all(&flange, self.home[5])
-            .iter()
-            .filter_map(|q| ik::nearest_within_limits(q, &self.home))
-            .filter(|q| ik::pose_error(&ik::dh_forward(q), &flange) <= 1e-6)
-            .map(|q| (ik::joint_distance(&q, &self.home), q))
-            .collect();
-        solutions.sort_by(|a, b| a.0.total_cmp(&b.0));
-        solutions
+        ik::inverse_sorted(&self.flange_pose(view), &self.home, 1e-6)
             .into_iter()
-            .map(|(_, q)| q)
             .find(|q| self.first_contact(q).is_none())
     }
 
@@ -103,25 +94,15 @@ pub fn view_reachability(
     views: &[CameraView],
     cfg: &ExecConfig,
 ) -> Vec<ViewReach> {
-    let obstacles = Obstacles::from_scene(scene, catalogue);
-    let camera_from_flange = model.flange_from_camera().inverse();
-    let home: Joints = home_joints(model, cfg).unwrap_or([0.0; 6]);
+    let reach = WristReach::new(model, scene, catalogue, cfg);
     views
         .iter()
         .map(|v| {
-            let c = v.world_from_camera.to_cols_array().map(f64::from);
-            let world_from_camera = crate::model::orthonormalised(DMat4::from_cols_array(&c));
-            let flange = world_from_camera * camera_from_flange;
-            let joints = ik::inverse_nearest(&flange, &home, 1e-6);
-            let collision = joints.and_then(|q| {
-                collision::contacts(model, &obstacles, &q, 0.0, LinkSet::All, 0.0, &|_| false)
-                    .first()
-                    .map(|c| format!("{} ({}) against {:?}", c.link, c.element, c.obstacle))
-            });
+            let joints = ik::inverse_nearest(&reach.flange_pose(v), &reach.home, 1e-6);
             ViewReach {
                 view: v.index,
                 joints_rad: joints,
-                collision,
+                collision: joints.and_then(|q| reach.first_contact(&q)),
             }
         })
         .collect()

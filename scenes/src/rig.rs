@@ -269,8 +269,10 @@ impl RigConfig {
                 views.push(self.view_at(i, role, intrinsics, nominal)?);
                 continue;
             }
+            let poses = self.search_poses(nominal);
+            let tried = poses.len();
             let mut placed = None;
-            for pose in self.search_poses(nominal) {
+            for pose in poses {
                 let Ok(mut view) = self.view_at(i, role, intrinsics, pose) else {
                     continue;
                 };
@@ -283,7 +285,7 @@ impl RigConfig {
             views.push(placed.ok_or(RigError::NoReachablePose {
                 view: i as u32,
                 role,
-                tried: self.search_poses(nominal).len(),
+                tried,
             })?);
         }
         Ok(views)
@@ -359,8 +361,8 @@ impl RigConfig {
     /// distance, elevation, azimuth; poses closer than [`SEARCH_MIN_DISTANCE_M`], below
     /// `min_height_m` or outside elevations [`SEARCH_ELEVATION_RANGE_DEG`] are left out.
     fn search_poses(&self, nominal: SpherePose) -> Vec<SpherePose> {
-        let base = self.target_world;
-        let towards_base = (-base.y).atan2(-base.x);
+        let target = self.target_world;
+        let towards_base = (-target.y).atan2(-target.x);
         let mut turn = towards_base - nominal.azimuth_rad;
         turn =
             (turn + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
@@ -392,7 +394,7 @@ impl RigConfig {
                 let az = nominal.azimuth_rad + step;
                 let el = el_deg.to_radians();
                 let dir = Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-                let eye = base + distance_m * dir;
+                let eye = target + distance_m * dir;
                 (eye.z >= self.min_height_m).then_some(SpherePose {
                     azimuth_rad: az,
                     elevation_rad: el,
