@@ -1,10 +1,13 @@
 //! One grasp trial, planning and simulation: a top-down grasp of a 0.2 kg block among four
-//! other objects, executed through approach, close, lift and the 3 s hold.
+//! other objects, executed through approach, close, lift and the 3 s hold, in every physics
+//! engine compiled in (`trial/plan_and_simulate_box_grasp` is rapier, for continuity with
+//! earlier reports; `trial/mujoco` needs `--features mujoco`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::{Mat3, Mat4, Vec3};
 use grasp::Grasp;
-use robots::execute::{ExecConfig, execute_grasp_with};
+use robots::PhysicsBackend;
+use robots::execute::{ExecConfig, execute_grasp_on};
 use robots::model::RobotModel;
 use scenes::{Catalogue, PlacedObject, Scene};
 
@@ -41,16 +44,25 @@ fn trial(c: &mut Criterion) {
     };
     let model = RobotModel::ur5_2f85().expect("bundled URDF");
     let cfg = ExecConfig::default();
-    let check = execute_grasp_with(&model, &scene, &catalogue, 1, &grasp, &cfg).expect("trial");
-    assert!(
-        check.success,
-        "bench trial must be a full (successful) trial: {check:?}"
-    );
     let mut group = c.benchmark_group("trial");
     group.sample_size(20);
-    group.bench_function("plan_and_simulate_box_grasp", |b| {
-        b.iter(|| execute_grasp_with(&model, &scene, &catalogue, 1, &grasp, &cfg).expect("trial"))
-    });
+    for engine in PhysicsBackend::ALL {
+        let run = || {
+            execute_grasp_on(engine, &model, &scene, &catalogue, 1, &grasp, &cfg).expect("trial")
+        };
+        let check = run();
+        assert!(
+            check.success,
+            "bench trial must be a full (successful) trial in {}: {check:?}",
+            engine.name()
+        );
+        let name = match engine {
+            PhysicsBackend::Rapier => "plan_and_simulate_box_grasp",
+            #[allow(unreachable_patterns)]
+            other => other.name(),
+        };
+        group.bench_function(name, |b| b.iter(run));
+    }
     group.finish();
 }
 

@@ -64,6 +64,99 @@ pub struct ExecConfig {
     pub home_tcp_world_m: [f64; 3],
     /// Joint speed limit used for timing (rad/s) (default: pi/2, half the UR5's 180 deg/s).
     pub joint_speed_radps: f64,
+    /// Settings only the MuJoCo backend reads (`[execution.mujoco]`; default: see
+    /// [`MujocoSettings`]). Recorded in `config.json` only when not the default, so the default
+    /// leaves a run's `config_hash` as it was before the MuJoCo backend existed.
+    #[serde(default, skip_serializing_if = "MujocoSettings::is_default")]
+    pub mujoco: MujocoSettings,
+}
+
+/// The friction cone of MuJoCo's contacts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MujocoCone {
+    /// Elliptic cones (default; `reference/grasp-sim.md` section 6: a high `impratio` needs
+    /// them, mujoco#786).
+    #[default]
+    Elliptic,
+    /// Pyramidal cones (MuJoCo's own default).
+    Pyramidal,
+}
+
+/// MuJoCo settings of the grasp simulation (`reference/grasp-sim.md` sections 6 and 11: elliptic
+/// cones, `impratio` 10, optional `noslip_iterations`). The time step, the pad motor, the grip
+/// force and the table friction are the shared [`ExecConfig`] fields.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MujocoSettings {
+    /// Friction cone (default: `elliptic`).
+    pub cone: MujocoCone,
+    /// Ratio of frictional to normal constraint impedance, MuJoCo `impratio` (dimensionless,
+    /// default: 10, the Menagerie 2F-85's; MuJoCo's own is 1).
+    pub impratio: f64,
+    /// Main solver iterations per step, MuJoCo `iterations` (default: 100, MuJoCo's).
+    pub solver_iterations: u32,
+    /// No-slip solver iterations per step, MuJoCo `noslip_iterations` (default: 0, off; 1-3
+    /// "entirely prevent slip", which would favour MuJoCo over rapier's model).
+    pub noslip_iterations: u32,
+    /// Contact dimensionality of pads and objects, MuJoCo `condim`: 3 (sliding friction), 4
+    /// (plus torsional) or 6 (plus rolling) (default: 4, section 6's advice against slip).
+    pub condim: u32,
+    /// Contact and weld stiffness as the `solref` time constant in time steps (default: 2, the
+    /// smallest MuJoCo accepts; damping ratio 1).
+    pub contact_timeconst_steps: f64,
+    /// Multi-point contacts between convex shapes, MuJoCo's `multiccd` flag (default: true: a
+    /// pad face on a flat side touches at several points, as rapier's contact manifolds do).
+    pub multiccd: bool,
+}
+
+impl Default for MujocoSettings {
+    fn default() -> Self {
+        Self {
+            cone: MujocoCone::Elliptic,
+            impratio: 10.0,
+            solver_iterations: 100,
+            noslip_iterations: 0,
+            condim: 4,
+            contact_timeconst_steps: 2.0,
+            multiccd: true,
+        }
+    }
+}
+
+impl MujocoSettings {
+    /// Whether every field is the default (then `config.json` leaves the section out).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), ExecError> {
+        let bad = |field, value, reason| {
+            Err(ExecError::BadConfig {
+                field,
+                value,
+                reason,
+            })
+        };
+        if !(self.impratio.is_finite() && self.impratio >= 1.0) {
+            return bad("mujoco.impratio", self.impratio, "must be at least 1");
+        }
+        if self.solver_iterations == 0 {
+            return bad("mujoco.solver_iterations", 0.0, "must be at least 1");
+        }
+        if ![3, 4, 6].contains(&self.condim) {
+            return bad("mujoco.condim", f64::from(self.condim), "must be 3, 4 or 6");
+        }
+        if !(self.contact_timeconst_steps.is_finite() && self.contact_timeconst_steps >= 2.0) {
+            return bad(
+                "mujoco.contact_timeconst_steps",
+                self.contact_timeconst_steps,
+                "must be at least 2 (MuJoCo's smallest stable time constant)",
+            );
+        }
+        Ok(())
+    }
 }
 
 impl Default for ExecConfig {
@@ -93,6 +186,7 @@ impl Default for ExecConfig {
             target_penetration_tolerance_m: 0.003,
             home_tcp_world_m: [0.30, 0.0, 0.45],
             joint_speed_radps: std::f64::consts::FRAC_PI_2,
+            mujoco: MujocoSettings::default(),
         }
     }
 }
@@ -180,6 +274,6 @@ impl ExecConfig {
         if !self.home_tcp_world_m.iter().all(|v| v.is_finite()) {
             return bad("home_tcp_world_m", f64::NAN, "must be finite");
         }
-        Ok(())
+        self.mujoco.validate()
     }
 }

@@ -36,7 +36,7 @@ pub mod config;
 pub mod planning;
 pub mod protocol;
 
-pub use config::ExecConfig;
+pub use config::{ExecConfig, MujocoCone, MujocoSettings};
 pub use planning::home_joints;
 pub use protocol::{
     ExecError, FailureReason, PlaceOutcome, PlaceTarget, TrialOutcome, check_grasp,

@@ -42,6 +42,9 @@ pub enum FailureReason {
     Slipped,
     /// Another object was lifted instead of the target.
     WrongObject,
+    /// The physics engine's simulation went unstable (non-finite state or a solver warning,
+    /// see [`GraspPhysics::instability`]); the trial says nothing about the grasp.
+    Unstable,
 }
 
 /// The result of one grasp trial.
@@ -111,6 +114,15 @@ pub enum ExecError {
     /// The robot description failed to load.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// A physics engine could not be used (library missing or of the wrong version, a model it
+    /// refused).
+    #[error("physics engine {engine}: {problem}")]
+    Engine {
+        /// The engine's name (`rapier`, `mujoco`).
+        engine: &'static str,
+        /// What is wrong.
+        problem: String,
+    },
 }
 
 /// The trial's objects resolved from the catalogue, scene order: hulls, per-piece masses
@@ -406,6 +418,15 @@ pub fn execute_grasp_on(
         PhysicsBackend::Rapier => {
             execute_grasp_in::<RapierPhysics>(model, scene, catalogue, target_instance, grasp, cfg)
         }
+        #[cfg(feature = "mujoco")]
+        PhysicsBackend::Mujoco => execute_grasp_in::<crate::physics::MujocoPhysics>(
+            model,
+            scene,
+            catalogue,
+            target_instance,
+            grasp,
+            cfg,
+        ),
     }
 }
 
@@ -436,6 +457,11 @@ fn execute_grasp_in<B: GraspPhysics>(
     } = picked;
     let finish =
         |phys: &B, success: bool, failure: Option<(FailureReason, String)>, h: f64, slip: f64| {
+            // An unstable simulation voids whatever the poses say.
+            let (success, failure) = match phys.instability() {
+                Some(why) => (false, Some((FailureReason::Unstable, why))),
+                None => (success, failure),
+            };
             let (failure, detail) = match failure {
                 Some((r, d)) => (Some(r), d),
                 None => (None, String::new()),
@@ -680,6 +706,15 @@ pub fn pick_and_place_on(
         PhysicsBackend::Rapier => {
             pick_and_place_in::<RapierPhysics>(scene, catalogue, target_instance, grasp, place, cfg)
         }
+        #[cfg(feature = "mujoco")]
+        PhysicsBackend::Mujoco => pick_and_place_in::<crate::physics::MujocoPhysics>(
+            scene,
+            catalogue,
+            target_instance,
+            grasp,
+            place,
+            cfg,
+        ),
     }
 }
 
@@ -734,6 +769,10 @@ fn pick_and_place_in<B: GraspPhysics>(
         ..
     } = picked;
     let mk_pick = |phys: &B, f: Option<(FailureReason, String)>, h: f64| {
+        let f = phys
+            .instability()
+            .map(|why| (FailureReason::Unstable, why))
+            .or(f);
         let (failure, detail) = f.map_or((None, String::new()), |(r, d)| (Some(r), d));
         TrialOutcome {
             success: failure.is_none(),
@@ -860,7 +899,7 @@ fn pick_and_place_in<B: GraspPhysics>(
     let still = phys.object_speed_mps(target) < 0.02;
     Ok(PlaceOutcome {
         pick: mk_pick(&phys, None, lift_height_m),
-        placed: on_table && still && err < 0.03,
+        placed: on_table && still && err < 0.03 && phys.instability().is_none(),
         world_from_ee_before: ee_before.as_mat4(),
         world_from_ee_after: ee_after.as_mat4(),
         world_from_object_final: final_pose.as_mat4(),

@@ -2,7 +2,9 @@
 //! (`crate::execute`) drives, the backend-neutral description of what a trial world holds
 //! ([`TrialSetup`], [`TrialObject`]), and the [`PhysicsBackend`] choice.
 //!
-//! - [`rapier`]: [`RapierPhysics`], the default (and for now only) backend.
+//! - [`rapier`]: [`RapierPhysics`], the default backend.
+//! - `mujoco` (cargo feature `mujoco`): `MujocoPhysics`, MuJoCo 3.17.0 through `mujoco-rs`,
+//!   the cross-check engine (`bench run --physics mujoco|both`).
 //!
 //! A backend owns the simulated world of one trial: the table, the scene's objects and the
 //! gripper (palm and two pads). The arm is never simulated: the protocol commands the
@@ -11,6 +13,8 @@
 //! back through the trait, so a backend is free in how it models contacts and actuation, as
 //! long as it documents its model.
 
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod rapier;
 
 use glam::{DMat4, DVec3, Mat4, Vec3};
@@ -23,6 +27,8 @@ use crate::ik::Joints;
 use crate::model::RobotModel;
 use crate::plan::JointPath;
 
+#[cfg(feature = "mujoco")]
+pub use mujoco::MujocoPhysics;
 pub use rapier::RapierPhysics;
 
 /// Which physics backend simulates the grasp (serde and the command line: kebab-case).
@@ -34,16 +40,35 @@ pub enum PhysicsBackend {
     /// rapier 0.36 ([`RapierPhysics`]) (the default).
     #[default]
     Rapier,
+    /// MuJoCo 3.17.0 (`MujocoPhysics`), only in a build with the `mujoco` feature.
+    #[cfg(feature = "mujoco")]
+    Mujoco,
 }
 
 impl PhysicsBackend {
     /// Every backend compiled in, in a fixed order.
+    #[cfg(not(feature = "mujoco"))]
     pub const ALL: [PhysicsBackend; 1] = [PhysicsBackend::Rapier];
+    /// Every backend compiled in, in a fixed order.
+    #[cfg(feature = "mujoco")]
+    pub const ALL: [PhysicsBackend; 2] = [PhysicsBackend::Rapier, PhysicsBackend::Mujoco];
 
     /// The kebab-case name (as serde writes it).
     pub fn name(self) -> &'static str {
         match self {
             PhysicsBackend::Rapier => "rapier",
+            #[cfg(feature = "mujoco")]
+            PhysicsBackend::Mujoco => "mujoco",
+        }
+    }
+
+    /// Checks that the engine can run here (for MuJoCo: the library loaded at run time is
+    /// the version the build binds); the error is one line.
+    pub fn check_available(self) -> Result<(), String> {
+        match self {
+            PhysicsBackend::Rapier => Ok(()),
+            #[cfg(feature = "mujoco")]
+            PhysicsBackend::Mujoco => mujoco::check_library(),
         }
     }
 }
@@ -126,6 +151,13 @@ pub trait GraspPhysics: Sized {
     /// Current inward travel of the left and right pad from fully open (m), from the
     /// simulated pad poses.
     fn pad_travel_m(&self) -> [f64; 2];
+
+    /// Why the simulation can no longer be trusted (non-finite state, a solver warning), the
+    /// first time it happened; `None` while it is sound (always, for a backend that cannot
+    /// tell). The protocol fails a trial with an instability as `unstable`.
+    fn instability(&self) -> Option<String> {
+        None
+    }
 
     /// Opening between the pad faces (m), from [`GraspPhysics::pad_travel_m`].
     fn opening_m(&self) -> f64 {
