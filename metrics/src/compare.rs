@@ -594,10 +594,16 @@ fn query_key(r: &QueryRecord) -> String {
 }
 
 fn trial_key(r: &TrialRecord) -> String {
-    format!(
-        "({}, {}, instance {}, trial {})",
-        r.scene, r.method, r.target_instance, r.trial
-    )
+    match &r.engine {
+        None => format!(
+            "({}, {}, instance {}, trial {})",
+            r.scene, r.method, r.target_instance, r.trial
+        ),
+        Some(e) => format!(
+            "({}, {}, instance {}, trial {}, engine {e})",
+            r.scene, r.method, r.target_instance, r.trial
+        ),
+    }
 }
 
 fn update_key(r: &UpdateRecord) -> String {
@@ -771,15 +777,15 @@ fn row_differences<T: Serialize>(
     table: &str,
     base: &[T],
     now: &[T],
-    method: impl Fn(&T) -> &str,
+    method: impl Fn(&T) -> String,
     out: &mut Vec<ExactDifference>,
 ) {
     for b in base {
         match now.iter().find(|n| method(n) == method(b)) {
-            Some(n) => field_differences(table, method(b), b, n, out),
+            Some(n) => field_differences(table, &method(b), b, n, out),
             None => out.push(ExactDifference {
                 table: table.into(),
-                key: method(b).into(),
+                key: method(b),
                 field: "row".into(),
                 baseline: "present".into(),
                 now: "-".into(),
@@ -790,7 +796,7 @@ fn row_differences<T: Serialize>(
         if !base.iter().any(|b| method(b) == method(n)) {
             out.push(ExactDifference {
                 table: table.into(),
-                key: method(n).into(),
+                key: method(n),
                 field: "row".into(),
                 baseline: "-".into(),
                 now: "present".into(),
@@ -906,19 +912,20 @@ pub fn compare(
     );
     let m = match_records("table2", &bt, &nt, &baseline.trial_records, trial_key);
     unmatched.extend(m.unmatched);
-    let methods = methods_in(
-        baseline
-            .tables
-            .table2
-            .iter()
-            .map(|r| r.method.as_str())
-            .chain(baseline.trial_records.iter().map(|r| r.method.as_str())),
-    );
+    // One judgement per Table II row: per method, and per engine when the trials carry one.
+    let row_labels: Vec<String> = baseline
+        .tables
+        .table2
+        .iter()
+        .map(|r| crate::records::row_label(&r.method, r.engine.as_deref()))
+        .chain(baseline.trial_records.iter().map(TrialRecord::row_label))
+        .collect();
+    let methods = methods_in(row_labels.iter().map(String::as_str));
     for method in &methods {
         let samples: Vec<Sample> = m
             .pairs
             .iter()
-            .filter(|(b, _)| b.method == *method)
+            .filter(|(b, _)| b.row_label() == *method)
             .map(|(b, n)| {
                 (
                     format!("{}/{}", b.scene, b.target_instance),
@@ -1053,21 +1060,21 @@ pub fn compare(
             "table1 rows",
             &b.table1,
             &n.table1,
-            |r| &r.method,
+            |r| r.method.clone(),
             &mut exact,
         );
         row_differences(
             "table2 rows",
             &b.table2,
             &n.table2,
-            |r| &r.method,
+            |r| crate::records::row_label(&r.method, r.engine.as_deref()),
             &mut exact,
         );
         row_differences(
             "table3 rows",
             &b.table3,
             &n.table3,
-            |r| &r.method,
+            |r| r.method.clone(),
             &mut exact,
         );
     }
@@ -1116,6 +1123,7 @@ mod tests {
             lift_m: if success { 0.12 } else { 0.0 },
             seconds: 1.0,
             normal_filter: None,
+            engine: None,
         }
     }
 
@@ -1172,6 +1180,7 @@ mod tests {
             tables: Tables {
                 table1: vec![row1("ours"), row1("lseg")],
                 table2: vec![Table2Row {
+                    engine: None,
                     method: "ours".into(),
                     success_rate: 0.8,
                     success_ci: Interval { lo: 0.7, hi: 0.9 },

@@ -9,6 +9,7 @@
 //! over queries (B = 2000); Table II, 95% percentile bootstrap over trials (B = 2000), with
 //! the Wilson score interval alongside.
 
+pub mod agreement;
 pub mod compare;
 mod error;
 pub mod paper;
@@ -18,6 +19,9 @@ pub mod render;
 pub mod stats;
 pub mod tables;
 
+pub use agreement::{
+    AgreementRow, Disagreement, agreement_markdown, disagreements_markdown, physics_agreement,
+};
 pub use compare::{
     CompareConfig, Comparison, MetricDelta, MinEffects, Mode, RunRecords, Tolerances, Verdict,
     compare,

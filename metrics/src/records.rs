@@ -165,6 +165,27 @@ pub struct TrialRecord {
     /// for the others and when the trial had no proposals).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub normal_filter: Option<FilterUse>,
+    /// The physics engine that simulated the trial (`rapier`, `mujoco`), recorded only by runs
+    /// whose physics is not the default rapier alone (`--physics mujoco|both`); with `both`
+    /// every trial has one record per engine, from the identical plan.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engine: Option<String>,
+}
+
+impl TrialRecord {
+    /// The Table II row the record belongs to: the method id, with the engine in brackets when
+    /// one is recorded (`ours [mujoco]`).
+    pub fn row_label(&self) -> String {
+        row_label(&self.method, self.engine.as_deref())
+    }
+}
+
+/// A Table II row label: `method`, or `method [engine]`.
+pub fn row_label(method: &str, engine: Option<&str>) -> String {
+    match engine {
+        Some(e) => format!("{method} [{e}]"),
+        None => method.to_owned(),
+    }
 }
 
 /// The normal filter's part in one grasp trial.

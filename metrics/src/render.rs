@@ -83,7 +83,7 @@ pub fn table2_markdown(rows: &[Table2Row]) -> String {
         let _ = writeln!(
             s,
             "| {} | {} | [{}, {}] | {} | {} | {} | {} |",
-            r.method,
+            crate::records::row_label(&r.method, r.engine.as_deref()),
             pct_ci(r.success_rate, &r.success_ci),
             pct(r.success_ci_wilson.lo),
             pct(r.success_ci_wilson.hi),
@@ -163,6 +163,7 @@ mod tests {
             "{t1}"
         );
         let t2 = table2_markdown(&[Table2Row {
+            engine: None,
             method: "lseg+depth".into(),
             success_rate: 0.25,
             success_ci: ci,
@@ -179,6 +180,7 @@ mod tests {
             "{t2}"
         );
         let t2 = table2_markdown(&[Table2Row {
+            engine: None,
             method: "ours".into(),
             success_rate: 0.5,
             success_ci: ci,

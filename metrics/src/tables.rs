@@ -47,6 +47,10 @@ pub struct Table1Row {
 pub struct Table2Row {
     /// Method id.
     pub method: String,
+    /// The physics engine of the row's trials, when the run recorded one (`--physics
+    /// mujoco|both`; see [`TrialRecord::engine`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engine: Option<String>,
     /// Fraction of successful trials, in \[0, 1\].
     pub success_rate: f64,
     /// 95% percentile bootstrap CI of `success_rate` over trials.
@@ -207,8 +211,25 @@ pub fn table2(
 ) -> Result<Vec<Table2Row>, MetricsError> {
     let methods = ordered_methods(trials.iter().map(|r| r.method.as_str()), order);
     let mut rows = Vec::with_capacity(methods.len());
-    for method in methods {
-        let mine: Vec<&TrialRecord> = trials.iter().filter(|t| t.method == method).collect();
+    // Per method, one row per engine recorded (rapier, the reference engine, first, then the
+    // others by name), or one row when the records carry no engine.
+    let groups = methods.into_iter().flat_map(|method| {
+        let engines: BTreeSet<(bool, Option<String>)> = trials
+            .iter()
+            .filter(|t| t.method == method)
+            .map(|t| {
+                let reference = t.engine.as_deref() == Some(crate::agreement::REFERENCE_ENGINE);
+                (!reference, t.engine.clone())
+            })
+            .collect();
+        engines.into_iter().map(move |(_, e)| (method.clone(), e))
+    });
+    for (method, engine) in groups {
+        let mine: Vec<&TrialRecord> = trials
+            .iter()
+            .filter(|t| t.method == method && t.engine == engine)
+            .collect();
+        let label = crate::records::row_label(&method, engine.as_deref());
         let values: Vec<f64> = mine
             .iter()
             .map(|t| f64::from(u8::from(t.success)))
@@ -231,13 +252,14 @@ pub fn table2(
             success_ci: crate::stats::bootstrap_mean_ci(
                 &values,
                 cfg,
-                &format!("table2/success/{method}"),
+                &format!("table2/success/{label}"),
             )?,
             success_ci_wilson: wilson_interval(successes, n, cfg.confidence)?,
             trials: n,
             successes,
             failures,
             method,
+            engine,
         });
     }
     Ok(rows)
@@ -314,6 +336,7 @@ mod tests {
                 passed: trial,
                 executed_passed: trial > 1,
             }),
+            engine: None,
         }
     }
 
