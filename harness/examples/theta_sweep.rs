@@ -179,6 +179,7 @@ impl SceneStage for SweepStage {
                         lift_m,
                         seconds: started.elapsed().as_secs_f64(),
                         normal_filter: f,
+                        engine: None,
                     }
                 };
                 let seed = proposal_seed(input, trial, target);

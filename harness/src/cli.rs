@@ -220,6 +220,11 @@ pub struct RunArgs {
     /// CPU), cpu or wgpu [default: auto].
     #[arg(long, value_parser = ["auto", "cpu", "wgpu"])]
     pub backend: Option<String>,
+    /// Physics engine of the grasp trials: rapier, mujoco, or both (every Table II trial in
+    /// both engines from the identical plan, with an agreement table) [default: rapier].
+    /// mujoco and both need a build with `--features mujoco` (see the README).
+    #[arg(long, value_parser = ["rapier", "mujoco", "both"])]
+    pub physics: Option<String>,
     /// Baseline results.json (or run folder) of the same preset, seed and configuration:
     /// checked before the run, then compared with it (paired, as `bench compare`) into
     /// OUT/compare.md and a section of OUT/report.html. The exit status stays the run's; gate
@@ -287,6 +292,9 @@ impl RunArgs {
         }
         if let Some(v) = &self.backend {
             c.backend = BackendChoice::from_name(v)?;
+        }
+        if let Some(v) = &self.physics {
+            c.physics = crate::config::PhysicsChoice::from_name(v)?;
         }
         threads = self.threads.or(threads);
         let out = self

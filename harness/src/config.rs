@@ -72,10 +72,84 @@ pub struct BenchConfig {
     /// then).
     #[serde(default, skip_serializing_if = "is_default_backend")]
     pub backend: BackendChoice,
+    /// The physics engine(s) of the grasp trials (default: `rapier`; recorded only when not
+    /// the default, so it changes the hash only then).
+    #[serde(default, skip_serializing_if = "PhysicsChoice::is_default")]
+    pub physics: PhysicsChoice,
 }
 
 fn is_default_backend(b: &BackendChoice) -> bool {
     *b == BackendChoice::default()
+}
+
+/// Which physics engine simulates the grasp trials of Tables II and III (`--physics`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PhysicsChoice {
+    /// rapier only (default).
+    #[default]
+    Rapier,
+    /// MuJoCo only (a build with the `mujoco` feature).
+    Mujoco,
+    /// Every trial in rapier and in MuJoCo from the identical plan; Table II gets a row per
+    /// engine and the `physics_agreement` rows (a build with the `mujoco` feature). Table III's
+    /// scene update follows rapier's pick-and-place.
+    Both,
+}
+
+impl PhysicsChoice {
+    /// Every choice, in `--physics` order.
+    pub const ALL: [PhysicsChoice; 3] = [Self::Rapier, Self::Mujoco, Self::Both];
+
+    /// The kebab-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rapier => "rapier",
+            Self::Mujoco => "mujoco",
+            Self::Both => "both",
+        }
+    }
+
+    /// Parses a `--physics` value.
+    pub fn from_name(name: &str) -> anyhow::Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.name() == name.trim())
+            .ok_or_else(|| anyhow::anyhow!("unknown physics {name:?}; valid: rapier, mujoco, both"))
+    }
+
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The engines of each trial, the one whose outcome drives the run (the scene update of
+    /// Table III) first; refused in one line, before any work, when this build lacks MuJoCo or
+    /// the library loaded is not the version it binds.
+    pub fn engines(self) -> anyhow::Result<Vec<robots::PhysicsBackend>> {
+        use robots::PhysicsBackend;
+        let engines = match self {
+            Self::Rapier => vec![PhysicsBackend::Rapier],
+            #[cfg(feature = "mujoco")]
+            Self::Mujoco => vec![PhysicsBackend::Mujoco],
+            #[cfg(feature = "mujoco")]
+            Self::Both => vec![PhysicsBackend::Rapier, PhysicsBackend::Mujoco],
+            #[cfg(not(feature = "mujoco"))]
+            Self::Mujoco | Self::Both => bail!(
+                "--physics {} needs the MuJoCo engine, which this build lacks: run scripts/install-mujoco.sh, then build with `cargo build --release -p harness --features mujoco`",
+                self.name()
+            ),
+        };
+        for e in &engines {
+            e.check_available()
+                .map_err(|why| anyhow::anyhow!("--physics {}: {why}", self.name()))?;
+        }
+        Ok(engines)
+    }
+
+    /// Whether trial records carry their engine (every choice but the default).
+    pub fn records_engine(self) -> bool {
+        self != Self::Rapier
+    }
 }
 
 /// What differs between the Table II grasp trials of one object.
@@ -118,6 +192,7 @@ impl Default for BenchConfig {
             trial_variation: TrialVariation::default(),
             update: grasper::update::UpdateConfig::default(),
             backend: BackendChoice::default(),
+            physics: PhysicsChoice::default(),
         }
     }
 }
@@ -284,6 +359,7 @@ impl BenchConfig {
             self.ablations.entry(a).or_insert(ComponentState::Enabled);
         }
         self.validate(registry)?;
+        self.physics.engines()?;
         Ok(self)
     }
 
@@ -389,6 +465,8 @@ pub struct ConfigFile {
     pub update: Option<grasper::update::UpdateConfig>,
     /// Rasterizer backend (`auto`, `cpu` or `wgpu`).
     pub backend: Option<BackendChoice>,
+    /// Physics engine(s) of the grasp trials (`rapier`, `mujoco` or `both`).
+    pub physics: Option<PhysicsChoice>,
 }
 
 /// The first key of `input` (dotted path) that `known` lacks.
@@ -489,7 +567,15 @@ impl ConfigFile {
             }
         })?;
         let input = serde_json::to_value(&table)?;
-        let known = serde_json::to_value(&parsed)?;
+        let mut known = serde_json::to_value(&parsed)?;
+        // `execution.mujoco` is left out of the serialised ExecConfig when it is the default
+        // (so that config_hash stays as before the MuJoCo engine); it is a known key all the same.
+        if let (Some(e), Some(obj)) = (
+            &parsed.execution,
+            known.get_mut("execution").and_then(|v| v.as_object_mut()),
+        ) {
+            obj.insert("mujoco".into(), serde_json::to_value(&e.mujoco)?);
+        }
         if let Some(key) = unknown_key(&input, &known, "") {
             bail!("unknown key `{key}`");
         }
@@ -562,6 +648,9 @@ impl ConfigFile {
         }
         if let Some(v) = self.backend {
             c.backend = v;
+        }
+        if let Some(v) = self.physics {
+            c.physics = v;
         }
         Ok(())
     }
@@ -714,6 +803,62 @@ mod tests {
         assert!(b.is_ablated(Ablation::Contrastive) && !b.is_ablated(Ablation::DepthLoss));
         assert_ne!(a.hash(&[]).unwrap(), b.hash(&[]).unwrap());
         assert_eq!(a.hash(&[]).unwrap(), a.clone().hash(&[]).unwrap());
+    }
+
+    /// Issue 21: `--physics` and `[execution.mujoco]` leave a default run's configuration
+    /// (and so its config_hash) as it was, are read from a config file, and are refused in one
+    /// line naming the key or the missing build feature.
+    #[test]
+    fn physics_settings_are_recorded_only_when_not_the_default() {
+        let json = serde_json::to_value(BenchConfig::default()).unwrap();
+        assert!(json.get("physics").is_none(), "{json}");
+        assert!(json["execution"].get("mujoco").is_none());
+        let f =
+            ConfigFile::parse("physics = \"both\"\n[execution.mujoco]\nimpratio = 10\n").unwrap();
+        let mut c = BenchConfig::default();
+        f.apply(&mut c).unwrap();
+        assert_eq!(c.physics, PhysicsChoice::Both);
+        assert_eq!(c.execution.mujoco, robots::MujocoSettings::default());
+        let f = ConfigFile::parse("[execution.mujoco]\nnoslip_iterations = 2\n").unwrap();
+        let mut c = BenchConfig::default();
+        f.apply(&mut c).unwrap();
+        assert_eq!(c.execution.mujoco.noslip_iterations, 2);
+        assert_eq!(c.execution.mujoco.impratio, 10.0);
+        let a = BenchConfig::default();
+        assert_ne!(a.hash(&[]).unwrap(), c.hash(&[]).unwrap());
+        let e = ConfigFile::parse("[execution.mujoco]\nbogus = 1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("execution.mujoco.bogus") || e.contains("bogus"),
+            "{e}"
+        );
+        let bad = BenchConfig {
+            execution: robots::ExecConfig {
+                mujoco: robots::MujocoSettings {
+                    condim: 5,
+                    ..robots::MujocoSettings::default()
+                },
+                ..robots::ExecConfig::default()
+            },
+            ..BenchConfig::default()
+        };
+        let e = bad.resolve().unwrap_err().to_string();
+        assert!(e.contains("mujoco.condim"), "{e}");
+        assert!(PhysicsChoice::from_name("nope").is_err());
+        #[cfg(not(feature = "mujoco"))]
+        for choice in [PhysicsChoice::Mujoco, PhysicsChoice::Both] {
+            let e = BenchConfig {
+                physics: choice,
+                ..BenchConfig::default()
+            }
+            .resolve()
+            .unwrap_err()
+            .to_string();
+            assert!(e.contains("--features mujoco") && !e.contains('\n'), "{e}");
+        }
+        #[cfg(feature = "mujoco")]
+        assert_eq!(PhysicsChoice::Both.engines().unwrap().len(), 2);
     }
 
     #[test]

@@ -44,7 +44,10 @@ struct Section {
 }
 
 fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<Section> {
-    let rows = |ids: Vec<&str>| -> Vec<(String, String)> {
+    let rows = |mut ids: Vec<&str>| -> Vec<(String, String)> {
+        // A method with a row per physics engine is described once.
+        let mut seen = std::collections::BTreeSet::new();
+        ids.retain(|id| seen.insert(*id));
         ids.into_iter()
             .filter_map(|id| {
                 let d = config.method_descriptions.get(id)?;
@@ -86,7 +89,7 @@ fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<Section> {
              paper's Table III.",
         ),
     ];
-    sections
+    let mut sections: Vec<Section> = sections
         .into_iter()
         .zip(row_statements)
         .map(
@@ -105,7 +108,30 @@ fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<Section> {
                 },
             },
         )
-        .collect()
+        .collect();
+    if !r.physics_agreement.is_empty() {
+        let agreement = [
+            Section {
+                title: "Table II: rapier against MuJoCo".to_owned(),
+                body: metrics::agreement_markdown(&r.physics_agreement),
+                note: "Every Table II trial executed in both engines from the identical plan \
+                       (same proposal, arm path and object poses). Agreement: share of trials \
+                       with the same outcome; Cohen's kappa of the success labels, 95% \
+                       percentile bootstrap CI over trials. Each engine's success rate is its \
+                       own row of Table II.",
+                rows: Vec::new(),
+            },
+            Section {
+                title: "Table II: trials the engines disagree on".to_owned(),
+                body: metrics::disagreements_markdown(&r.physics_agreement),
+                note: "",
+                rows: Vec::new(),
+            },
+        ];
+        let at = sections.len().min(2);
+        sections.splice(at..at, agreement);
+    }
+    sections
 }
 
 fn perception_markdown(config: &RunConfig, r: &RunResults) -> String {
@@ -348,7 +374,7 @@ fn plots_html(r: &RunResults) -> String {
             .table2
             .iter()
             .map(|row| Bar {
-                label: row.method.clone(),
+                label: metrics::records::row_label(&row.method, row.engine.as_deref()),
                 value: 100.0 * row.success_rate,
                 ci: Some(metrics::Interval {
                     lo: 100.0 * row.success_ci.lo,
@@ -365,7 +391,12 @@ fn plots_html(r: &RunResults) -> String {
         let failures: Vec<(String, std::collections::BTreeMap<String, u32>)> = r
             .table2
             .iter()
-            .map(|row| (row.method.clone(), row.failures.clone()))
+            .map(|row| {
+                (
+                    metrics::records::row_label(&row.method, row.engine.as_deref()),
+                    row.failures.clone(),
+                )
+            })
             .collect();
         h += &plot_or_note(stacked_failures_svg("Table II: failure reasons", &failures));
     }

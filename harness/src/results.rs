@@ -184,6 +184,10 @@ pub struct RunResults {
     pub table2: Vec<metrics::Table2Row>,
     /// Table III rows.
     pub table3: Vec<metrics::Table3Row>,
+    /// Per method, how the two physics engines agree on the same Table II trials (runs with
+    /// `--physics both` only; absent otherwise).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub physics_agreement: Vec<metrics::AgreementRow>,
     /// 2D statistics.
     pub perception: PerceptionResults,
     /// Every failure, scene by scene.

@@ -698,6 +698,11 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
         )?,
         table2: metrics::tables::table2(&detail.trial_records, &order(TableId::Table2), b)?,
         table3: metrics::tables::table3(&detail.update_records, &order(TableId::Table3))?,
+        physics_agreement: metrics::physics_agreement(
+            &detail.trial_records,
+            &order(TableId::Table2),
+            b,
+        )?,
         perception: PerceptionResults {
             overall: (!per_scene.is_empty()).then(|| {
                 PerceptionRow::new("overall".into(), pooled_views, &pooled, pooled_seconds)

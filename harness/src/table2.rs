@@ -24,7 +24,12 @@
 //! proposals passed and whether the executed one did (`TrialRecord::normal_filter`; Table
 //! II's `filter` column counts the trials where none passed). Outcome reasons: `success` or one of the failure reasons
 //! of `robots::FailureReason`; `no_target_found` when the query leaves no object point.
-//! `--ablate normal-filter` runs `ours` without the filter. The first trial's proposals on the
+//! With `--physics both` every trial runs in rapier and in MuJoCo from the identical plan: the
+//! first proposal that plans is found once (planning is kinematic, engine-free) and executed
+//! in each engine; each engine's outcome is its own trial record (with `engine` set) and its
+//! own Table II row, and `physics_agreement` pairs them (`metrics::agreement`). With
+//! `--physics mujoco` MuJoCo alone simulates. `--ablate normal-filter` runs `ours` without the
+//! filter. The first trial's proposals on the
 //! `ours` field are kept for Fig. 5, which this stage draws (see `crate::figures::fig5`).
 
 use std::collections::BTreeMap;
@@ -39,7 +44,9 @@ use grasper::pipeline::{Capture, Request, SceneFields, Step, reconstruct};
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use metrics::{FilterUse, TrialRecord};
 use perception::SimModels2d;
-use robots::{FailureReason, RobotModel, execute_first_feasible};
+use robots::{
+    FailureReason, PhysicsBackend, RobotModel, execute_first_feasible_on, execute_grasp_on,
+};
 use scenes::frame::Frame;
 use scenes::rng::derive_seed;
 use scenes::sensor::RenderScene;
@@ -66,11 +73,18 @@ pub fn reason_name(r: FailureReason) -> String {
         .unwrap_or_else(|| format!("{r:?}"))
 }
 
-/// What one grasp attempt gives.
-struct Attempt {
+/// One engine's outcome of a grasp attempt.
+struct EngineOutcome {
+    engine: PhysicsBackend,
     success: bool,
     reason: String,
     lift_m: f64,
+}
+
+/// What one grasp attempt gives.
+struct Attempt {
+    /// Per engine of the run (`--physics`), the run's first engine first.
+    outcomes: Vec<EngineOutcome>,
     /// The proposals on the cloud, or why there are none.
     proposals: Result<CloudProposals, FailureReason>,
     /// The normal filter's output, when the ordering ran it.
@@ -79,7 +93,10 @@ struct Attempt {
     normal_filter: Option<FilterUse>,
 }
 
-/// Proposals on `cloud`, ordered by `ordering`, executed on the scene.
+/// Proposals on `cloud`, ordered by `ordering`, executed on the scene in every engine of
+/// `engines`: the first engine picks the first proposal that plans (planning is kinematic and
+/// engine-free), every other engine executes that same proposal (or records the same planning
+/// failure), so all engines run the identical plan.
 fn attempt(
     input: &SceneInput<'_, '_>,
     model: &RobotModel,
@@ -87,14 +104,21 @@ fn attempt(
     target: u16,
     ordering: GraspOrdering,
     seed: u64,
+    engines: &[PhysicsBackend],
 ) -> anyhow::Result<Attempt> {
     let proposals = match cloud_proposals(input, cloud, target, seed) {
         Ok(p) => p,
         Err(reason) => {
             return Ok(Attempt {
-                success: false,
-                reason: reason_name(reason),
-                lift_m: 0.0,
+                outcomes: engines
+                    .iter()
+                    .map(|&engine| EngineOutcome {
+                        engine,
+                        success: false,
+                        reason: reason_name(reason),
+                        lift_m: 0.0,
+                    })
+                    .collect(),
                 proposals: Err(reason),
                 filter: None,
                 normal_filter: None,
@@ -106,26 +130,49 @@ fn attempt(
         GraspOrdering::Score => ((0..proposals.grasps.len()).collect(), None),
     };
     let ordered: Vec<Grasp> = order.iter().map(|&i| proposals.grasps[i]).collect();
-    let (executed, outcome) = execute_first_feasible(
+    let (first, others) = engines.split_first().context("no physics engine")?;
+    let exec = &input.config.execution;
+    let (executed, outcome) = execute_first_feasible_on(
+        *first,
         model,
         input.scene,
         input.catalogue,
         target,
         &ordered,
-        &input.config.execution,
+        exec,
     )
-    .context("grasp execution")?;
+    .with_context(|| format!("grasp execution ({})", first.name()))?;
+    let of = |engine: PhysicsBackend, o: &robots::TrialOutcome| EngineOutcome {
+        engine,
+        success: o.success,
+        reason: o.failure.map_or_else(|| "success".to_owned(), reason_name),
+        lift_m: f64::from(o.lift_height_m),
+    };
+    let mut outcomes = vec![of(*first, &outcome)];
+    for &engine in others {
+        let o = match executed {
+            Some(k) => execute_grasp_on(
+                engine,
+                model,
+                input.scene,
+                input.catalogue,
+                target,
+                &ordered[k],
+                exec,
+            )
+            .with_context(|| format!("grasp execution ({})", engine.name()))?,
+            // Nothing planned, nothing simulated: the same planning failure in every engine.
+            None => outcome.clone(),
+        };
+        outcomes.push(of(engine, &o));
+    }
     // `None`: no proposal was reachable, the trial is a planning failure (nothing executed).
     let normal_filter = filter
         .as_ref()
         .map(|f| filter_use(f, executed.map(|k| order[k])));
     Ok(Attempt {
         normal_filter,
-        success: outcome.success,
-        reason: outcome
-            .failure
-            .map_or_else(|| "success".to_owned(), reason_name),
-        lift_m: f64::from(outcome.lift_height_m),
+        outcomes,
         proposals: Ok(proposals),
         filter,
     })
@@ -185,6 +232,8 @@ impl SceneStage for Table2Stage {
         let ctx = input.method_context();
         let model = RobotModel::ur5_2f85().context("loading the UR5 + 2F-85 description")?;
         let trials = input.config.grasp_trials;
+        let engines = input.config.physics.engines()?;
+        let record_engine = input.config.physics.records_engine();
         let recapture = input.config.trial_variation == TrialVariation::Recapture;
         input
             .progress
@@ -298,19 +347,23 @@ impl SceneStage for Table2Stage {
                     }
                     let cloud = clouds[mi].as_ref().context("object cloud")?;
                     let ordering = method.grasp_ordering(&ctx);
-                    let a = attempt(input, &model, cloud, *target, ordering, seed)?;
-                    out.trial_records.push(TrialRecord {
-                        scene: scene.name.clone(),
-                        method: method.id().to_owned(),
-                        target_type: (*type_name).to_owned(),
-                        target_instance: *target,
-                        trial,
-                        success: a.success,
-                        reason: a.reason,
-                        lift_m: a.lift_m,
-                        seconds: started.elapsed().as_secs_f64(),
-                        normal_filter: a.normal_filter,
-                    });
+                    let a = attempt(input, &model, cloud, *target, ordering, seed, &engines)?;
+                    let seconds = started.elapsed().as_secs_f64();
+                    for o in &a.outcomes {
+                        out.trial_records.push(TrialRecord {
+                            scene: scene.name.clone(),
+                            method: method.id().to_owned(),
+                            target_type: (*type_name).to_owned(),
+                            target_instance: *target,
+                            trial,
+                            success: o.success,
+                            reason: o.reason.clone(),
+                            lift_m: o.lift_m,
+                            seconds,
+                            normal_filter: a.normal_filter,
+                            engine: record_engine.then(|| o.engine.name().to_owned()),
+                        });
+                    }
                     if capture == 0
                         && trial == 0
                         && method.trains(&ctx) == Some(config.ours_variant)

@@ -29,6 +29,10 @@
 //! 4. **Fig. 6.** One eval view rendered from the field before the update, after it, from the
 //!    full rebuild, and the ground truth, side by side; the caption gives each one's PSNR and
 //!    depth error against the ground truth.
+//!
+//! The pick-and-place and the second grasps are simulated by the run's first physics engine
+//! (`--physics`: rapier by default, MuJoCo with `mujoco`; with `both`, rapier, since the new
+//! scene is built from one engine's outcome: the engine cross-check covers Table II's trials).
 
 use std::sync::Arc;
 
@@ -46,7 +50,8 @@ use grasper::update::{
 use metrics::UpdateRecord;
 use perception::{Embedding, ViewOutput2d};
 use robots::{
-    FailureReason, PlaceTarget, RobotModel, check_grasp, execute_first_feasible, pick_and_place,
+    FailureReason, PlaceTarget, RobotModel, check_grasp, execute_first_feasible_on,
+    pick_and_place_on,
 };
 use scenes::camera::ViewRole;
 use scenes::frame::Frame;
@@ -236,7 +241,8 @@ fn pick_and_move(
             }
             picks += 1;
             tried += 1;
-            let outcome = pick_and_place(
+            let outcome = pick_and_place_on(
+                input.config.physics.engines()?[0],
                 scene,
                 input.catalogue,
                 obj.instance_id,
@@ -329,7 +335,8 @@ fn second_grasp(
     let Ok(ordered) = ordered_proposals(input, &cloud, target, seed, ordering)? else {
         return Ok(Some(false));
     };
-    let (_, outcome) = execute_first_feasible(
+    let (_, outcome) = execute_first_feasible_on(
+        input.config.physics.engines()?[0],
         model,
         scene,
         input.catalogue,
