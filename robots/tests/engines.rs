@@ -199,3 +199,39 @@ fn the_same_grasp_gives_the_same_outcome_twice_in_every_engine() {
         assert_eq!(run(), run(), "{}", engine.name());
     }
 }
+
+/// A 10 mg block squeezed by the 2F-85's largest force at the largest time step: MuJoCo's
+/// solver blows up (it reports a bad acceleration and resets its state); the trial is recorded
+/// as `unstable` with MuJoCo's warning and time, not scored from the reset poses, and MuJoCo
+/// writes no log file into the working directory.
+#[cfg(feature = "mujoco")]
+#[test]
+fn an_unstable_mujoco_simulation_fails_the_trial_with_the_reason() {
+    let model = RobotModel::ur5_2f85().unwrap();
+    let cfg = ExecConfig {
+        grip_force_n: 235.0,
+        timestep_secs: 1.0 / 60.0,
+        pad_damping_nspm: 0.0,
+        ..ExecConfig::default()
+    };
+    let o = execute_grasp_on(
+        PhysicsBackend::Mujoco,
+        &model,
+        &scene(),
+        &catalogue(1e-5),
+        1,
+        &top_down(centre()),
+        &cfg,
+    )
+    .unwrap();
+    println!("{o:?}");
+    assert!(!o.success);
+    assert_eq!(o.failure, Some(FailureReason::Unstable), "{o:?}");
+    assert!(
+        o.detail.starts_with("MuJoCo warning: bad qacc"),
+        "{}",
+        o.detail
+    );
+    assert!(o.detail.contains(" at t = "), "{}", o.detail);
+    assert!(!std::path::Path::new("MUJOCO_LOG.TXT").exists());
+}

@@ -45,7 +45,7 @@
 //! thread safety is not documented for every version).
 
 use std::fmt::Write as _;
-use std::sync::Mutex;
+use std::sync::{Mutex, Once};
 
 use glam::{DMat4, DQuat, DVec3, Vec3};
 use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
@@ -62,6 +62,25 @@ pub const EXPECTED_VERSION: &str = "3.17.0";
 
 /// Serialises MJCF compilation.
 static COMPILE: Mutex<()> = Mutex::new(());
+
+/// Turns MuJoCo's own logging off once, before the first model exists: its default handler
+/// appends every warning to `MUJOCO_LOG.TXT` in the working directory and prints it, while
+/// this backend reports warnings through [`GraspPhysics::instability`] (the trial's `detail`).
+static QUIET: Once = Once::new();
+
+#[allow(unsafe_code)]
+fn quiet_mujoco_logging() {
+    QUIET.call_once(|| {
+        let config = mujoco_rs::prelude::log_config()
+            .with_logto_file(false)
+            .with_logto_console(false);
+        // SAFETY: `set_log_config` must not run while another thread uses MuJoCo. Every MuJoCo
+        // object of this crate is made by `MujocoPhysics::load`, which calls this first; the
+        // `Once` holds every other caller until the configuration is written, so no model or
+        // data exists anywhere while it runs (`check_library` only reads the version string).
+        unsafe { mujoco_rs::prelude::set_log_config(config) };
+    });
+}
 
 /// Checks that the MuJoCo library loaded at run time is [`EXPECTED_VERSION`]; the error is one
 /// line naming the expected version, the one found and where the build looked.
@@ -328,6 +347,7 @@ impl MujocoPhysics {
 
 impl GraspPhysics for MujocoPhysics {
     fn load(setup: &TrialSetup<'_>, cfg: &ExecConfig) -> Result<Self, ExecError> {
+        quiet_mujoco_logging();
         check_library().map_err(|problem| ExecError::Engine {
             engine: "mujoco",
             problem,
