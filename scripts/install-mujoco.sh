@@ -7,7 +7,7 @@
 #
 # Afterwards .mujoco/lib holds libmujoco.so.3.17.0 (and the libmujoco.so link the linker asks
 # for) and .mujoco/include the headers. `.cargo/config.toml` points mujoco-rs' build at
-# .mujoco/lib (MUJOCO_DYNAMIC_LINK_DIR) and the build scripts of `robots`, `harness` and `tests`
+# .mujoco/lib (MUJOCO_DYNAMIC_LINK_DIR) and the build script robots/build.rs (shared by robots, harness, tests)
 # write that folder into the binaries' run path, so no environment is needed at build or run
 # time. Set MUJOCO_DYNAMIC_LINK_DIR yourself to use a MuJoCo 3.17.0 installed elsewhere.
 #
