@@ -131,6 +131,16 @@ fn table_sections(config: &RunConfig, r: &RunResults) -> Vec<Section> {
         let at = sections.len().min(2);
         sections.splice(at..at, agreement);
     }
+    if let Some(body) = metrics::update_cross_check_markdown(&r.detail.update_records) {
+        sections.push(Section {
+            title: "Table III: its grasps replayed in MuJoCo".to_owned(),
+            body,
+            note: "The new scene comes from rapier's pick-and-place; the same pick-and-place \
+                   (grasp and place target) and each row's second grasp (the proposal rapier \
+                   executed) simulated again in MuJoCo.",
+            rows: Vec::new(),
+        });
+    }
     sections
 }
 

@@ -31,8 +31,11 @@
 //!    depth error against the ground truth.
 //!
 //! The pick-and-place and the second grasps are simulated by the run's first physics engine
-//! (`--physics`: rapier by default, MuJoCo with `mujoco`; with `both`, rapier, since the new
-//! scene is built from one engine's outcome: the engine cross-check covers Table II's trials).
+//! (`--physics`: rapier by default, MuJoCo with `mujoco`; rapier with `both`, since the new
+//! scene is built from one engine's outcome). With `both`, the same plans are replayed in
+//! MuJoCo: the pick-and-place that moved the object (same grasp, same place target) and each
+//! row's second grasp (the proposal rapier executed); each record's `cross_check` says how
+//! they went there, and `tables.md` sums them up.
 
 use std::sync::Arc;
 
@@ -47,11 +50,11 @@ use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use grasper::update::{
     ground_truth_agreement, moved_object_iou, render_agreement, render_rgb_depth, update_field,
 };
-use metrics::UpdateRecord;
+use metrics::{UpdateCrossCheck, UpdateRecord};
 use perception::{Embedding, ViewOutput2d};
 use robots::{
-    FailureReason, PlaceTarget, RobotModel, check_grasp, execute_first_feasible_on,
-    pick_and_place_on,
+    FailureReason, PhysicsBackend, PlaceTarget, RobotModel, check_grasp, execute_first_feasible_on,
+    execute_grasp_on, pick_and_place_on,
 };
 use scenes::camera::ViewRole;
 use scenes::frame::Frame;
@@ -148,6 +151,9 @@ struct Moved {
     object_final: Mat4,
     object_points: Vec<Vec3>,
     place_phrase: String,
+    /// With a second physics engine (`--physics both`): its name and whether the same
+    /// pick-and-place moved the object there too.
+    cross_check: Option<(PhysicsBackend, bool)>,
 }
 
 /// Finds the target and moves it (module docs, step 1); `Err(reason)` when nothing moved.
@@ -158,6 +164,7 @@ fn pick_and_move(
     scan_cameras: &[splat::Camera],
 ) -> anyhow::Result<Result<Moved, String>> {
     let scene = input.scene;
+    let engines = input.config.physics.engines()?;
     let graspable = |name: &str| is_graspable(input, name);
     let receptacle = ["plate", "bowl"]
         .into_iter()
@@ -241,21 +248,31 @@ fn pick_and_move(
             }
             picks += 1;
             tried += 1;
-            let outcome = pick_and_place_on(
-                input.config.physics.engines()?[0],
-                scene,
-                input.catalogue,
-                obj.instance_id,
-                g,
-                &place,
-                &input.config.execution,
-            )
-            .context("pick and place")?;
-            let moved_m = (outcome.world_from_object_final.w_axis - obj.world_from_object.w_axis)
-                .truncate()
-                .length();
-            if outcome.pick.success && moved_m >= MIN_MOVE_M {
-                done = Some(outcome);
+            let moved = |engine: PhysicsBackend| -> anyhow::Result<_> {
+                let outcome = pick_and_place_on(
+                    engine,
+                    scene,
+                    input.catalogue,
+                    obj.instance_id,
+                    g,
+                    &place,
+                    &input.config.execution,
+                )
+                .with_context(|| format!("pick and place ({})", engine.name()))?;
+                let moved_m = (outcome.world_from_object_final.w_axis
+                    - obj.world_from_object.w_axis)
+                    .truncate()
+                    .length();
+                let ok = outcome.pick.success && moved_m >= MIN_MOVE_M;
+                Ok((outcome, moved_m, ok))
+            };
+            let (outcome, moved_m, ok) = moved(engines[0])?;
+            if ok {
+                let cross_check = match engines.get(1) {
+                    Some(&e) => Some((e, moved(e)?.2)),
+                    None => None,
+                };
+                done = Some((outcome, cross_check));
                 break;
             }
             let why = outcome
@@ -267,7 +284,7 @@ fn pick_and_move(
         if tried == 0 {
             reasons.push(format!("{}: no plannable proposal", obj.type_name));
         }
-        let Some(outcome) = done else {
+        let Some((outcome, cross_check)) = done else {
             continue;
         };
         let mut object_points = engine.localise(&q).points_world;
@@ -282,6 +299,7 @@ fn pick_and_move(
             object_final: outcome.world_from_object_final,
             object_points,
             place_phrase: format!("put the {} {phrase}", obj.type_name),
+            cross_check,
         }));
     }
     Ok(Err(if reasons.is_empty() {
@@ -299,9 +317,14 @@ struct NewScans<'a> {
     canonical: &'a [Embedding],
 }
 
+/// A second grasp's success in the first physics engine, and in the second one when the run
+/// has two (`--physics both`).
+type SecondGrasp = (bool, Option<bool>);
+
 /// Second grasp of `target` on `scene` by `method` with its field's `engine`: its object
 /// cloud on the new scan views, proposals, its ordering, the first plannable executed. `None`
-/// when the method builds no object cloud.
+/// when the method builds no object cloud; else the first physics engine's success and, with a
+/// second engine, that engine's success with the same executed proposal.
 #[allow(clippy::too_many_arguments)]
 fn second_grasp(
     input: &SceneInput<'_, '_>,
@@ -312,7 +335,7 @@ fn second_grasp(
     new: &NewScans<'_>,
     target: u16,
     type_name: &str,
-) -> anyhow::Result<Option<bool>> {
+) -> anyhow::Result<Option<SecondGrasp>> {
     let views = cloud_views(engine, new.cameras)?;
     let q = encode_query(&input.models.text, type_name)?;
     let inputs = GraspInputs {
@@ -332,11 +355,13 @@ fn second_grasp(
         &[u64::from(input.index), u64::from(target)],
     );
     let ordering = method.grasp_ordering(&input.method_context());
+    let physics = input.config.physics.engines()?;
+    let cross = physics.get(1).copied();
     let Ok(ordered) = ordered_proposals(input, &cloud, target, seed, ordering)? else {
-        return Ok(Some(false));
+        return Ok(Some((false, cross.map(|_| false))));
     };
-    let (_, outcome) = execute_first_feasible_on(
-        input.config.physics.engines()?[0],
+    let (executed, outcome) = execute_first_feasible_on(
+        physics[0],
         model,
         scene,
         input.catalogue,
@@ -345,7 +370,25 @@ fn second_grasp(
         &input.config.execution,
     )
     .context("second grasp")?;
-    Ok(Some(outcome.success))
+    let cross_success = match (cross, executed) {
+        (Some(e), Some(k)) => Some(
+            execute_grasp_on(
+                e,
+                model,
+                scene,
+                input.catalogue,
+                target,
+                &ordered[k],
+                &input.config.execution,
+            )
+            .with_context(|| format!("second grasp ({})", e.name()))?
+            .success,
+        ),
+        // Nothing planned: the same planning failure in the second engine.
+        (Some(_), None) => Some(outcome.success),
+        (None, _) => None,
+    };
+    Ok(Some((outcome.success, cross_success)))
 }
 
 /// `[P, 3]` colour in [0, 1] to an RGB image.
@@ -530,7 +573,7 @@ impl SceneStage for Table3Stage {
         // grasp (one query engine per field).
         let iou_and_grasp = |method: &dyn Method,
                              ff: &FeatureField|
-         -> anyhow::Result<(Option<f64>, Option<bool>)> {
+         -> anyhow::Result<(Option<f64>, Option<SecondGrasp>)> {
             let e = QueryEngine::new(ff, &input.models.text, config.query.clone(), backend)?;
             let iou = moved_object_iou(&e, &moved.type_name, moved.target, &new_evals, ds)?;
             let grasp = second_grasp(
@@ -568,6 +611,16 @@ impl SceneStage for Table3Stage {
                 depth_error_m: None,
                 moved_object_iou: None,
                 second_grasp_success: None,
+                cross_check: None,
+            };
+            // The record's grasps: the first engine's second grasp, and the cross-check.
+            let grasps = |grasp: Option<SecondGrasp>| {
+                let cross_check = moved.cross_check.map(|(e, moved)| UpdateCrossCheck {
+                    engine: e.name().to_owned(),
+                    pick_and_place_moved: moved,
+                    second_grasp_success: grasp.and_then(|g| g.1),
+                });
+                (grasp.map(|g| g.0), cross_check)
             };
             let r = match method.update_role() {
                 Some(UpdateRole::FullRebuild) => {
@@ -583,9 +636,11 @@ impl SceneStage for Table3Stage {
                         None => anyhow::bail!("{} field was not rebuilt", method.id()),
                     };
                     let (iou, grasp) = iou_and_grasp(method.as_ref(), ff)?;
+                    let (second_grasp_success, cross_check) = grasps(grasp);
                     UpdateRecord {
                         moved_object_iou: iou,
-                        second_grasp_success: grasp,
+                        second_grasp_success,
+                        cross_check,
                         ..record(
                             new_scans.len(),
                             full_geo.stats.seconds + st.seconds,
@@ -603,11 +658,13 @@ impl SceneStage for Table3Stage {
                         backend,
                     )?;
                     let (iou, grasp) = iou_and_grasp(method.as_ref(), &updated)?;
+                    let (second_grasp_success, cross_check) = grasps(grasp);
                     UpdateRecord {
                         psnr_db: Some(psnr),
                         depth_error_m: Some(depth),
                         moved_object_iou: iou,
-                        second_grasp_success: grasp,
+                        second_grasp_success,
+                        cross_check,
                         ..record(new_updates.len(), ustats.seconds, ustats.peak_memory_bytes)
                     }
                 }

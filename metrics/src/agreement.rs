@@ -22,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::MetricsError;
-use crate::records::TrialRecord;
+use crate::records::{TrialRecord, UpdateRecord};
 use crate::stats::{BootstrapConfig, Interval, stable_hash};
 use crate::tables::ordered_methods;
 
@@ -265,6 +265,55 @@ pub fn disagreements_markdown(rows: &[AgreementRow]) -> String {
     s
 }
 
+/// Table III's grasps in both engines as markdown (per method: second grasps that succeed in
+/// each engine and in both, and the pick-and-place replays that moved the object), or `None`
+/// when no update record carries a cross-check.
+pub fn update_cross_check_markdown(records: &[UpdateRecord]) -> Option<String> {
+    let checked: Vec<&UpdateRecord> = records.iter().filter(|r| r.cross_check.is_some()).collect();
+    let first = checked.first()?.cross_check.as_ref()?;
+    let engine = first.engine.clone();
+    let mut s = format!(
+        "| Method | scenes | pick-and-place moved the object in {engine} | second grasps | succeed in rapier | succeed in {engine} | same outcome |\n\
+         |---|---:|---:|---:|---:|---:|---:|\n"
+    );
+    let mut methods: Vec<&str> = Vec::new();
+    for r in &checked {
+        if !methods.contains(&r.method.as_str()) {
+            methods.push(&r.method);
+        }
+    }
+    for m in methods {
+        let mine: Vec<&&UpdateRecord> = checked.iter().filter(|r| r.method == m).collect();
+        let moved = mine
+            .iter()
+            .filter(|r| {
+                r.cross_check
+                    .as_ref()
+                    .is_some_and(|c| c.pick_and_place_moved)
+            })
+            .count();
+        let pairs: Vec<(bool, bool)> = mine
+            .iter()
+            .filter_map(|r| {
+                Some((
+                    r.second_grasp_success?,
+                    r.cross_check.as_ref()?.second_grasp_success?,
+                ))
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {m} | {} | {moved} | {} | {} | {} | {} |",
+            mine.len(),
+            pairs.len(),
+            pairs.iter().filter(|p| p.0).count(),
+            pairs.iter().filter(|p| p.1).count(),
+            pairs.iter().filter(|p| p.0 == p.1).count(),
+        );
+    }
+    Some(s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -283,6 +332,47 @@ mod tests {
             normal_filter: None,
             engine: Some(engine.into()),
         }
+    }
+
+    #[test]
+    fn table3_cross_check_sums_the_replayed_grasps() {
+        use crate::records::UpdateCrossCheck;
+        let u = |scene: &str,
+                 method: &str,
+                 first: Option<bool>,
+                 check: Option<(bool, Option<bool>)>| {
+            UpdateRecord {
+                scene: scene.into(),
+                method: method.into(),
+                viewpoints: 5,
+                time_s: 1.0,
+                peak_memory_bytes: 1,
+                psnr_db: None,
+                depth_error_m: None,
+                moved_object_iou: None,
+                second_grasp_success: first,
+                cross_check: check.map(|(moved, second)| UpdateCrossCheck {
+                    engine: "mujoco".into(),
+                    pick_and_place_moved: moved,
+                    second_grasp_success: second,
+                }),
+            }
+        };
+        assert_eq!(
+            update_cross_check_markdown(&[u("a", "ours-update", Some(true), None)]),
+            None
+        );
+        let md = update_cross_check_markdown(&[
+            u("a", "ours-update", Some(true), Some((true, Some(false)))),
+            u("b", "ours-update", Some(false), Some((false, Some(false)))),
+            u("a", "lerf-full", None, Some((true, None))),
+        ])
+        .unwrap();
+        assert!(
+            md.contains("| ours-update | 2 | 1 | 2 | 1 | 0 | 1 |"),
+            "{md}"
+        );
+        assert!(md.contains("| lerf-full | 1 | 1 | 0 | 0 | 0 | 0 |"), "{md}");
     }
 
     #[test]

@@ -1162,6 +1162,7 @@ mod tests {
             depth_error_m: None,
             moved_object_iou: Some(0.7),
             second_grasp_success: None,
+            cross_check: None,
         }];
         let row1 = |method: &str| Table1Row {
             method: method.into(),

@@ -21,6 +21,7 @@ pub mod tables;
 
 pub use agreement::{
     AgreementRow, Disagreement, agreement_markdown, disagreements_markdown, physics_agreement,
+    update_cross_check_markdown,
 };
 pub use compare::{
     CompareConfig, Comparison, MetricDelta, MinEffects, Mode, RunRecords, Tolerances, Verdict,
@@ -29,7 +30,7 @@ pub use compare::{
 pub use error::MetricsError;
 pub use records::{
     FilterUse, Fit, GeometryErrors, MedianMean, MethodCost, QueryRecord, SceneFailure,
-    TrainingDiagnostics, TrialRecord, UpdateRecord,
+    TrainingDiagnostics, TrialRecord, UpdateCrossCheck, UpdateRecord,
 };
 pub use stats::{BootstrapConfig, Interval};
 pub use tables::{Table1Row, Table2Row, Table3Row, Tables};

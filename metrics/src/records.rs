@@ -224,6 +224,24 @@ pub struct UpdateRecord {
     pub moved_object_iou: Option<f64>,
     /// Whether grasping the moved object again succeeded, if tried.
     pub second_grasp_success: Option<bool>,
+    /// The same grasps in the cross-check engine (`--physics both` only; absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cross_check: Option<UpdateCrossCheck>,
+}
+
+/// Table III's grasps replayed in the cross-check physics engine (`--physics both`): the run
+/// builds the new scene from the first engine's pick-and-place, and simulates the same plans
+/// in the second engine.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct UpdateCrossCheck {
+    /// The cross-check engine (`mujoco`).
+    pub engine: String,
+    /// Whether the scene's pick-and-place (the same grasp and place target) also lifted the
+    /// object and moved it at least 2 cm in that engine.
+    pub pick_and_place_moved: bool,
+    /// Whether the same second grasp (the proposal the first engine executed) succeeded in
+    /// that engine, if tried.
+    pub second_grasp_success: Option<bool>,
 }
 
 /// A stage that failed on a scene; the run records it and goes on.

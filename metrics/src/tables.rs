@@ -430,6 +430,7 @@ mod tests {
             depth_error_m: None,
             moved_object_iou: Some(0.5),
             second_grasp_success: second,
+            cross_check: None,
         };
         let rows = table3(
             &[
