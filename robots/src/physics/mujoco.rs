@@ -34,11 +34,17 @@
 //!   velocity for all six degrees of freedom, not a rate, so the objects are undamped here.
 //!   Pad travel is read from the slide joints' positions (rapier: from the pad poses relative
 //!   to the palm, which is the same quantity).
+//! - Readings: after every step the backend recomputes the kinematics from the new positions
+//!   (`mj_step` leaves the poses at the state before its integration), so poses, centres of
+//!   mass, pad travel and speeds all describe the state after the step, as rapier's do; an
+//!   object's speed is its centre of mass's. A hull piece without volume (< 1 mm^3) is skipped
+//!   (MuJoCo refuses flat meshes; rapier keeps it, so its mass is missing here).
 //! - Instability: after every step the backend checks that positions and velocities are
 //!   finite and that MuJoCo raised none of its warnings (bad qpos/qvel/qacc, which make MuJoCo
 //!   reset the state, full contact or constraint buffers, bad inertia); the first one is kept
 //!   and reported by [`GraspPhysics::instability`], and the protocol fails the trial with
-//!   `unstable`.
+//!   `unstable`. MuJoCo's own log file and console messages are off; an error MuJoCo cannot
+//!   recover from (it ends the process) is printed to stderr first.
 //!
 //! Determinism: one `MjData` per trial, stepped on one thread; MuJoCo's step is deterministic
 //! for the same model and calls. Model compilation is serialised by a lock (the XML parser's
@@ -63,22 +69,30 @@ pub const EXPECTED_VERSION: &str = "3.17.0";
 /// Serialises MJCF compilation.
 static COMPILE: Mutex<()> = Mutex::new(());
 
-/// Turns MuJoCo's own logging off once, before the first model exists: its default handler
-/// appends every warning to `MUJOCO_LOG.TXT` in the working directory and prints it, while
-/// this backend reports warnings through [`GraspPhysics::instability`] (the trial's `detail`).
+/// Replaces MuJoCo's own log handler once, before the first model exists: the default one
+/// appends every warning to `MUJOCO_LOG.TXT` in the working directory and prints it, while this
+/// backend reports warnings through [`GraspPhysics::instability`] (the trial's `detail`). Errors
+/// (which MuJoCo follows by ending the process) are printed to stderr, one line.
 static QUIET: Once = Once::new();
+
+fn log_errors_only(message: &mujoco_rs::prelude::MjLogMessage) {
+    if message.level() == mujoco_rs::prelude::MjtLogLevel::mjLOG_ERROR {
+        eprintln!(
+            "error: MuJoCo {EXPECTED_VERSION} stopped the run: {}",
+            message.subject()
+        );
+    }
+}
 
 #[allow(unsafe_code)]
 fn quiet_mujoco_logging() {
     QUIET.call_once(|| {
-        let config = mujoco_rs::prelude::log_config()
-            .with_logto_file(false)
-            .with_logto_console(false);
-        // SAFETY: `set_log_config` must not run while another thread uses MuJoCo. Every MuJoCo
+        // SAFETY: `set_log_handler` must not run while another thread uses MuJoCo. Every MuJoCo
         // object of this crate is made by `MujocoPhysics::load`, which calls this first; the
-        // `Once` holds every other caller until the configuration is written, so no model or
-        // data exists anywhere while it runs (`check_library` only reads the version string).
-        unsafe { mujoco_rs::prelude::set_log_config(config) };
+        // `Once` holds every other caller until the handler is installed, so no model or data
+        // exists anywhere while it runs (`check_library` only reads the version string). The
+        // handler cannot panic (it only formats and prints).
+        unsafe { mujoco_rs::prelude::set_log_handler(log_errors_only) };
     });
 }
 
@@ -156,10 +170,18 @@ fn shape_geom(shape: &Shape, link_from_shape: DMat4, extra: &str) -> String {
 /// be built (the piece is skipped, as [`scenes::physics::insert_object`] does).
 fn hull_vertices(points: &[Vec3]) -> Option<Vec<Vec3>> {
     let collider = ColliderBuilder::convex_hull(points)?.build();
+    // A flat hull (no volume) has a rapier collider but no MuJoCo mesh ("mesh volume is too
+    // small"): it is skipped here, so such a piece's mass is missing from the MuJoCo object.
+    if collider.shape().mass_properties(1.0).mass() < MIN_HULL_VOLUME_M3 {
+        return None;
+    }
     let poly = collider.shape().as_convex_polyhedron()?;
     let v: Vec<Vec3> = poly.points().to_vec();
     (v.len() >= 4).then_some(v)
 }
+
+/// Smallest piece volume given to MuJoCo as a mesh (m^3): 1 mm^3.
+const MIN_HULL_VOLUME_M3: f32 = 1e-9;
 
 /// The MJCF document of one trial, and per object whether it has a usable piece.
 fn mjcf(setup: &TrialSetup<'_>, cfg: &ExecConfig) -> Result<String, ExecError> {
@@ -431,6 +453,10 @@ impl GraspPhysics for MujocoPhysics {
         self.data.mocap_pos_mut()[0] = t.to_array();
         self.data.mocap_quat_mut()[0] = [r.w, r.x, r.y, r.z];
         self.data.step();
+        // `mj_step` leaves the poses (xpos, xquat, xipos) at the state before its integration;
+        // recompute them from the new qpos, so every reading is of the state after the step,
+        // as rapier's are.
+        self.data.forward_kinematics();
         self.steps += 1;
         if self.instability.is_none()
             && let Some(why) = self.check_state()
@@ -456,10 +482,19 @@ impl GraspPhysics for MujocoPhysics {
     }
 
     fn object_speed_mps(&self, index: usize) -> f32 {
-        self.object_qvel.get(index).map_or(f32::INFINITY, |&a| {
-            let v = &self.data.qvel()[a..a + 3];
-            DVec3::new(v[0], v[1], v[2]).length() as f32
-        })
+        // A free joint's qvel: the body origin's linear velocity (world frame), then the angular
+        // velocity (body frame). The speed is that of the centre of mass, as rapier's `linvel`.
+        let (Some(&a), Some(&body)) = (self.object_qvel.get(index), self.object_bodies.get(index))
+        else {
+            return f32::INFINITY;
+        };
+        let qvel = self.data.qvel();
+        let v = DVec3::new(qvel[a], qvel[a + 1], qvel[a + 2]);
+        let omega_body = DVec3::new(qvel[a + 3], qvel[a + 4], qvel[a + 5]);
+        let omega = self.body_pose(body).transform_vector3(omega_body);
+        let r =
+            DVec3::from_array(self.data.xipos()[body]) - DVec3::from_array(self.data.xpos()[body]);
+        (v + omega.cross(r)).length() as f32
     }
 
     fn pad_travel_m(&self) -> [f64; 2] {
