@@ -160,11 +160,11 @@ struct Moved {
 fn pick_and_move(
     input: &SceneInput<'_, '_>,
     model: &RobotModel,
+    physics: &[PhysicsBackend],
     engine: &QueryEngine<'_>,
     scan_cameras: &[splat::Camera],
 ) -> anyhow::Result<Result<Moved, String>> {
     let scene = input.scene;
-    let engines = input.config.physics.engines()?;
     let graspable = |name: &str| is_graspable(input, name);
     let receptacle = ["plate", "bowl"]
         .into_iter()
@@ -266,9 +266,9 @@ fn pick_and_move(
                 let ok = outcome.pick.success && moved_m >= MIN_MOVE_M;
                 Ok((outcome, moved_m, ok))
             };
-            let (outcome, moved_m, ok) = moved(engines[0])?;
+            let (outcome, moved_m, ok) = moved(physics[0])?;
             if ok {
-                let cross_check = match engines.get(1) {
+                let cross_check = match physics.get(1) {
                     Some(&e) => Some((e, moved(e)?.2)),
                     None => None,
                 };
@@ -329,6 +329,7 @@ type SecondGrasp = (bool, Option<bool>);
 fn second_grasp(
     input: &SceneInput<'_, '_>,
     model: &RobotModel,
+    physics: &[PhysicsBackend],
     method: &dyn Method,
     engine: &QueryEngine<'_>,
     scene: &Scene,
@@ -355,7 +356,6 @@ fn second_grasp(
         &[u64::from(input.index), u64::from(target)],
     );
     let ordering = method.grasp_ordering(&input.method_context());
-    let physics = input.config.physics.engines()?;
     let cross = physics.get(1).copied();
     let Ok(ordered) = ordered_proposals(input, &cloud, target, seed, ordering)? else {
         return Ok(Some((false, cross.map(|_| false))));
@@ -430,6 +430,8 @@ impl SceneStage for Table3Stage {
         progress.set_length(8);
         progress.set_message(format!("table3 {} pick", scene.name));
         let model = RobotModel::ur5_2f85().context("loading the UR5 + 2F-85 description")?;
+        // The physics engines of the grasps (`--physics`), the first driving the new scene.
+        let physics = input.config.physics.engines()?;
         let scans = input.scan();
         // The field the pick runs on: Table I's `ours` field, else built as Table I would.
         let built_old: SceneFields<'_>;
@@ -463,7 +465,7 @@ impl SceneStage for Table3Stage {
         let old_engine =
             QueryEngine::new(old_ours, &input.models.text, config.query.clone(), backend)?;
         let scan_cameras = cloud_cameras(&scans);
-        let moved = match pick_and_move(input, &model, &old_engine, &scan_cameras)? {
+        let moved = match pick_and_move(input, &model, &physics, &old_engine, &scan_cameras)? {
             Ok(m) => m,
             Err(reason) => {
                 out.fail("table3", None, reason);
@@ -579,6 +581,7 @@ impl SceneStage for Table3Stage {
             let grasp = second_grasp(
                 input,
                 &model,
+                &physics,
                 method,
                 &e,
                 &new_scene,

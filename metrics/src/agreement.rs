@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::MetricsError;
 use crate::records::{TrialRecord, UpdateRecord};
-use crate::stats::{BootstrapConfig, Interval, stable_hash};
+use crate::stats::{BootstrapConfig, Interval, quantile_sorted, stable_hash};
 use crate::tables::ordered_methods;
 
 /// The engine every other is compared against.
@@ -100,12 +100,7 @@ fn kappa_ci(
     cfg: &BootstrapConfig,
     stream: &str,
 ) -> Result<Option<Interval>, MetricsError> {
-    if cfg.resamples == 0 || !(cfg.confidence > 0.0 && cfg.confidence < 1.0) {
-        return Err(MetricsError::InvalidParameter {
-            name: "bootstrap",
-            problem: "resamples must be >= 1 and confidence in (0, 1)".into(),
-        });
-    }
+    cfg.check()?;
     if pairs.is_empty() {
         return Ok(None);
     }
@@ -124,18 +119,10 @@ fn kappa_ci(
         return Ok(None);
     }
     stats.sort_by(f64::total_cmp);
-    let q = |p: f64| {
-        let pos = p * (stats.len() - 1) as f64;
-        let (i, j) = (
-            pos.floor() as usize,
-            (pos.ceil() as usize).min(stats.len() - 1),
-        );
-        stats[i] + (pos - i as f64) * (stats[j] - stats[i])
-    };
     let alpha = 1.0 - cfg.confidence;
     Ok(Some(Interval {
-        lo: q(alpha / 2.0),
-        hi: q(1.0 - alpha / 2.0),
+        lo: quantile_sorted(&stats, alpha / 2.0),
+        hi: quantile_sorted(&stats, 1.0 - alpha / 2.0),
     }))
 }
 

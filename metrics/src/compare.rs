@@ -594,16 +594,14 @@ fn query_key(r: &QueryRecord) -> String {
 }
 
 fn trial_key(r: &TrialRecord) -> String {
-    match &r.engine {
-        None => format!(
-            "({}, {}, instance {}, trial {})",
-            r.scene, r.method, r.target_instance, r.trial
-        ),
-        Some(e) => format!(
-            "({}, {}, instance {}, trial {}, engine {e})",
-            r.scene, r.method, r.target_instance, r.trial
-        ),
-    }
+    let engine = r
+        .engine
+        .as_ref()
+        .map_or_else(String::new, |e| format!(", engine {e}"));
+    format!(
+        "({}, {}, instance {}, trial {}{engine})",
+        r.scene, r.method, r.target_instance, r.trial
+    )
 }
 
 fn update_key(r: &UpdateRecord) -> String {

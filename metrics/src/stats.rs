@@ -81,7 +81,7 @@ impl Default for BootstrapConfig {
 }
 
 impl BootstrapConfig {
-    fn check(&self) -> Result<(), MetricsError> {
+    pub(crate) fn check(&self) -> Result<(), MetricsError> {
         if self.resamples == 0 {
             return Err(MetricsError::InvalidParameter {
                 name: "bootstrap resamples",
@@ -115,7 +115,7 @@ pub fn stable_hash(s: &str) -> u64 {
 }
 
 /// Linear-interpolation quantile (type 7) of sorted values, `q` in \[0, 1\].
-fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
+pub(crate) fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
     let pos = q * (sorted.len() - 1) as f64;
     let i = pos.floor() as usize;
     let j = (i + 1).min(sorted.len() - 1);

@@ -51,7 +51,7 @@
 //! thread safety is not documented for every version).
 
 use std::fmt::Write as _;
-use std::sync::{Mutex, Once};
+use std::sync::{Mutex, Once, OnceLock};
 
 use glam::{DMat4, DQuat, DVec3, Vec3};
 use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
@@ -117,12 +117,14 @@ pub fn link_dir() -> &'static str {
 /// The MuJoCo world of one trial (see the module doc for the model).
 pub struct MujocoPhysics {
     data: MjData<Box<MjModel>>,
-    /// Body ids: palm, then each object ([`TrialSetup::objects`] order; `None` for an object
-    /// without a usable piece cannot happen: loading fails instead).
+    /// Body id of the palm.
     palm_body: usize,
+    /// Body id of each object, [`TrialSetup::objects`] order (an object without a usable
+    /// piece fails the load).
     object_bodies: Vec<usize>,
-    /// `qpos` address of each object's free joint and of each pad's slide joint.
+    /// `qvel` address of each object's free joint.
     object_qvel: Vec<usize>,
+    /// `qpos` address of each pad's slide joint.
     pad_qpos: [usize; 2],
     /// Gripper frame in the flange frame.
     flange_from_gripper: DMat4,
@@ -183,7 +185,7 @@ fn hull_vertices(points: &[Vec3]) -> Option<Vec<Vec3>> {
 /// Smallest piece volume given to MuJoCo as a mesh (m^3): 1 mm^3.
 const MIN_HULL_VOLUME_M3: f32 = 1e-9;
 
-/// The MJCF document of one trial, and per object whether it has a usable piece.
+/// The MJCF document of one trial (an object without a usable piece is an error).
 fn mjcf(setup: &TrialSetup<'_>, cfg: &ExecConfig) -> Result<String, ExecError> {
     let s = &cfg.mujoco;
     let model = setup.model;
@@ -370,10 +372,15 @@ impl MujocoPhysics {
 impl GraspPhysics for MujocoPhysics {
     fn load(setup: &TrialSetup<'_>, cfg: &ExecConfig) -> Result<Self, ExecError> {
         quiet_mujoco_logging();
-        check_library().map_err(|problem| ExecError::Engine {
-            engine: "mujoco",
-            problem,
-        })?;
+        // The loaded library does not change during a run: checked once.
+        static LIBRARY: OnceLock<Result<(), String>> = OnceLock::new();
+        LIBRARY
+            .get_or_init(check_library)
+            .clone()
+            .map_err(|problem| ExecError::Engine {
+                engine: "mujoco",
+                problem,
+            })?;
         let xml = mjcf(setup, cfg)?;
         let model = {
             let _guard = COMPILE
