@@ -259,4 +259,8 @@ pub struct Figure {
     pub caption: String,
     /// What it shows.
     pub kind: FigureKind,
+    /// The title of each of its panels, left to right (every figure is a strip of titled
+    /// panels; empty only in results written before panels had titles).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub panels: Vec<String>,
 }

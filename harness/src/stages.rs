@@ -246,6 +246,7 @@ impl<'a, 'p> SceneInput<'a, 'p> {
                 path: rel,
                 caption: caption.to_owned(),
                 kind,
+                panels: Vec::new(),
             },
         )
     }

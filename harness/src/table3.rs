@@ -685,29 +685,55 @@ impl SceneStage for Table3Stage {
         else {
             return Ok(());
         };
-        let gt = TrainView::new(view, ds, f32::INFINITY)?;
+        // At the report's panel size (the view box-averaged to at most 320 px wide), not
+        // the training resolution, so that the move is visible.
+        let display = crate::figures::draw::Display::of_frame(view);
+        let gt = TrainView::new(view, display.factor, f32::INFINITY)?;
         let cam = gt.camera;
-        let panels = [
-            render_rgb_depth(&old_ours.field, &cam, bg, backend)?.0,
-            render_rgb_depth(&updated.field, &cam, bg, backend)?.0,
-            render_rgb_depth(&full_geo.field, &cam, bg, backend)?.0,
-            gt.rgb.clone(),
-        ];
         let (w, h) = (cam.width, cam.height);
-        let mut canvas = image::RgbImage::new(4 * w + 3 * 4, h);
-        for (k, p) in panels.iter().enumerate() {
-            image::imageops::replace(
-                &mut canvas,
-                &to_image(p, w, h),
-                i64::from(k as u32 * (w + 4)),
-                0,
-            );
-        }
+        let before = render_rgb_depth(&old_ours.field, &cam, bg, backend)?.0;
+        let after = render_rgb_depth(&updated.field, &cam, bg, backend)?.0;
+        let rebuilt = render_rgb_depth(&full_geo.field, &cam, bg, backend)?.0;
+        // |before - after|, the mean over the colour channels, coloured up to its 99th
+        // percentile (at least 0.05).
+        let diff: Vec<f32> = before
+            .chunks_exact(3)
+            .zip(after.chunks_exact(3))
+            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f32>() / 3.0)
+            .collect();
+        let mut sorted = diff.clone();
+        sorted.sort_by(f32::total_cmp);
+        let diff_max = sorted
+            .get((sorted.len() * 99 / 100).min(sorted.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(0.0)
+            .max(0.05);
+        let diff_rgb: Vec<f32> = diff
+            .iter()
+            .flat_map(|d| crate::figures::draw::colour_map(d / diff_max))
+            .collect();
+        use crate::figures::draw::Panel;
+        let panels = [
+            Panel::new(to_image(&before, w, h), "ours before the update"),
+            Panel::new(
+                to_image(&after, w, h),
+                format!("ours-update ({} views)", ustats.views),
+            ),
+            Panel::new(to_image(&diff_rgb, w, h), "|before - after|"),
+            Panel::colour_bar(h, "0", &format!("{diff_max:.2}"), "RGB diff"),
+            Panel::new(
+                to_image(&rebuilt, w, h),
+                format!("full rebuild ({} views)", new_scans.len()),
+            ),
+            Panel::new(to_image(&gt.rgb, w, h), "captured RGB"),
+        ];
+        let strip = crate::figures::draw::strip(&panels)?;
         let caption = format!(
             "\"{}\", eval view {}: before the update (PSNR {:.1} dB, depth error {:.3} m against \
              the ground truth; {:.1} dB against the full rebuild), after the {}-view update \
-             ({} Gaussians moved, {:.1} s; {:.1} dB, {:.3} m), full {}-view rebuild ({:.1} dB, \
-             {:.3} m), ground truth",
+             ({} Gaussians moved, {:.1} s; {:.1} dB, {:.3} m), their per-pixel colour \
+             difference (mean over R, G, B), full {}-view rebuild ({:.1} dB, {:.3} m), and the \
+             captured image of the new scene",
             moved.place_phrase,
             view.camera.index,
             gt_old.0,
@@ -722,12 +748,13 @@ impl SceneStage for Table3Stage {
             gt_full.0,
             gt_full.1,
         );
-        let (path, figure) = input.figure(
+        let (path, mut figure) = input.figure(
             "update_before_after.png",
             &caption,
             FigureKind::UpdateBeforeAfter,
         );
-        save_png_small(&canvas, &path)?;
+        save_png_small(&strip.image, &path)?;
+        figure.panels = strip.titles;
         out.figures.push(figure);
         Ok(())
     }

@@ -177,18 +177,176 @@ pub(crate) fn outline(image: &mut RgbImage, mask: &[bool], colour: Rgb<u8>) {
     }
 }
 
-/// Panels side by side with [`PANEL_GAP_PX`] white gaps (all panels as tall as the tallest).
-pub(crate) fn strip(panels: &[RgbImage]) -> RgbImage {
-    let height = panels.iter().map(RgbImage::height).max().unwrap_or(1);
-    let width = panels.iter().map(RgbImage::width).sum::<u32>()
+/// Height of one line of panel-title text (px): the 8 x 8 font with 2 px of leading.
+pub const TITLE_LINE_PX: u32 = 10;
+
+/// A panel title wraps onto at most this many lines; the rest is cut with "..".
+pub const MAX_TITLE_LINES: usize = 2;
+
+/// Title text colour (near black).
+const TITLE_INK: Rgb<u8> = Rgb([20, 20, 20]);
+
+/// One panel of a strip: its image and the title drawn above it.
+#[derive(Clone, Debug)]
+pub(crate) struct Panel {
+    /// The panel's pixels.
+    pub(crate) image: RgbImage,
+    /// What the panel shows (method, view, quantity); never empty.
+    pub(crate) title: String,
+}
+
+impl Panel {
+    /// A titled panel.
+    pub(crate) fn new(image: RgbImage, title: impl Into<String>) -> Self {
+        Self {
+            image,
+            title: title.into(),
+        }
+    }
+
+    /// A vertical colour bar of [`colour_map`] (`hi` at the top), `height` px tall, with the
+    /// labels of its ends beside it, titled `title` (the quantity and its unit).
+    pub(crate) fn colour_bar(height: u32, lo: &str, hi: &str, title: &str) -> Self {
+        const BAR_PX: u32 = 12;
+        let label_px = 8 * lo.chars().count().max(hi.chars().count()) as u32;
+        let width = BAR_PX + 4 + label_px + 2;
+        let height = height.max(20);
+        let mut image = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
+        for y in 0..height {
+            let t = 1.0 - y as f32 / (height - 1) as f32;
+            let c = Rgb(colour_map(t).map(|v| (v * 255.0).round() as u8));
+            for x in 0..BAR_PX {
+                image.put_pixel(x, y, c);
+            }
+        }
+        draw_text(&mut image, BAR_PX + 4, 0, hi, TITLE_INK);
+        draw_text(&mut image, BAR_PX + 4, height - 8, lo, TITLE_INK);
+        Self::new(image, title)
+    }
+}
+
+/// A legend panel titled "legend": a colour swatch and its meaning per line.
+pub(crate) fn legend(height: u32, entries: &[(Rgb<u8>, &str)]) -> Panel {
+    let text_px = 8 * entries.iter().map(|(_, t)| t.chars().count()).max().unwrap_or(0) as u32;
+    let width = 2 + 10 + 4 + text_px + 2;
+    let height = height.max(12 * entries.len() as u32 + 2);
+    let mut image = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
+    for (k, (colour, text)) in entries.iter().enumerate() {
+        let y = 2 + 12 * k as u32;
+        for dy in 0..8 {
+            for dx in 0..10 {
+                image.put_pixel(2 + dx, y + dy, *colour);
+            }
+        }
+        draw_text(&mut image, 16, y, text, TITLE_INK);
+    }
+    Panel::new(image, "legend")
+}
+
+/// A strip of titled panels, with where each panel sits (for checks of the layout).
+#[derive(Clone, Debug)]
+pub(crate) struct Strip {
+    /// The drawn strip: a title band on top, the panels below it.
+    pub(crate) image: RgbImage,
+    /// Each panel's title, in order.
+    pub(crate) titles: Vec<String>,
+    /// Each panel's left edge (px).
+    #[cfg_attr(not(test), expect(dead_code, reason = "read by the layout tests"))]
+    pub(crate) panel_x: Vec<u32>,
+    /// Height of the title band (px); the panels start there.
+    #[cfg_attr(not(test), expect(dead_code, reason = "read by the layout tests"))]
+    pub(crate) band_px: u32,
+}
+
+/// Draws `text` with the 8 x 8 font, top-left at (`x`, `y`), clipped to the image; a
+/// character outside printable ASCII is drawn as `?`. Returns the width drawn (px).
+pub(crate) fn draw_text(image: &mut RgbImage, x: u32, y: u32, text: &str, ink: Rgb<u8>) -> u32 {
+    let mut cx = x;
+    for ch in text.chars() {
+        let code = if ch.is_ascii_graphic() || ch == ' ' {
+            ch as usize
+        } else {
+            '?' as usize
+        };
+        let glyph = font8x8::legacy::BASIC_LEGACY[code];
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..8u32 {
+                // Bit 0 is the leftmost pixel.
+                if bits >> col & 1 == 1 {
+                    let (px, py) = (cx + col, y + row as u32);
+                    if px < image.width() && py < image.height() {
+                        image.put_pixel(px, py, ink);
+                    }
+                }
+            }
+        }
+        cx += 8;
+    }
+    cx - x
+}
+
+/// `title` broken into lines of at most `width_px / 8` characters (at spaces where it can),
+/// at most [`MAX_TITLE_LINES`], the last cut with ".." when the text does not fit.
+pub(crate) fn wrap_title(title: &str, width_px: u32) -> Vec<String> {
+    let per_line = (width_px / 8).max(3) as usize;
+    let mut lines: Vec<String> = Vec::new();
+    let mut rest: Vec<char> = title.trim().chars().collect();
+    while !rest.is_empty() && lines.len() < MAX_TITLE_LINES {
+        if rest.len() <= per_line {
+            lines.push(rest.iter().collect());
+            rest.clear();
+            break;
+        }
+        let cut = rest[..=per_line]
+            .iter()
+            .rposition(|c| *c == ' ')
+            .filter(|i| *i > 0)
+            .unwrap_or(per_line);
+        lines.push(rest[..cut].iter().collect::<String>().trim_end().to_owned());
+        rest = rest[cut..].iter().copied().skip_while(|c| *c == ' ').collect();
+    }
+    if !rest.is_empty()
+        && let Some(last) = lines.last_mut()
+    {
+        let keep: String = last.chars().take(per_line.saturating_sub(2)).collect();
+        *last = format!("{keep}..");
+    }
+    lines
+}
+
+/// Panels side by side with [`PANEL_GAP_PX`] white gaps, each under its title (all panels as
+/// tall as the tallest; the title band as tall as the longest wrapped title). Fails on an
+/// empty title: every panel of every figure says what it shows.
+pub(crate) fn strip(panels: &[Panel]) -> anyhow::Result<Strip> {
+    if let Some(i) = panels.iter().position(|p| p.title.trim().is_empty()) {
+        anyhow::bail!("panel {i} of a figure strip has no title");
+    }
+    let wrapped: Vec<Vec<String>> = panels
+        .iter()
+        .map(|p| wrap_title(&p.title, p.image.width()))
+        .collect();
+    let lines = wrapped.iter().map(Vec::len).max().unwrap_or(1) as u32;
+    let band_px = 2 + TITLE_LINE_PX * lines;
+    let height = panels.iter().map(|p| p.image.height()).max().unwrap_or(1) + band_px;
+    let width = panels.iter().map(|p| p.image.width()).sum::<u32>()
         + PANEL_GAP_PX * (panels.len().saturating_sub(1) as u32);
     let mut s = RgbImage::from_pixel(width.max(1), height, Rgb([255, 255, 255]));
-    let mut x = 0i64;
-    for p in panels {
-        imageops::replace(&mut s, p, x, 0);
-        x += i64::from(p.width() + PANEL_GAP_PX);
+    let mut x = 0u32;
+    let mut panel_x = Vec::with_capacity(panels.len());
+    for (p, lines) in panels.iter().zip(&wrapped) {
+        for (k, line) in lines.iter().enumerate() {
+            draw_text(&mut s, x + 1, 2 + TITLE_LINE_PX * k as u32, line, TITLE_INK);
+        }
+        imageops::replace(&mut s, &p.image, i64::from(x), i64::from(band_px));
+        panel_x.push(x);
+        x += p.image.width() + PANEL_GAP_PX;
     }
-    s
+    Ok(Strip {
+        image: s,
+        titles: panels.iter().map(|p| p.title.clone()).collect(),
+        panel_x,
+        band_px,
+    })
 }
 
 /// Writes a PNG with the best deflate compression and adaptive filtering (measured on
@@ -210,16 +368,17 @@ pub fn save_png_small(image: &RgbImage, path: &std::path::Path) -> anyhow::Resul
     crate::capture::write_atomic(path, &bytes)
 }
 
-/// Declares and writes one figure.
+/// Declares and writes one figure: always a strip of titled panels.
 pub(crate) fn write_figure(
     input: &SceneInput<'_, '_>,
     file_name: &str,
     caption: &str,
     kind: FigureKind,
-    image: &RgbImage,
+    strip: &Strip,
 ) -> anyhow::Result<Figure> {
-    let (path, figure): (PathBuf, Figure) = input.figure(file_name, caption, kind);
-    save_png_small(image, &path)?;
+    let (path, mut figure): (PathBuf, Figure) = input.figure(file_name, caption, kind);
+    save_png_small(&strip.image, &path)?;
+    figure.panels.clone_from(&strip.titles);
     Ok(figure)
 }
 
@@ -327,14 +486,49 @@ mod tests {
     }
 
     #[test]
-    fn strips_place_panels_with_gaps() {
-        let a = RgbImage::from_pixel(3, 2, Rgb([10, 0, 0]));
-        let b = RgbImage::from_pixel(2, 2, Rgb([0, 20, 0]));
-        let s = strip(&[a, b]);
-        assert_eq!((s.width(), s.height()), (3 + PANEL_GAP_PX + 2, 2));
-        assert_eq!(*s.get_pixel(2, 1), Rgb([10, 0, 0]));
-        assert_eq!(*s.get_pixel(3, 0), Rgb([255, 255, 255]));
-        assert_eq!(*s.get_pixel(3 + PANEL_GAP_PX, 0), Rgb([0, 20, 0]));
+    fn strips_place_titled_panels_with_gaps() {
+        let a = RgbImage::from_pixel(30, 2, Rgb([10, 0, 0]));
+        let b = RgbImage::from_pixel(20, 2, Rgb([0, 20, 0]));
+        let s = strip(&[Panel::new(a, "A"), Panel::new(b, "B")]).unwrap();
+        let band = s.band_px;
+        assert_eq!(band, 2 + TITLE_LINE_PX);
+        assert_eq!((s.image.width(), s.image.height()), (30 + PANEL_GAP_PX + 20, 2 + band));
+        assert_eq!(s.panel_x, [0, 30 + PANEL_GAP_PX]);
+        assert_eq!(*s.image.get_pixel(29, band + 1), Rgb([10, 0, 0]));
+        assert_eq!(*s.image.get_pixel(30, band), Rgb([255, 255, 255]));
+        assert_eq!(*s.image.get_pixel(30 + PANEL_GAP_PX, band), Rgb([0, 20, 0]));
+        // Each title is drawn in its own panel's band.
+        for x0 in s.panel_x {
+            let inked = (x0..x0 + 9)
+                .flat_map(|x| (0..band).map(move |y| (x, y)))
+                .filter(|&(x, y)| *s.image.get_pixel(x, y) == TITLE_INK)
+                .count();
+            assert!(inked > 5, "no title ink over the panel at x = {x0}");
+        }
+        assert!(
+            strip(&[Panel::new(RgbImage::new(4, 4), " ")]).is_err(),
+            "an untitled panel is refused"
+        );
+    }
+
+    #[test]
+    fn titles_wrap_at_spaces_and_are_cut_past_two_lines() {
+        assert_eq!(wrap_title("RGB", 160), ["RGB"]);
+        // 40 px: 5 characters per line.
+        assert_eq!(wrap_title("ours (IoU 0.5)", 40), ["ours", "(Io.."]);
+        assert_eq!(wrap_title("abcdefghij", 40), ["abcde", "fghij"]);
+        assert_eq!(wrap_title("abcdefghijk", 40), ["abcde", "fgh.."]);
+    }
+
+    #[test]
+    fn colour_bars_run_from_the_low_colour_at_the_bottom_to_the_high_at_the_top() {
+        let bar = Panel::colour_bar(100, "0", "1", "relevance");
+        let top = *bar.image.get_pixel(0, 0);
+        let bottom = *bar.image.get_pixel(0, 99);
+        let expect = |t: f32| Rgb(colour_map(t).map(|v| (v * 255.0).round() as u8));
+        assert_eq!(top, expect(1.0));
+        assert_eq!(bottom, expect(0.0));
+        assert_eq!(bar.title, "relevance");
     }
 
     #[test]

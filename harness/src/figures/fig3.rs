@@ -10,7 +10,7 @@ use anyhow::Context as _;
 use grasper::method::{EvalInputs, Method};
 use grasper::query::{QueryEngine, RelevanceMap, canonical_embeddings, encode_query};
 
-use super::draw::{Display, OUTLINE, coloured, outline, slug, strip, write_figure};
+use super::draw::{Display, OUTLINE, Panel, coloured, outline, slug, strip, write_figure};
 use super::{ChosenView, MAX_QUERIES};
 use crate::registry::TableId;
 use crate::stages::{Figure, FigureKind, SceneInput, Table1Products};
@@ -101,8 +101,11 @@ pub(crate) fn relevance_figures(
                 .collect::<Vec<_>>(),
         );
         outline(&mut gt_panel, &gt_small, OUTLINE);
-        let mut panels = vec![d.image(&rgb), gt_panel];
-        let mut names = vec!["RGB".to_owned(), "ground truth".to_owned()];
+        let view = frame.camera.index;
+        let mut panels = vec![
+            Panel::new(d.image(&rgb), format!("RGB, view {view}")),
+            Panel::new(gt_panel, format!("ground truth: {name}")),
+        ];
         for (m, per_query) in methods.iter().zip(&maps) {
             let map = &per_query[k];
             // Box-average a full-resolution map; a panel-resolution one is shown as it is.
@@ -128,16 +131,17 @@ pub(crate) fn relevance_figures(
                 .with_context(|| format!("no Table I record of {} for {name}", m.id()))?;
             let mut panel = d.image(&coloured(&small, 0.0, 1.0));
             outline(&mut panel, &mask, OUTLINE);
-            panels.push(panel);
-            names.push(format!("{} (IoU {iou:.3})", m.id()));
+            panels.push(Panel::new(panel, format!("{} (IoU {iou:.3})", m.id())));
         }
+        let names: Vec<&str> = panels.iter().map(|p| p.title.as_str()).collect();
+        let caption_panels = names.join(" | ");
+        panels.push(Panel::colour_bar(d.height, "0", "1", "relevance"));
         let caption = format!(
             "Fig. 3, {scene}, eval view {view}, query \"{name}\" (instance {id}): {panels}. \
              Relevance from 0 (dark blue) to 1 (yellow); red outline: relevance >= {thr} \
              (ground truth panel: the object's pixels); IoU: Table I's, at full resolution \
              (field maps shown at panel resolution).",
-            view = frame.camera.index,
-            panels = names.join(" | "),
+            panels = caption_panels,
         );
         let file = format!("fig3_relevance_q{k}_{}.png", slug(name));
         figures.push(write_figure(
@@ -145,7 +149,7 @@ pub(crate) fn relevance_figures(
             &file,
             &caption,
             FigureKind::RelevanceMap,
-            &strip(&panels),
+            &strip(&panels)?,
         )?);
     }
     Ok(figures)

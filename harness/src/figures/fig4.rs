@@ -8,7 +8,7 @@ use grasper::frames::camera_of;
 use scenes::frame::Frame;
 use splat::{Channel, ChannelSet, Rasterizer};
 
-use super::draw::{Display, coloured, strip, write_figure};
+use super::draw::{Display, Panel, coloured, strip, write_figure};
 use super::{ChosenView, MIN_ALPHA};
 use crate::stages::{Figure, FigureKind, SceneInput};
 
@@ -139,11 +139,13 @@ pub(crate) fn depth_normal_figure(
         gt_surface(frame, p).then(|| normal_colour(frame.normal_world[p].normalize_or_zero()))
     });
     let panels = [
-        d.image(&coloured(&rendered, lo, hi)),
-        d.image(&coloured(&gt, lo, hi)),
-        d.image(&coloured(&err, 0.0, err_max)),
-        d.image(&rn),
-        d.image(&gn),
+        Panel::new(d.image(&coloured(&rendered, lo, hi)), "ours: rendered depth"),
+        Panel::new(d.image(&coloured(&gt, lo, hi)), "ground-truth depth"),
+        Panel::colour_bar(d.height, &format!("{lo:.2}"), &format!("{hi:.2}"), "depth m"),
+        Panel::new(d.image(&coloured(&err, 0.0, err_max)), "|depth error|"),
+        Panel::colour_bar(d.height, "0", &format!("{:.0}", 1000.0 * err_max), "mm"),
+        Panel::new(d.image(&rn), "ours: rendered normals"),
+        Panel::new(d.image(&gn), "ground-truth normals"),
     ];
     let caption = format!(
         "Fig. 4, {scene}, eval view {view}, ours field: rendered depth | ground-truth depth | \
@@ -165,7 +167,7 @@ pub(crate) fn depth_normal_figure(
         "fig4_depth_normals.png",
         &caption,
         FigureKind::DepthNormal,
-        &strip(&panels),
+        &strip(&panels)?,
     )?])
 }
 

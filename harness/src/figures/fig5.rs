@@ -11,7 +11,7 @@ use grasper::method::{GraspInputs, field_cloud};
 use grasper::query::{QueryEngine, TextQuery, encode_query};
 use image::{Rgb, RgbImage, imageops};
 
-use super::draw::{Display, crop_around, slug, strip, write_figure};
+use super::draw::{Display, Panel, crop_around, legend, slug, strip, write_figure};
 use super::{ChosenView, DRAWN_PROPOSALS, pixels_of};
 use crate::grasping::{
     TargetProposals, cloud_cameras, cloud_proposals, graspable_objects, proposal_seed,
@@ -188,6 +188,19 @@ fn draw(
         &file,
         &caption,
         FigureKind::GraspProposals,
-        &strip(&[before, after]),
+        &strip(&[
+            Panel::new(before, format!("best {top} by score")),
+            Panel::new(after, "after the normal filter"),
+            legend(
+                d.height,
+                &[
+                    (grasp::draw::score_colour(0.0), "low score"),
+                    (grasp::draw::score_colour(0.5), "mid score"),
+                    (grasp::draw::score_colour(1.0), "high score"),
+                    (Rgb([255, 0, 255]), "x: rejected"),
+                    (Rgb([40, 120, 255]), "contact normal"),
+                ],
+            ),
+        ])?,
     )?))
 }
