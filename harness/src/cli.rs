@@ -381,17 +381,18 @@ pub fn run_command(args: &RunArgs, registry: &MethodRegistry) -> anyhow::Result<
         }
     }
     eprintln!(
-        "{} scenes computed, {} resumed; wrote {CONFIG_FILE}, {RESULTS_FILE}, {TABLES_FILE} and {REPORT_FILE} to {}; \
-         {} failures; tables not built: {}",
-        summary.computed.len(),
-        summary.skipped.len(),
+        "wrote {CONFIG_FILE}, {RESULTS_FILE}, {TABLES_FILE} and {REPORT_FILE} to {}; tables not \
+         built: {}",
         opts.out.display(),
-        r.failures.len(),
         if r.stages_not_built.is_empty() {
             "none".to_owned()
         } else {
             r.stages_not_built.join(", ")
         },
+    );
+    print!(
+        "{}",
+        crate::summary::run_summary(r, &opts.out, summary.computed.len(), summary.skipped.len())
     );
     Ok(())
 }

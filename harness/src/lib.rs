@@ -21,6 +21,7 @@ pub mod run;
 pub mod scene_check;
 pub mod scenes_cmd;
 pub mod stages;
+pub mod summary;
 pub mod table1;
 pub mod table2;
 pub mod table3;
