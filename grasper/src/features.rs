@@ -1171,7 +1171,7 @@ pub fn train_features(
     } else {
         config.convergence
     };
-    let mut monitor = rule.monitor_for(config.iterations);
+    let mut monitor = rule.monitor_for(config.iterations).labelled(stage.clone());
     // LERF: each scan view's depth rendered once from the frozen geometry (LERF reads its
     // NeRF's depth), to turn a patch side in pixels into the metric scale the decoder sees.
     let lerf_depth: Vec<Vec<f32>> = if variant == FeatureVariant::Lerf {

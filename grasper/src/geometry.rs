@@ -374,7 +374,10 @@ pub fn train_geometry(
     let mut peak = 0usize;
     let mut final_loss = 0.0f32;
     let bg = config.background_rgb;
-    let mut monitor = config.convergence.monitor_for(config.iterations);
+    let mut monitor = config
+        .convergence
+        .monitor_for(config.iterations)
+        .labelled("geometry");
     for step in 0..monitor.max_iterations() {
         let view = &views[(step as usize * 7) % views.len()];
         let (out, state) = rast.forward(&field, &view.camera, channels)?;

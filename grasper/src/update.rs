@@ -466,7 +466,10 @@ pub fn fine_tune(
                 .then(|| region_mask(&v.camera, regions_world, config.region_margin_px))
         })
         .collect();
-    let mut monitor = config.convergence.monitor_for(config.iterations);
+    let mut monitor = config
+        .convergence
+        .monitor_for(config.iterations)
+        .labelled("update");
     let mut adam_cfg = AdamConfig::official(config.schedule_iterations.max(1));
     adam_cfg.groups.retain(|g| g.param != Param::Latent);
     for g in &mut adam_cfg.groups {

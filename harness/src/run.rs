@@ -314,7 +314,14 @@ pub fn run_benchmark(
         .filter(|s| s.table().is_none_or(|t| config.tables.contains(&t)))
         .collect();
     let n = mine.len() as u64;
-    let scenes_bar = stage_bar(multi, "scenes", n);
+    let scenes_bar = multi.add(ProgressBar::new(n));
+    if let Ok(style) =
+        ProgressStyle::with_template("{prefix:>14} {bar:30} {pos}/{len} scenes  {elapsed}  {msg}")
+    {
+        scenes_bar.set_style(style);
+    }
+    scenes_bar.set_prefix("scenes");
+    scenes_bar.enable_steady_tick(std::time::Duration::from_millis(500));
     let capture_bar = stage_bar(multi, "capture", n);
     let perception_bar = stage_bar(multi, PERCEPTION_STAGE, n);
     let bars: Vec<ProgressBar> = active
@@ -322,10 +329,36 @@ pub fn run_benchmark(
         .map(|s| stage_bar(multi, s.name(), n))
         .collect();
     let detail = multi.add(ProgressBar::new(0));
-    if let Ok(style) = ProgressStyle::with_template("{prefix:>14} {bar:30} {pos}/{len}  {msg}") {
+    if let Ok(style) =
+        ProgressStyle::with_template("{prefix:>14} {bar:30} {pos}/{len} {spinner} {elapsed}  {msg}")
+    {
         detail.set_style(style);
     }
     detail.set_prefix("step");
+    detail.enable_steady_tick(std::time::Duration::from_millis(250));
+    // The training in progress: its label, iteration and last window's loss, from the
+    // convergence monitors (`splat::progress`).
+    let training = multi.add(ProgressBar::new_spinner());
+    if let Ok(style) = ProgressStyle::with_template("{prefix:>14} {spinner} {msg}") {
+        training.set_style(style);
+    }
+    training.set_prefix("training");
+    training.enable_steady_tick(std::time::Duration::from_millis(250));
+    let sink_bar = training.clone();
+    splat::progress::set_sink(Some(Box::new(move |t| {
+        sink_bar.set_message(format!(
+            "{}: iteration {} (at most {}), loss {:.4} over the last window",
+            t.label, t.iteration, t.max_iterations, t.window_loss
+        ));
+    })));
+    let mut eta = Eta::new(
+        mine.len(),
+        std::iter::once("capture")
+            .chain(std::iter::once(PERCEPTION_STAGE))
+            .chain(active.iter().map(|s| s.name()))
+            .map(str::to_owned)
+            .collect(),
+    );
 
     if resume {
         // A resumed scene's file must be valid before any work: refused naming file and field.
@@ -351,7 +384,7 @@ pub fn run_benchmark(
             }
             continue;
         }
-        scenes_bar.set_message(scene.name.clone());
+        scenes_bar.set_message(format!("{}  {}", scene.name, eta.message()));
         let ctx = SceneCtx {
             index: *index,
             scene,
@@ -368,10 +401,23 @@ pub fn run_benchmark(
             out: &opts.out,
             arm: &arm,
         };
-        match run_scene(&ctx, &active, &capture_bar, &perception_bar, &bars, &detail) {
+        let stage_done = |eta: &mut Eta, stage: &str, secs: f64| {
+            eta.stage_done(stage, secs);
+            scenes_bar.set_message(format!("{}  {}", scene.name, eta.message()));
+        };
+        match run_scene(
+            &ctx,
+            &active,
+            &capture_bar,
+            &perception_bar,
+            &bars,
+            &detail,
+            &mut |stage, secs| stage_done(&mut eta, stage, secs),
+        ) {
             Ok(result) => {
                 write_json(&file, &result)?;
                 computed.push(scene.name.clone());
+                eta.scene_done();
             }
             // Not recorded as done: a resume retries the scene.
             Err(u) => unfinished.push(u),
@@ -386,6 +432,8 @@ pub fn run_benchmark(
             b.abandon();
         }
         detail.finish_and_clear();
+        training.finish_and_clear();
+        splat::progress::set_sink(None);
         bail!(
             "{} of {} scenes not finished for an I/O or environment reason, not recorded as done: \
              {}; fix the cause and rerun the same command to retry them",
@@ -416,6 +464,8 @@ pub fn run_benchmark(
         b.finish();
     }
     detail.finish_and_clear();
+    training.finish_and_clear();
+    splat::progress::set_sink(None);
     let results = aggregate(&opts.out)?;
     Ok(RunSummary {
         computed,
@@ -545,6 +595,7 @@ fn run_scene(
     perception_bar: &ProgressBar,
     bars: &[ProgressBar],
     detail: &ProgressBar,
+    stage_done: &mut dyn FnMut(&str, f64),
 ) -> Result<SceneResult, Unfinished> {
     let started = Instant::now();
     let mut result = SceneResult::new(&ctx.scene.name, ctx.index);
@@ -553,6 +604,7 @@ fn run_scene(
     result
         .stage_seconds
         .insert("capture".into(), t.elapsed().as_secs_f64());
+    stage_done("capture", t.elapsed().as_secs_f64());
     capture_bar.inc(1);
     let frames = match frames {
         Ok(f) => f,
@@ -571,13 +623,16 @@ fn run_scene(
             return Ok(result);
         }
     };
+    let t = Instant::now();
     guarded(&mut result, PERCEPTION_STAGE, |_, out| {
         perception_stage(ctx, &frames, out)
     })?;
+    stage_done(PERCEPTION_STAGE, t.elapsed().as_secs_f64());
     perception_bar.inc(1);
     let figures_dir = ctx.out.join(FIGURES_DIR).join(&ctx.scene.name);
     let products = SceneProducts::default();
     for (stage, bar) in stages.iter().zip(bars) {
+        let t = Instant::now();
         bar.set_message(ctx.scene.name.clone());
         detail.reset();
         detail.set_message(format!("{} {}", stage.name(), ctx.scene.name));
@@ -606,10 +661,87 @@ fn run_scene(
             };
             stage.run(&input, out)
         })?;
+        stage_done(stage.name(), t.elapsed().as_secs_f64());
         bar.inc(1);
     }
     result.seconds = started.elapsed().as_secs_f64();
     Ok(result)
+}
+
+/// The run's remaining time, from the stage times this invocation measured: for the scene in
+/// progress, the mean time of each stage it has not finished, then the mean scene time for
+/// every scene after it (a resumed scene costs nothing). Unknown until a scene is done.
+struct Eta {
+    scenes_left: usize,
+    stages: Vec<String>,
+    stage_secs: BTreeMap<String, (f64, u32)>,
+    done_in_scene: usize,
+    scene_started: Instant,
+    scene_secs: Vec<f64>,
+}
+
+impl Eta {
+    fn new(scenes: usize, stages: Vec<String>) -> Self {
+        Self {
+            scenes_left: scenes,
+            stages,
+            stage_secs: BTreeMap::new(),
+            done_in_scene: 0,
+            scene_started: Instant::now(),
+            scene_secs: Vec::new(),
+        }
+    }
+
+    fn stage_done(&mut self, stage: &str, secs: f64) {
+        let e = self.stage_secs.entry(stage.to_owned()).or_default();
+        e.0 += secs;
+        e.1 += 1;
+        self.done_in_scene = self
+            .stages
+            .iter()
+            .position(|s| s == stage)
+            .map_or(self.done_in_scene, |i| i + 1);
+    }
+
+    fn scene_done(&mut self) {
+        self.scene_secs
+            .push(self.scene_started.elapsed().as_secs_f64());
+        self.scenes_left = self.scenes_left.saturating_sub(1);
+        self.done_in_scene = 0;
+        self.scene_started = Instant::now();
+    }
+
+    /// Seconds left, when a scene has been measured.
+    fn remaining_secs(&self) -> Option<f64> {
+        if self.scene_secs.is_empty() {
+            return None;
+        }
+        let mean = |s: &str| {
+            self.stage_secs
+                .get(s)
+                .map_or(0.0, |(t, n)| t / f64::from(*n))
+        };
+        let this_scene: f64 = self.stages[self.done_in_scene.min(self.stages.len())..]
+            .iter()
+            .map(|s| mean(s))
+            .sum();
+        let scene_mean = self.scene_secs.iter().sum::<f64>() / self.scene_secs.len() as f64;
+        Some(this_scene + scene_mean * self.scenes_left.saturating_sub(1) as f64)
+    }
+
+    fn message(&self) -> String {
+        match self.remaining_secs() {
+            Some(s) => {
+                let s = s.round() as u64;
+                format!(
+                    "ETA {} min {:02} s (from measured stage times)",
+                    s / 60,
+                    s % 60
+                )
+            }
+            None => "ETA known after the first scene".to_owned(),
+        }
+    }
 }
 
 /// Reads the per-scene files of a run folder (in `scene_order`, those present).
@@ -907,4 +1039,30 @@ fn merge_into(
     };
     write_json(&out.join(CONFIG_FILE), &merged)?;
     aggregate(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_eta_sums_the_unfinished_stages_and_the_scenes_after_this_one() {
+        let stages = ["capture", "table1", "table2"].map(str::to_owned).to_vec();
+        let mut eta = Eta::new(3, stages);
+        assert_eq!(eta.remaining_secs(), None, "nothing measured yet");
+        assert_eq!(eta.message(), "ETA known after the first scene");
+        eta.stage_done("capture", 1.0);
+        eta.stage_done("table1", 10.0);
+        eta.stage_done("table2", 5.0);
+        eta.scene_done();
+        let scene = eta.scene_secs[0];
+        // Scene 2 of 3 just began: all three stages of it, then one more scene.
+        let left = eta.remaining_secs().unwrap();
+        assert!((left - (16.0 + scene)).abs() < 1e-9, "{left}");
+        // Capture and Table I of scene 2 done (at other times): Table II's mean is left.
+        eta.stage_done("capture", 3.0);
+        eta.stage_done("table1", 20.0);
+        let left = eta.remaining_secs().unwrap();
+        assert!((left - (5.0 + scene)).abs() < 1e-9, "{left}");
+    }
 }

@@ -35,7 +35,13 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
         duration(r.timings.total_seconds),
     );
     if !r.table1.is_empty() {
-        let w = r.table1.iter().map(|x| x.method.len()).max().unwrap_or(6).max(6);
+        let w = r
+            .table1
+            .iter()
+            .map(|x| x.method.len())
+            .max()
+            .unwrap_or(6)
+            .max(6);
         let _ = writeln!(
             s,
             "\nTable I: localisation\n  {:w$}  {:<20}  {:<20}  found %",
@@ -56,7 +62,13 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
         let label = |row: &metrics::Table2Row| {
             metrics::records::row_label(&row.method, row.engine.as_deref())
         };
-        let w = r.table2.iter().map(|x| label(x).len()).max().unwrap_or(6).max(6);
+        let w = r
+            .table2
+            .iter()
+            .map(|x| label(x).len())
+            .max()
+            .unwrap_or(6)
+            .max(6);
         let _ = writeln!(
             s,
             "\nTable II: grasping\n  {:w$}  {:<20}  successes",
@@ -74,7 +86,13 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
         }
     }
     if !r.table3.is_empty() {
-        let w = r.table3.iter().map(|x| x.method.len()).max().unwrap_or(6).max(6);
+        let w = r
+            .table3
+            .iter()
+            .map(|x| x.method.len())
+            .max()
+            .unwrap_or(6)
+            .max(6);
         let _ = writeln!(
             s,
             "\nTable III: scene update\n  {:w$}  moved-object IoU %  2nd grasp  time s",
@@ -125,7 +143,10 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
         .count();
     if trained > 0 {
         if fields.is_empty() {
-            let _ = writeln!(s, "\nFields: every training converged ({trained} trained fields over scenes and methods).");
+            let _ = writeln!(
+                s,
+                "\nFields: every training converged ({trained} trained fields over scenes and methods)."
+            );
         } else {
             let _ = writeln!(
                 s,
@@ -147,7 +168,10 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
                 "  {} {}{}: {}",
                 f.scene,
                 f.stage,
-                f.method.as_deref().map(|m| format!(" {m}")).unwrap_or_default(),
+                f.method
+                    .as_deref()
+                    .map(|m| format!(" {m}"))
+                    .unwrap_or_default(),
                 f.reason
             );
         }
@@ -174,7 +198,9 @@ mod tests {
         let r = baseline("quick.json");
         let s = run_summary(&r, Path::new("/tmp/run-x"), 3, 0);
         println!("{s}");
-        assert!(s.starts_with("ggbench run: preset quick, seed 0, 3 scenes (3 computed, 0 resumed)"));
+        assert!(
+            s.starts_with("ggbench run: preset quick, seed 0, 3 scenes (3 computed, 0 resumed)")
+        );
         for row in &r.table1 {
             let line = format!(
                 "  {:w$}  {}",
@@ -185,14 +211,20 @@ mod tests {
             assert!(s.contains(line.trim_end()), "{line:?} not in\n{s}");
         }
         for row in &r.table2 {
-            assert!(s.contains(&format!("{}/{}", row.successes, row.trials)), "{s}");
+            assert!(
+                s.contains(&format!("{}/{}", row.successes, row.trials)),
+                "{s}"
+            );
         }
         for row in &r.table3 {
             assert!(s.contains(&format!("  {}", row.method)), "{s}");
         }
         assert!(s.contains("Fields: every training converged"), "{s}");
         assert!(s.contains("Failures: none."), "{s}");
-        assert!(s.trim_end().ends_with("Report: /tmp/run-x/report.html"), "{s}");
+        assert!(
+            s.trim_end().ends_with("Report: /tmp/run-x/report.html"),
+            "{s}"
+        );
     }
 
     #[test]
@@ -219,8 +251,14 @@ mod tests {
             reason: "nothing was moved".into(),
         });
         let s = run_summary(&r, Path::new("out"), 0, 1);
-        assert!(s.contains("1 training(s) stopped at their maximum WITHOUT converging"), "{s}");
+        assert!(
+            s.contains("1 training(s) stopped at their maximum WITHOUT converging"),
+            "{s}"
+        );
         assert!(s.contains(&format!("  smoke-00 {method} features")), "{s}");
-        assert!(s.contains("Failures: 1\n  smoke-00 table3: nothing was moved"), "{s}");
+        assert!(
+            s.contains("Failures: 1\n  smoke-00 table3: nothing was moved"),
+            "{s}"
+        );
     }
 }

@@ -96,6 +96,7 @@ impl Convergence {
             best: f64::INFINITY,
             converged: false,
             skip_next: false,
+            label: None,
         }
     }
 }
@@ -143,9 +144,17 @@ pub struct Monitor {
     best: f64,
     converged: bool,
     skip_next: bool,
+    label: Option<String>,
 }
 
 impl Monitor {
+    /// The same monitor, reporting each window's end to [`crate::progress`] under `label`.
+    #[must_use]
+    pub fn labelled(mut self, label: impl Into<String>) -> Self {
+        self.label = Some(label.into());
+        self
+    }
+
     /// The field changed shape (a densification step): the window in progress is not compared
     /// with the one before it, so a refinement's transient is neither a plateau nor a
     /// divergence.
@@ -162,6 +171,15 @@ impl Monitor {
             let mean = self.sum / f64::from(self.in_window);
             self.sum = 0.0;
             self.in_window = 0;
+            if let Some(label) = &self.label {
+                crate::progress::report(&crate::progress::Tick {
+                    label,
+                    iteration: self.iterations,
+                    max_iterations: self.max_iterations(),
+                    window_loss: mean,
+                    windows: self.window_means.len() + 1,
+                });
+            }
             if std::mem::take(&mut self.skip_next) {
                 self.window_means.push(mean);
                 self.best = self.best.min(mean);
@@ -290,6 +308,42 @@ mod tests {
         }
         assert_eq!(m.push(1.495), Verdict::Continue);
         assert_eq!(m.push(1.495), Verdict::Converged, "flat after the rise");
+    }
+
+    #[test]
+    fn a_labelled_monitor_reports_each_window_end_and_stops_the_same() {
+        use std::sync::{Arc, Mutex};
+        type Seen = Vec<(String, u32, u32, f64, usize)>;
+        let seen: Arc<Mutex<Seen>> = Arc::default();
+        let sink = Arc::clone(&seen);
+        crate::progress::set_sink(Some(Box::new(move |t| {
+            if t.label == "test-label" {
+                sink.lock().unwrap().push((
+                    t.label.to_owned(),
+                    t.iteration,
+                    t.max_iterations,
+                    t.window_loss,
+                    t.windows,
+                ));
+            }
+        })));
+        let rule = Convergence::new(2, 0.01, 100);
+        let (mut plain, mut labelled) = (rule.monitor(), rule.monitor().labelled("test-label"));
+        let losses = [4.0, 2.0, 1.0, 1.0, 1.0, 1.0];
+        for l in losses {
+            assert_eq!(plain.push(l), labelled.push(l));
+        }
+        crate::progress::set_sink(None);
+        assert_eq!(plain.record(), labelled.record());
+        let seen = seen.lock().unwrap().clone();
+        assert_eq!(
+            seen,
+            [
+                ("test-label".to_owned(), 2, 100, 3.0, 1),
+                ("test-label".to_owned(), 4, 100, 1.0, 2),
+                ("test-label".to_owned(), 6, 100, 1.0, 3),
+            ]
+        );
     }
 
     #[test]

@@ -27,6 +27,7 @@ pub mod init;
 pub mod loss;
 pub mod optim;
 pub mod ply;
+pub mod progress;
 mod project;
 pub mod raster;
 pub mod reference;

@@ -227,7 +227,11 @@ impl Panel {
 
 /// A legend panel titled "legend": a colour swatch and its meaning per line.
 pub(crate) fn legend(height: u32, entries: &[(Rgb<u8>, &str)]) -> Panel {
-    let text_px = 8 * entries.iter().map(|(_, t)| t.chars().count()).max().unwrap_or(0) as u32;
+    let text_px = 8 * entries
+        .iter()
+        .map(|(_, t)| t.chars().count())
+        .max()
+        .unwrap_or(0) as u32;
     let width = 2 + 10 + 4 + text_px + 2;
     let height = height.max(12 * entries.len() as u32 + 2);
     let mut image = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
@@ -303,7 +307,11 @@ pub(crate) fn wrap_title(title: &str, width_px: u32) -> Vec<String> {
             .filter(|i| *i > 0)
             .unwrap_or(per_line);
         lines.push(rest[..cut].iter().collect::<String>().trim_end().to_owned());
-        rest = rest[cut..].iter().copied().skip_while(|c| *c == ' ').collect();
+        rest = rest[cut..]
+            .iter()
+            .copied()
+            .skip_while(|c| *c == ' ')
+            .collect();
     }
     if !rest.is_empty()
         && let Some(last) = lines.last_mut()
@@ -492,7 +500,10 @@ mod tests {
         let s = strip(&[Panel::new(a, "A"), Panel::new(b, "B")]).unwrap();
         let band = s.band_px;
         assert_eq!(band, 2 + TITLE_LINE_PX);
-        assert_eq!((s.image.width(), s.image.height()), (30 + PANEL_GAP_PX + 20, 2 + band));
+        assert_eq!(
+            (s.image.width(), s.image.height()),
+            (30 + PANEL_GAP_PX + 20, 2 + band)
+        );
         assert_eq!(s.panel_x, [0, 30 + PANEL_GAP_PX]);
         assert_eq!(*s.image.get_pixel(29, band + 1), Rgb([10, 0, 0]));
         assert_eq!(*s.image.get_pixel(30, band), Rgb([255, 255, 255]));

@@ -139,9 +139,17 @@ pub(crate) fn depth_normal_figure(
         gt_surface(frame, p).then(|| normal_colour(frame.normal_world[p].normalize_or_zero()))
     });
     let panels = [
-        Panel::new(d.image(&coloured(&rendered, lo, hi)), "ours: rendered depth"),
+        Panel::new(
+            d.image(&coloured(&rendered, lo, hi)),
+            "ours: rendered depth",
+        ),
         Panel::new(d.image(&coloured(&gt, lo, hi)), "ground-truth depth"),
-        Panel::colour_bar(d.height, &format!("{lo:.2}"), &format!("{hi:.2}"), "depth m"),
+        Panel::colour_bar(
+            d.height,
+            &format!("{lo:.2}"),
+            &format!("{hi:.2}"),
+            "depth m",
+        ),
         Panel::new(d.image(&coloured(&err, 0.0, err_max)), "|depth error|"),
         Panel::colour_bar(d.height, "0", &format!("{:.0}", 1000.0 * err_max), "mm"),
         Panel::new(d.image(&rn), "ours: rendered normals"),
