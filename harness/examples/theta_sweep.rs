@@ -263,6 +263,7 @@ fn main() -> anyhow::Result<()> {
             out: out.join(format!("seed-{seed}")),
             shard: None,
             mode: OutMode::Resume,
+            outputs: harness::run::RunOutputs::default(),
         };
         let summary = run_benchmark(&opts, &stages, &multi)
             .with_context(|| format!("training seed {seed}"))?;

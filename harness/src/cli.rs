@@ -171,7 +171,9 @@ impl ScenesArgs {
 #[derive(Debug, Args, Clone, Default, PartialEq, Eq)]
 pub struct RunArgs {
     /// Scene preset: paper (10 scenes), quick (3) or smoke (1) [default: paper]. quick and smoke
-    /// also set a smaller training budget (see `bench list`); --config and flags override it.
+    /// capture at 320x240 and run one grasp trial per object; every preset trains each field
+    /// to its plateau (`bench list` shows each preset's capture, training resolution and
+    /// trials); --config and flags override it.
     #[arg(long)]
     pub preset: Option<String>,
     /// Run seed for scene generation, camera jitter, sensor noise and 2D-model errors [default: 0].
@@ -231,6 +233,15 @@ pub struct RunArgs {
     /// with `bench compare`.
     #[arg(long, value_name = "FILE")]
     pub baseline: Option<PathBuf>,
+    /// Embed every image of OUT/report.html as a data URI: one file that shows everything on
+    /// its own (default: relative links to OUT/figures/, a smaller page).
+    #[arg(long)]
+    pub self_contained: bool,
+    /// Write each scene's trained fields (geometry and every field method's features) as 3DGS
+    /// PLY files under OUT/fields/SCENE/, readable by standard splat viewers and plyfile, and
+    /// list them in results.json (`fields`).
+    #[arg(long)]
+    pub save_fields: bool,
 }
 
 impl RunArgs {
@@ -311,6 +322,18 @@ impl RunArgs {
                     OutMode::StartOver
                 } else {
                     OutMode::Resume
+                },
+                outputs: crate::run::RunOutputs {
+                    report_images: if self.self_contained {
+                        crate::results::ReportImages::Embedded
+                    } else {
+                        crate::results::ReportImages::Linked
+                    },
+                    field_files: if self.save_fields {
+                        crate::run::FieldFiles::Ply
+                    } else {
+                        crate::run::FieldFiles::None
+                    },
                 },
             },
             threads,

@@ -115,6 +115,19 @@ pub fn list_text(registry: &MethodRegistry) -> String {
     s += "Presets (--preset NAME)\n";
     for (name, description) in crate::presets::presets() {
         s += &format!("    {name:<24} {description}\n");
+        let mut c = crate::config::BenchConfig::default();
+        c.apply_budget(name);
+        let d = c.grasper.geometry.train_downsample.max(1);
+        s += &format!(
+            "    {:<24} capture {}x{}, training {}x{}, {} grasp trial(s) per object; every \
+             field trains to its plateau\n",
+            "",
+            c.resolution.width,
+            c.resolution.height,
+            c.resolution.width / d,
+            c.resolution.height / d,
+            c.grasp_trials,
+        );
     }
     s
 }

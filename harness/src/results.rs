@@ -39,17 +39,54 @@ pub struct Machine {
     pub arch: String,
     /// Available parallelism.
     pub cpus: usize,
+    /// The processor's model name (`/proc/cpuinfo`; empty where unknown).
+    #[serde(default)]
+    pub cpu_model: String,
+    /// Physical memory (bytes; `/proc/meminfo`, 0 where unknown).
+    #[serde(default)]
+    pub memory_bytes: u64,
 }
 
 impl Machine {
     /// This machine.
     pub fn this() -> Self {
+        let read = |path: &str| std::fs::read_to_string(path).unwrap_or_default();
+        let cpu_model = read("/proc/cpuinfo")
+            .lines()
+            .find_map(|l| l.strip_prefix("model name"))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_owned())
+            .unwrap_or_default();
+        let memory_bytes = read("/proc/meminfo")
+            .lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .map_or(0, |kib| kib * 1024);
         Self {
             os: std::env::consts::OS.into(),
             arch: std::env::consts::ARCH.into(),
             cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            cpu_model,
+            memory_bytes,
         }
     }
+}
+
+fn is_linked(r: &ReportImages) -> bool {
+    *r == ReportImages::Linked
+}
+
+/// How `report.html` refers to its images.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReportImages {
+    /// Relative links to the PNGs under `figures/` (default: a small page that loads images
+    /// lazily; keep the run folder together).
+    #[default]
+    Linked,
+    /// Every image embedded as a data URI (`bench run --self-contained`): one file that shows
+    /// everything on its own, e.g. as a CI artifact or an e-mail attachment.
+    Embedded,
 }
 
 /// `config.json`.
@@ -57,6 +94,9 @@ impl Machine {
 pub struct RunConfig {
     /// The resolved configuration (hashed).
     pub config: BenchConfig,
+    /// How the report refers to its images (not hashed; default linked).
+    #[serde(default, skip_serializing_if = "is_linked")]
+    pub report_images: ReportImages,
     /// Stages of this build, in run order (hashed with `config`).
     pub stages: Vec<String>,
     /// Tables that have a registered stage in this build.
@@ -194,6 +234,12 @@ pub struct RunResults {
     pub failures: Vec<SceneFailure>,
     /// Every figure, scene by scene.
     pub figures: Vec<Figure>,
+    /// Why a scene lacks a figure it would show, scene by scene.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub figure_notes: Vec<FigureNote>,
+    /// The trained fields written as PLY (`--save-fields`), scene by scene.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fields: Vec<SavedField>,
     /// Per-record detail.
     pub detail: Detail,
     /// Wall times.
@@ -247,6 +293,33 @@ impl FigureKind {
             Self::Other => "Other figures",
         }
     }
+}
+
+/// Why a figure a scene would show was not drawn (the stage ran, but found nothing to draw).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FigureNote {
+    /// Scene name.
+    pub scene: String,
+    /// The figure kind.
+    pub kind: FigureKind,
+    /// Why there is none (e.g. "no `ours` field: the ours method failed in Table I").
+    pub reason: String,
+}
+
+/// A trained field written by `bench run --save-fields`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SavedField {
+    /// Scene name.
+    pub scene: String,
+    /// `geometry` (the shared geometry, no latents) or the feature variant's id.
+    pub field: String,
+    /// Path relative to the run folder (`fields/SCENE/FIELD.ply`), a 3DGS PLY with the
+    /// latents as `f_latent_*` properties.
+    pub path: String,
+    /// Gaussians in the field.
+    pub gaussians: u64,
+    /// Latent components per Gaussian (0 for the geometry).
+    pub latent_dim: u64,
 }
 
 /// A picture a stage wrote, declared in its scene's result.

@@ -80,20 +80,35 @@ pub struct RunOptions {
     pub shard: Option<Shard>,
     /// Resume or start over.
     pub mode: OutMode,
+    /// What besides the results is written (report images, field files).
+    pub outputs: RunOutputs,
 }
 
-/// The git revision of the working directory, or "unknown".
+/// Whether `bench run --save-fields` writes the trained fields.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FieldFiles {
+    /// Nothing but the results (default).
+    #[default]
+    None,
+    /// Each scene's trained fields as 3DGS PLY under `fields/SCENE/` (`--save-fields`).
+    Ply,
+}
+
+/// The run's optional outputs (none of them changes a result or the configuration hash).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RunOutputs {
+    /// How `report.html` refers to its images (`--self-contained`: embedded).
+    pub report_images: ReportImages,
+    /// Whether the trained fields are written (`--save-fields`).
+    pub field_files: FieldFiles,
+}
+
+/// The git revision of the checkout this binary was built from (embedded at build time by the
+/// build script), or "unknown".
 pub fn git_revision() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .stderr(std::process::Stdio::null())
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .map(|s| s.trim().to_owned())
-        .filter(|s| !s.is_empty())
-        .unwrap_or_else(|| "unknown".into())
+    option_env!("GGBENCH_GIT_REVISION")
+        .unwrap_or("unknown")
+        .to_owned()
 }
 
 /// A progress bar over scenes with ETA, added to `multi`.
@@ -274,6 +289,7 @@ pub fn run_benchmark(
     let band_px = default_band_px(config.resolution.width, config.resolution.height);
     let run_config = RunConfig {
         config: config.clone(),
+        report_images: opts.outputs.report_images,
         stages: stage_names(stages),
         tables_built: built_tables(stages),
         config_hash: hash,
@@ -400,6 +416,7 @@ pub fn run_benchmark(
             band_px,
             out: &opts.out,
             arm: &arm,
+            field_files: opts.outputs.field_files,
         };
         let stage_done = |eta: &mut Eta, stage: &str, secs: f64| {
             eta.stage_done(stage, secs);
@@ -489,6 +506,55 @@ struct SceneCtx<'a> {
     band_px: u32,
     out: &'a Path,
     arm: &'a crate::capture::Arm,
+    field_files: FieldFiles,
+}
+
+/// Writes the scene's geometry and feature fields as PLY under `fields/SCENE/` (each through
+/// a temporary file and a rename); a field that cannot be written is a failure of stage
+/// `fields` with the reason, and the others are still written.
+fn save_fields(
+    ctx: &SceneCtx<'_>,
+    fields: &grasper::pipeline::SceneFields<'_>,
+    out: &mut SceneResult,
+) {
+    let dir = ctx.out.join("fields").join(&ctx.scene.name);
+    if let Err(e) = std::fs::create_dir_all(&dir) {
+        out.fail(
+            "fields",
+            None,
+            format!("cannot create {}: {e}", dir.display()),
+        );
+        return;
+    }
+    let mut list: Vec<(String, &splat::GaussianField)> = Vec::new();
+    if let Some(Ok(g)) = &fields.geometry {
+        list.push(("geometry".to_owned(), &g.geometry.field));
+    }
+    for f in &fields.features {
+        if let Ok((ff, _)) = &f.outcome {
+            list.push((f.variant.id().to_owned(), &ff.field));
+        }
+    }
+    for (name, field) in list {
+        let rel = format!("fields/{}/{name}.ply", ctx.scene.name);
+        let written = splat::ply::to_bytes(field)
+            .map_err(anyhow::Error::from)
+            .and_then(|bytes| write_atomic(&ctx.out.join(&rel), &bytes));
+        match written {
+            Ok(()) => out.fields.push(SavedField {
+                scene: ctx.scene.name.clone(),
+                field: name,
+                path: rel,
+                gaussians: field.len() as u64,
+                latent_dim: if field.latents.is_empty() {
+                    0
+                } else {
+                    field.latent_dim as u64
+                },
+            }),
+            Err(e) => out.fail("fields", Some(&name), format!("{e:#}")),
+        }
+    }
 }
 
 /// Captures every view and writes the scene's dataset folder; `Err(Ok(e))`: rendering failed
@@ -664,6 +730,11 @@ fn run_scene(
         stage_done(stage.name(), t.elapsed().as_secs_f64());
         bar.inc(1);
     }
+    if ctx.field_files == FieldFiles::Ply
+        && let Some(table1) = products.table1.get()
+    {
+        save_fields(ctx, &table1.fields, &mut result);
+    }
     result.seconds = started.elapsed().as_secs_f64();
     Ok(result)
 }
@@ -765,6 +836,8 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
     let mut detail = Detail::default();
     let mut failures = Vec::new();
     let mut figures = Vec::new();
+    let mut figure_notes = Vec::new();
+    let mut saved_fields = Vec::new();
     let mut timings = Timings::default();
     let mut per_scene = Vec::new();
     let mut pooled = ConfigStats::default();
@@ -779,6 +852,8 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
             .extend(r.update_records.iter().cloned());
         failures.extend(r.failures.iter().cloned());
         figures.extend(r.figures.iter().cloned());
+        figure_notes.extend(r.figure_notes.iter().cloned());
+        saved_fields.extend(r.fields.iter().cloned());
         timings.total_seconds += r.seconds;
         timings.per_scene.insert(r.scene.clone(), r.seconds);
         for (k, v) in &r.stage_seconds {
@@ -843,6 +918,8 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
         },
         failures,
         figures,
+        figure_notes,
+        fields: saved_fields,
         detail,
         timings,
     };

@@ -36,7 +36,7 @@ use splat::Backend;
 use crate::config::BenchConfig;
 use crate::registry::TableId;
 use crate::results::PerceptionRow;
-pub use crate::results::{Figure, FigureKind};
+pub use crate::results::{Figure, FigureKind, FigureNote};
 
 /// `OUT/per_scene/<scene>.json`: everything one scene produced.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -61,6 +61,12 @@ pub struct SceneResult {
     pub failures: Vec<SceneFailure>,
     /// Figures written by the stages.
     pub figures: Vec<Figure>,
+    /// Why a figure of this scene was not drawn.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub figure_notes: Vec<FigureNote>,
+    /// The trained fields written as PLY (`--save-fields`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fields: Vec<crate::results::SavedField>,
     /// Stages that completed, in order.
     pub stages_completed: Vec<String>,
     /// Wall time per stage (s), `capture` included.
@@ -86,6 +92,15 @@ impl SceneResult {
             stage: stage.to_owned(),
             method: method.map(str::to_owned),
             reason: reason.to_string().replace('\n', " "),
+        });
+    }
+
+    /// Records why a figure of `kind` was not drawn on this scene.
+    pub fn no_figure(&mut self, kind: FigureKind, reason: impl Into<String>) {
+        self.figure_notes.push(FigureNote {
+            scene: self.scene.clone(),
+            kind,
+            reason: reason.into(),
         });
     }
 

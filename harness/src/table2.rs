@@ -60,7 +60,7 @@ use crate::grasping::{
     graspable_objects, proposal_seed,
 };
 use crate::registry::TableId;
-use crate::stages::{SceneInput, SceneResult, SceneStage};
+use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
 
 /// The Table II stage.
 pub struct Table2Stage;
@@ -402,10 +402,15 @@ fn draw_fig5(input: &SceneInput<'_, '_>, out: &mut SceneResult, products: &[Targ
         .get()
         .and_then(|table1| ours_field(input, table1))
     else {
+        out.no_figure(
+            FigureKind::GraspProposals,
+            "no `ours` field: no Table I method that trains it has a row on this scene",
+        );
         return;
     };
     let evals = input.eval();
     let Some(view) = chosen_eval_view(&evals, input) else {
+        out.no_figure(FigureKind::GraspProposals, "the scene has no eval view");
         return;
     };
     let figs = QueryEngine::new(
@@ -417,6 +422,10 @@ fn draw_fig5(input: &SceneInput<'_, '_>, out: &mut SceneResult, products: &[Targ
     .map_err(anyhow::Error::from)
     .and_then(|engine| fig5::from_products(input, &view, &engine, products));
     match figs {
+        Ok(f) if f.is_empty() => out.no_figure(
+            FigureKind::GraspProposals,
+            "no graspable object that the `ours` field localises in 3D gave proposals",
+        ),
         Ok(f) => out.figures.extend(f),
         Err(e) => out.fail(
             FIGURES_STAGE,

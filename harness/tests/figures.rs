@@ -226,6 +226,7 @@ fn library_run(
         out: dir.to_path_buf(),
         shard: None,
         mode: OutMode::Resume,
+        outputs: harness::run::RunOutputs::default(),
     };
     let mut stages: Vec<Box<dyn SceneStage>> = vec![Box::new(Table1Stage)];
     stages.extend(extra);

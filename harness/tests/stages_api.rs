@@ -146,6 +146,7 @@ fn registered_stages_fill_tables_and_failures_are_recorded() {
         out: tmp.path().join("run"),
         shard: None,
         mode: OutMode::Resume,
+        outputs: harness::run::RunOutputs::default(),
     };
     let stages: Vec<Box<dyn SceneStage>> = vec![
         Box::new(OracleTable1),

@@ -17,6 +17,18 @@ pub struct Bar {
     pub value: f64,
     /// Whisker from `lo` to `hi`, if any.
     pub ci: Option<Interval>,
+    /// The paper's value of the same quantity, drawn as a red diamond (legend "paper"), if
+    /// the paper reports one.
+    pub paper: Option<f64>,
+}
+
+/// One line of a line chart.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    /// Legend label.
+    pub label: String,
+    /// Points (x, y) in order of x.
+    pub points: Vec<(f64, f64)>,
 }
 
 /// Size of every plot (px).
@@ -100,6 +112,124 @@ pub fn bar_chart_svg(
                     .map_err(|e| plot_err(title, e))?;
             }
         }
+        let paper: Vec<(usize, f64)> = bars
+            .iter()
+            .enumerate()
+            .filter_map(|(i, b)| b.paper.filter(|v| v.is_finite()).map(|v| (i, v)))
+            .collect();
+        if !paper.is_empty() {
+            chart
+                .draw_series(paper.iter().map(|&(i, v)| {
+                    EmptyElement::at((SegmentValue::CenterOf(i as u32), v.clamp(0.0, y_max)))
+                        + Polygon::new(vec![(0, -7), (7, 0), (0, 7), (-7, 0)], RED.filled())
+                }))
+                .map_err(|e| plot_err(title, e))?
+                .label("paper (RA-L 2024)")
+                .legend(|(x, y)| {
+                    Polygon::new(
+                        vec![(x + 5, y - 5), (x + 10, y), (x + 5, y + 5), (x, y)],
+                        RED.filled(),
+                    )
+                });
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.9))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| plot_err(title, e))?;
+        }
+        root.present().map_err(|e| plot_err(title, e))?;
+    }
+    Ok(svg)
+}
+
+/// A line chart of `series` (each its own colour, legend at the right, outside the plot
+/// area); `log_y` draws y on a log scale (every y must then be positive).
+pub fn line_chart_svg(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    log_y: bool,
+) -> Result<String, MetricsError> {
+    let points = || series.iter().flat_map(|s| s.points.iter().copied());
+    if points().next().is_none() {
+        return Err(MetricsError::Empty("line chart points"));
+    }
+    if points().any(|(x, y)| !(x.is_finite() && y.is_finite()) || (log_y && y <= 0.0)) {
+        return Err(MetricsError::NotFinite("line chart point"));
+    }
+    let x_max = points()
+        .map(|p| p.0)
+        .fold(f64::NEG_INFINITY, f64::max)
+        .max(1.0);
+    let (y_lo, y_hi) = points().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+        (lo.min(p.1), hi.max(p.1))
+    });
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PLOT_SIZE_PX).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(title, e))?;
+        let (plot, legend_area) = root.split_horizontally(PLOT_SIZE_PX.0 - 240);
+        let mut builder = ChartBuilder::on(&plot);
+        builder
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70);
+        let colour = |k: usize| Palette99::pick(k).mix(0.9);
+        if log_y {
+            let mut chart = builder
+                .build_cartesian_2d(0.0..x_max, (y_lo * 0.9..y_hi * 1.1).log_scale())
+                .map_err(|e| plot_err(title, e))?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc(y_label)
+                .draw()
+                .map_err(|e| plot_err(title, e))?;
+            for (k, s) in series.iter().enumerate() {
+                chart
+                    .draw_series(LineSeries::new(
+                        s.points.iter().copied(),
+                        colour(k).stroke_width(2),
+                    ))
+                    .map_err(|e| plot_err(title, e))?;
+            }
+        } else {
+            let pad = ((y_hi - y_lo) * 0.05).max(1e-9);
+            let mut chart = builder
+                .build_cartesian_2d(0.0..x_max, (y_lo - pad)..(y_hi + pad))
+                .map_err(|e| plot_err(title, e))?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc(y_label)
+                .draw()
+                .map_err(|e| plot_err(title, e))?;
+            for (k, s) in series.iter().enumerate() {
+                chart
+                    .draw_series(LineSeries::new(
+                        s.points.iter().copied(),
+                        colour(k).stroke_width(2),
+                    ))
+                    .map_err(|e| plot_err(title, e))?;
+            }
+        }
+        // The legend beside the plot, never over a line.
+        for (k, s) in series.iter().enumerate() {
+            let y = 40 + 18 * k as i32;
+            legend_area
+                .draw(&PathElement::new(
+                    vec![(5, y), (25, y)],
+                    colour(k).stroke_width(3),
+                ))
+                .map_err(|e| plot_err(title, e))?;
+            legend_area
+                .draw(&Text::new(s.label.clone(), (30, y - 6), ("sans-serif", 12)))
+                .map_err(|e| plot_err(title, e))?;
+        }
         root.present().map_err(|e| plot_err(title, e))?;
     }
     Ok(svg)
@@ -123,9 +253,11 @@ pub fn stacked_failures_svg(
     {
         let root = SVGBackend::with_string(&mut svg, PLOT_SIZE_PX).into_drawing_area();
         root.fill(&WHITE).map_err(|e| plot_err(title, e))?;
+        // The legend gets its own column at the right, so it covers no bar.
+        let (plot, legend_area) = root.split_horizontally(PLOT_SIZE_PX.0 - 200);
         let n = methods.len() as u32;
         let labels: Vec<String> = methods.iter().map(|m| m.0.clone()).collect();
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(&plot)
             .caption(title, ("sans-serif", 20))
             .margin(10)
             .x_label_area_size(40)
@@ -170,22 +302,21 @@ pub fn stacked_failures_svg(
                                 .map(|(i, h)| (i as u32, base[i] + h)),
                         ),
                 )
-                .map_err(|e| plot_err(title, e))?
-                .label(*reason)
-                .legend(move |(x, y)| {
-                    Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled())
-                });
+                .map_err(|e| plot_err(title, e))?;
+            let y = 40 + 18 * k as i32;
+            legend_area
+                .draw(&Rectangle::new([(5, y - 5), (17, y + 5)], colour.filled()))
+                .map_err(|e| plot_err(title, e))?;
+            legend_area
+                .draw(&Text::new(
+                    reason.to_string(),
+                    (22, y - 6),
+                    ("sans-serif", 12),
+                ))
+                .map_err(|e| plot_err(title, e))?;
             for (b, h) in base.iter_mut().zip(&heights) {
                 *b += h;
             }
-        }
-        if !reasons.is_empty() {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| plot_err(title, e))?;
         }
         root.present().map_err(|e| plot_err(title, e))?;
     }
@@ -203,11 +334,13 @@ mod tests {
                 label: "ours".into(),
                 value: 60.0,
                 ci: Some(Interval { lo: 50.0, hi: 70.0 }),
+                paper: None,
             },
             Bar {
                 label: "lerf".into(),
                 value: 40.0,
                 ci: None,
+                paper: None,
             },
         ];
         let svg = bar_chart_svg("Table I mIoU", "%", &bars, 100.0).unwrap();
@@ -218,6 +351,46 @@ mod tests {
         assert!(svg.contains("<polyline"), "{svg}");
         assert!(bar_chart_svg("t", "%", &[], 1.0).is_err());
         assert!(bar_chart_svg("t", "%", &bars, f64::NAN).is_err());
+        assert!(!svg.contains("paper"), "no paper value, no marker");
+        let mut with_paper = bars.clone();
+        with_paper[0].paper = Some(58.2);
+        let svg = bar_chart_svg("Table I mIoU", "%", &with_paper, 100.0).unwrap();
+        assert!(svg.contains("paper (RA-L 2024)"), "legend of the markers");
+        assert!(svg.contains("<polygon"), "the diamond");
+    }
+
+    #[test]
+    fn line_charts_draw_each_series_with_its_label_and_refuse_bad_points() {
+        let series = [
+            Series {
+                label: "geometry".into(),
+                points: vec![(32.0, 0.5), (64.0, 0.3), (96.0, 0.29)],
+            },
+            Series {
+                label: "features ours".into(),
+                points: vec![(32.0, 0.9), (64.0, 0.6)],
+            },
+        ];
+        for log_y in [false, true] {
+            let svg = line_chart_svg("loss", "iteration", "window loss", &series, log_y).unwrap();
+            assert!(
+                svg.contains("geometry") && svg.contains("features ours"),
+                "{svg}"
+            );
+            // Palette99's first two colours: one per series (line and legend key).
+            for colour in ["#E6194B", "#3CB44B"] {
+                assert!(svg.matches(colour).count() >= 2, "{colour} missing: {svg}");
+            }
+        }
+        let bad = [Series {
+            label: "x".into(),
+            points: vec![(1.0, 0.0)],
+        }];
+        assert!(
+            line_chart_svg("t", "x", "y", &bad, true).is_err(),
+            "0 on a log axis"
+        );
+        assert!(line_chart_svg("t", "x", "y", &[], false).is_err());
     }
 
     #[test]

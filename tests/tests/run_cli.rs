@@ -40,7 +40,32 @@ fn bench(args: &[&str]) -> (i32, String, String) {
     )
 }
 
+/// The `src` and `href` targets of an HTML page that are files (not anchors, not data).
+fn references(html: &str) -> Vec<String> {
+    let mut refs = Vec::new();
+    for attr in ["src=\"", "href=\""] {
+        for part in html.split(attr).skip(1) {
+            let target = part.split('"').next().unwrap_or_default();
+            if !(target.starts_with('#') || target.starts_with("data:")) {
+                refs.push(target.to_owned());
+            }
+        }
+    }
+    refs
+}
+
+/// [`run_ok`], returning stdout.
+fn run_ok_stdout(preset: &str, out: &Path, extra: &[&str]) -> String {
+    run_with(preset, out, extra).0
+}
+
 fn run_ok(preset: &str, out: &Path, extra: &[&str]) -> String {
+    run_with(preset, out, extra).1
+}
+
+/// Runs `bench run` on `preset` with the test settings; (stdout, stderr) of a run that must
+/// succeed.
+fn run_with(preset: &str, out: &Path, extra: &[&str]) -> (String, String) {
     let mut args = vec![
         "run",
         "--preset",
@@ -56,9 +81,9 @@ fn run_ok(preset: &str, out: &Path, extra: &[&str]) -> String {
     }
     args.extend(["--out", out.to_str().unwrap()]);
     args.extend(extra);
-    let (code, _, err) = bench(&args);
+    let (code, stdout, err) = bench(&args);
     assert_eq!(code, 0, "bench {args:?} failed: {err}");
-    err
+    (stdout, err)
 }
 
 fn read_json(path: &Path) -> Value {
@@ -104,8 +129,8 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
     let tmp = tempfile::tempdir().unwrap();
     let a = tmp.path().join("a");
     let b = tmp.path().join("b");
-    run_ok("smoke", &a, &["--threads", "1"]);
-    run_ok("smoke", &b, &["--threads", "2"]);
+    run_ok("smoke", &a, &["--threads", "1", "--save-fields"]);
+    let stdout_b = run_ok_stdout("smoke", &b, &["--threads", "2", "--self-contained"]);
 
     let config = read_json(&a.join("config.json"));
     assert_eq!(config["config"]["preset"], "smoke");
@@ -186,10 +211,65 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
     assert!(tables.contains("| ours |"), "{tables}");
     let html = std::fs::read_to_string(a.join("report.html")).unwrap();
     assert!(html.starts_with("<!DOCTYPE html>") && html.trim_end().ends_with("</html>"));
+    // Every file the linked report refers to exists in the run folder.
+    let refs = references(&html);
     assert!(
-        html.contains("No figures of this kind"),
-        "galleries say they are empty"
+        refs.iter().any(|r| r.ends_with(".png")),
+        "no image: {refs:?}"
     );
+    for r in &refs {
+        assert!(
+            a.join(r).is_file(),
+            "report.html refers to {r}, which is missing"
+        );
+    }
+    assert!(
+        html.contains(&format!("id=\"scene-{scene}\"")),
+        "a section per scene"
+    );
+    // The one-file report refers to no file at all.
+    let one = std::fs::read_to_string(b.join("report.html")).unwrap();
+    assert_eq!(references(&one), Vec::<String>::new(), "--self-contained");
+    assert!(
+        one.contains("src=\"data:image/png;base64,"),
+        "embedded images"
+    );
+    // Every figure is a strip of titled panels.
+    for f in r["figures"].as_array().unwrap() {
+        let panels = f["panels"].as_array().map_or(0, Vec::len);
+        assert!(
+            panels >= 2,
+            "figure {} lists {panels} panel titles",
+            f["path"]
+        );
+        for p in f["panels"].as_array().unwrap() {
+            assert!(!p.as_str().unwrap().trim().is_empty(), "{f}");
+        }
+    }
+    // --save-fields: the geometry and every field method's features as PLY, listed.
+    let fields = r["fields"].as_array().unwrap();
+    assert!(
+        fields.iter().any(|f| f["field"] == "geometry"),
+        "{fields:?}"
+    );
+    assert!(
+        fields
+            .iter()
+            .any(|f| f["field"] == "ours" && f["latent_dim"] == 32),
+        "{fields:?}"
+    );
+    for f in fields {
+        let path = a.join(f["path"].as_str().unwrap());
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(bytes.starts_with(b"ply\n"), "{}", path.display());
+    }
+    // The summary on stdout: the tables' rows and the report's path.
+    assert!(
+        stdout_b.starts_with("ggbench run: preset smoke, seed 5"),
+        "{stdout_b}"
+    );
+    assert!(stdout_b.contains("Table I: localisation"), "{stdout_b}");
+    assert!(stdout_b.trim_end().ends_with("report.html"), "{stdout_b}");
     let (code, _, err) = bench(&["inspect", a.join("scenes").to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     for entry in std::fs::read_dir(&a).unwrap() {
@@ -200,7 +280,10 @@ fn smoke_run_writes_every_file_and_is_deterministic_across_threads() {
             "{name}"
         );
     }
-    assert_eq!(results(&a), results(&b), "1 vs 2 threads: results differ");
+    // Only run a wrote fields; the rest is the same bytes.
+    let mut ra = results(&a);
+    ra.as_object_mut().unwrap().remove("fields");
+    assert_eq!(ra, results(&b), "1 vs 2 threads: results differ");
 }
 
 fn wait_for_first_scene(dir: &Path, child: &mut std::process::Child) {

@@ -209,7 +209,8 @@ impl Panel {
     pub(crate) fn colour_bar(height: u32, lo: &str, hi: &str, title: &str) -> Self {
         const BAR_PX: u32 = 12;
         let label_px = 8 * lo.chars().count().max(hi.chars().count()) as u32;
-        let width = BAR_PX + 4 + label_px + 2;
+        // Wide enough for its labels and its title on one line.
+        let width = (BAR_PX + 4 + label_px + 2).max(8 * title.chars().count() as u32 + 2);
         let height = height.max(20);
         let mut image = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
         for y in 0..height {

@@ -43,7 +43,7 @@ use scenes::frame::Frame;
 pub use draw::save_png_small;
 
 use crate::registry::TableId;
-use crate::stages::{Figure, SceneInput, SceneResult, SceneStage, Table1Products};
+use crate::stages::{Figure, FigureKind, SceneInput, SceneResult, SceneStage, Table1Products};
 
 /// Name of the stage (in failures, timings and `config.json`).
 pub const STAGE_NAME: &str = "figures";
@@ -98,10 +98,21 @@ impl SceneStage for FiguresStage {
 
     fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
         let evals = input.eval();
+        let kinds = [
+            FigureKind::RelevanceMap,
+            FigureKind::DepthNormal,
+            FigureKind::GraspProposals,
+        ];
         let Some(view) = chosen_eval_view(&evals, input) else {
+            for kind in kinds {
+                out.no_figure(kind, "the scene has no eval view");
+            }
             return Ok(());
         };
         let Some(products) = input.products.table1.get() else {
+            for kind in kinds {
+                out.no_figure(kind, "Table I left no fields or maps (see its failures)");
+            }
             return Ok(());
         };
         input.progress.set_length(3);
@@ -110,6 +121,11 @@ impl SceneStage for FiguresStage {
             .set_message(format!("figures {}", input.scene.name));
         let config = input.grasper;
         let ours = ours_field(input, products);
+        let no_ours = format!(
+            "no `{}` field: no Table I method that trains it has a row on this scene",
+            config.ours_variant.id()
+        );
+        let figures_before = out.figures.len();
         let mut record = |what: &str, r: anyhow::Result<Vec<Figure>>| match r {
             Ok(figs) => out.figures.extend(figs),
             Err(e) => out.fail(STAGE_NAME, None, format!("{what}: {e:#}")),
@@ -136,6 +152,39 @@ impl SceneStage for FiguresStage {
             .map_err(anyhow::Error::from)
             .and_then(|engine| fig5::computed(input, &view, &engine));
             record("Fig. 5 (grasp proposals)", figs);
+        }
+        let drawn = |kind: FigureKind, out: &SceneResult| {
+            out.figures[figures_before..].iter().any(|f| f.kind == kind)
+        };
+        let failed = |label: &str, out: &SceneResult| {
+            out.failures
+                .iter()
+                .any(|f| f.stage == STAGE_NAME && f.reason.starts_with(label))
+        };
+        if !drawn(FigureKind::RelevanceMap, out) && !failed("Fig. 3", out) {
+            let reason = if view.visible.is_empty() {
+                format!(
+                    "no object shows at least {} px in eval view {}",
+                    view.min_px, view.frame.camera.index
+                )
+            } else {
+                "no Table I method has a row on this scene".to_owned()
+            };
+            out.no_figure(FigureKind::RelevanceMap, reason);
+        }
+        if ours.is_none() {
+            out.no_figure(FigureKind::DepthNormal, no_ours.clone());
+            if !table2_draws_fig5(input) {
+                out.no_figure(FigureKind::GraspProposals, no_ours);
+            }
+        } else if !table2_draws_fig5(input)
+            && !drawn(FigureKind::GraspProposals, out)
+            && !failed("Fig. 5", out)
+        {
+            out.no_figure(
+                FigureKind::GraspProposals,
+                "no graspable object that the `ours` field localises in 3D gave proposals",
+            );
         }
         input.progress.inc(1);
         Ok(())
