@@ -173,3 +173,27 @@ pub fn refuse_dangling_link(path: &Path) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_atomic_write_leaves_nothing_behind() {
+        let dir = tempfile::tempdir().unwrap();
+        // The rename fails: the target is a non-empty folder.
+        let target = dir.path().join("field.ply");
+        fs::create_dir_all(target.join("x")).unwrap();
+        let e = write_atomic(&target, b"ply\n").unwrap_err();
+        assert!(format!("{e:#}").contains("field.ply"), "{e:#}");
+        let left: Vec<_> = fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(left, ["field.ply"], "only the folder that was there");
+        // A good write replaces nothing half-written.
+        let ok = dir.path().join("ok.ply");
+        write_atomic(&ok, b"ply\n").unwrap();
+        assert_eq!(fs::read(&ok).unwrap(), b"ply\n");
+    }
+}
