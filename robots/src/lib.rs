@@ -22,9 +22,10 @@ pub mod plan;
 pub mod reach;
 
 pub use execute::{
-    ExecConfig, ExecError, FailureReason, MujocoCone, MujocoSettings, PlaceOutcome, PlaceTarget,
-    TrialOutcome, check_grasp, execute_first_feasible, execute_first_feasible_on, execute_grasp,
-    execute_grasp_on, execute_grasp_with, pick_and_place, pick_and_place_on,
+    ExecConfig, ExecError, FailureReason, Keyframe, KeyframeObject, MujocoCone, MujocoSettings,
+    PlaceOutcome, PlaceTarget, TrialOutcome, TrialPhase, check_grasp, execute_first_feasible,
+    execute_first_feasible_on, execute_grasp, execute_grasp_on, execute_grasp_with, pick_and_place,
+    pick_and_place_on,
 };
 pub use model::RobotModel;
 pub use physics::PhysicsBackend;

@@ -5,6 +5,7 @@
 //! - [`config`]: [`ExecConfig`], the physics and protocol parameters (one flat set; its
 //!   serde keys are the harness's `[execution]` section).
 //! - [`planning`]: [`home_joints`] and the grasp plan (home -> pre-grasp -> approach -> lift).
+//! - [`keyframe`]: [`Keyframe`], the snapshots of a trial at its phase boundaries.
 //! - [`protocol`]: the trial protocol over [`GraspPhysics`](crate::physics::GraspPhysics)
 //!   ([`execute_grasp`], [`check_grasp`], [`execute_first_feasible`], [`pick_and_place`]) and
 //!   its outcomes ([`TrialOutcome`], [`FailureReason`], [`PlaceOutcome`]).
@@ -33,10 +34,12 @@
 //! space between the pads at the end. Scored from body poses, never from raw contacts.
 
 pub mod config;
+pub mod keyframe;
 pub mod planning;
 pub mod protocol;
 
 pub use config::{ExecConfig, MujocoCone, MujocoSettings};
+pub use keyframe::{Keyframe, KeyframeObject, TrialPhase};
 pub use planning::home_joints;
 pub use protocol::{
     ExecError, FailureReason, PlaceOutcome, PlaceTarget, TrialOutcome, check_grasp,

@@ -16,6 +16,7 @@ use scenes::{Catalogue, Scene};
 use serde::{Deserialize, Serialize};
 
 use super::ExecConfig;
+use super::keyframe::{Keyframe, TrialPhase};
 use super::planning::plan_grasp;
 use crate::collision::{Obstacles, pose_from_dmat4};
 use crate::gripper;
@@ -76,6 +77,11 @@ pub struct TrialOutcome {
     /// Wall-clock time of planning and simulation (s); the only field that differs between
     /// runs of the same inputs.
     pub wall_secs: f64,
+    /// Snapshots at the end of each simulated phase, protocol order (see
+    /// [`super::keyframe`]): pre-grasp, closed, lifted, hold end, as far as the trial got;
+    /// empty when it failed before the simulation (planning) or was not executed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub keyframes: Vec<Keyframe>,
 }
 
 /// Errors of bad input (a bad grasp pose is a recorded failure, not an error).
@@ -218,6 +224,8 @@ struct Picked<B> {
     failure: Option<(FailureReason, String)>,
     lift_height_m: f64,
     planned_secs: f64,
+    /// Keyframes so far (pre-grasp, closed, lifted).
+    keyframes: Vec<Keyframe>,
 }
 
 fn fail_outcome(reason: FailureReason, detail: String, start: Instant) -> TrialOutcome {
@@ -233,6 +241,7 @@ fn fail_outcome(reason: FailureReason, detail: String, start: Instant) -> TrialO
         planned_secs: 0.0,
         simulated_secs: 0.0,
         wall_secs: start.elapsed().as_secs_f64(),
+        keyframes: Vec::new(),
     }
 }
 
@@ -286,6 +295,12 @@ fn pick<B: GraspPhysics>(
     )?;
     phys.set_pad_target_m(plan.open_travel_m);
     phys.hold(model, &q_pre, cfg.settle_secs, |_| true);
+    let mut keyframes = vec![Keyframe::record(
+        &phys,
+        TrialPhase::PreGrasp,
+        &q_pre,
+        &objects,
+    )];
     let rest_com = phys.object_com_world_m(target_index);
     let start_z: Vec<f64> = (0..objects.len())
         .map(|i| phys.object_com_world_m(i).z)
@@ -304,6 +319,12 @@ fn pick<B: GraspPhysics>(
         phys.step(flange);
     }
     phys.hold(model, &q_grasp, cfg.close_settle_secs, |_| true);
+    keyframes.push(Keyframe::record(
+        &phys,
+        TrialPhase::Closed,
+        &q_grasp,
+        &objects,
+    ));
     let planned_secs = plan.free.duration_secs()
         + plan.approach.duration_secs()
         + ramp_secs
@@ -324,10 +345,17 @@ fn pick<B: GraspPhysics>(
             failure: Some((FailureReason::Missed, "pads closed on nothing".into())),
             lift_height_m: h,
             planned_secs,
+            keyframes,
         }));
     }
     // Lift.
     let q_lifted = phys.follow_path(model, &plan.lift, |_| true);
+    keyframes.push(Keyframe::record(
+        &phys,
+        TrialPhase::Lifted,
+        &q_lifted,
+        &objects,
+    ));
     let h = phys.object_com_world_m(target_index).z - rest_com.z;
     Ok(Ok(Picked {
         phys,
@@ -340,6 +368,7 @@ fn pick<B: GraspPhysics>(
         failure: None,
         lift_height_m: h,
         planned_secs,
+        keyframes,
     }))
 }
 
@@ -454,34 +483,40 @@ fn execute_grasp_in<B: GraspPhysics>(
         failure,
         lift_height_m,
         planned_secs,
+        mut keyframes,
     } = picked;
-    let finish =
-        |phys: &B, success: bool, failure: Option<(FailureReason, String)>, h: f64, slip: f64| {
-            // An unstable simulation voids whatever the poses say.
-            let (success, failure) = match phys.instability() {
-                Some(why) => (false, Some((FailureReason::Unstable, why))),
-                None => (success, failure),
-            };
-            let (failure, detail) = match failure {
-                Some((r, d)) => (Some(r), d),
-                None => (None, String::new()),
-            };
-            TrialOutcome {
-                success,
-                failure,
-                detail,
-                lift_height_m: h as f32,
-                slip_m: slip as f32,
-                final_opening_m: phys.opening_m() as f32,
-                final_pad_travel_m: phys.pad_travel_m().map(|t| t as f32),
-                grasp_joints_rad: Some(q_grasp),
-                planned_secs,
-                simulated_secs: phys.simulated_secs() as f32,
-                wall_secs: start.elapsed().as_secs_f64(),
-            }
+    let finish = |phys: &B,
+                  success: bool,
+                  failure: Option<(FailureReason, String)>,
+                  h: f64,
+                  slip: f64,
+                  keyframes: Vec<Keyframe>| {
+        // An unstable simulation voids whatever the poses say.
+        let (success, failure) = match phys.instability() {
+            Some(why) => (false, Some((FailureReason::Unstable, why))),
+            None => (success, failure),
         };
+        let (failure, detail) = match failure {
+            Some((r, d)) => (Some(r), d),
+            None => (None, String::new()),
+        };
+        TrialOutcome {
+            success,
+            failure,
+            detail,
+            lift_height_m: h as f32,
+            slip_m: slip as f32,
+            final_opening_m: phys.opening_m() as f32,
+            final_pad_travel_m: phys.pad_travel_m().map(|t| t as f32),
+            grasp_joints_rad: Some(q_grasp),
+            planned_secs,
+            simulated_secs: phys.simulated_secs() as f32,
+            wall_secs: start.elapsed().as_secs_f64(),
+            keyframes,
+        }
+    };
     if let Some(f) = failure {
-        return Ok(finish(&phys, false, Some(f), lift_height_m, 0.0));
+        return Ok(finish(&phys, false, Some(f), lift_height_m, 0.0, keyframes));
     }
     if lift_height_m < cfg.success_height_m {
         // Not lifted: another object raised and in the pads is the wrong object.
@@ -509,7 +544,14 @@ fn execute_grasp_in<B: GraspPhysics>(
                 format!("target rose {lift_height_m:.3} m"),
             ),
         };
-        return Ok(finish(&phys, false, Some(reason), lift_height_m, 0.0));
+        return Ok(finish(
+            &phys,
+            false,
+            Some(reason),
+            lift_height_m,
+            0.0,
+            keyframes,
+        ));
     }
     // Hold.
     let gripper_from_target =
@@ -522,6 +564,12 @@ fn execute_grasp_in<B: GraspPhysics>(
         lowest = lowest.min(h);
         h >= success_height
     });
+    keyframes.push(Keyframe::record(
+        &phys,
+        TrialPhase::HoldEnd,
+        &q_lifted,
+        &objects,
+    ));
     let slip =
         (gripper_from_target(&phys).w_axis.truncate() - held_at_start.w_axis.truncate()).length();
     let between = between_pads(&phys, target, &objects[target].hulls);
@@ -535,6 +583,7 @@ fn execute_grasp_in<B: GraspPhysics>(
             )),
             lowest,
             slip,
+            keyframes,
         ));
     }
     if !between {
@@ -547,9 +596,10 @@ fn execute_grasp_in<B: GraspPhysics>(
             )),
             lowest,
             slip,
+            keyframes,
         ));
     }
-    Ok(finish(&phys, true, None, lowest, slip))
+    Ok(finish(&phys, true, None, lowest, slip, keyframes))
 }
 /// Plans a grasp without simulating it: `None` when it is reachable within the joint limits
 /// and its path is collision-free (the checks of [`execute_grasp`]), otherwise the failure it
@@ -766,6 +816,7 @@ fn pick_and_place_in<B: GraspPhysics>(
         failure,
         lift_height_m,
         planned_secs,
+        keyframes,
         ..
     } = picked;
     let mk_pick = |phys: &B, f: Option<(FailureReason, String)>, h: f64| {
@@ -786,6 +837,7 @@ fn pick_and_place_in<B: GraspPhysics>(
             planned_secs,
             simulated_secs: phys.simulated_secs() as f32,
             wall_secs: start.elapsed().as_secs_f64(),
+            keyframes: keyframes.clone(),
         }
     };
     let failure = failure.or_else(|| {
