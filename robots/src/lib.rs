@@ -10,12 +10,14 @@
 //!   the trial protocol and its outcomes.
 //! - [`physics`]: the physics seam, [`physics::GraspPhysics`], and its rapier backend
 //!   [`physics::RapierPhysics`]; [`PhysicsBackend`] picks one.
+//! - [`meshes`]: world-frame triangle meshes of the arm and gripper links, for pictures.
 //! - [`reach`]: reachability of camera views as wrist-camera poses.
 
 pub mod collision;
 pub mod execute;
 pub mod gripper;
 pub mod ik;
+pub mod meshes;
 pub mod model;
 pub mod physics;
 pub mod plan;

@@ -432,12 +432,18 @@ impl RobotModel {
     /// and pad travel `pad_travel_m` (each pad's inward travel from fully open, m). The root
     /// link is at the world origin.
     pub fn link_poses(&self, q: &Joints, pad_travel_m: f64) -> Vec<DMat4> {
+        self.link_poses_with_pads(q, [pad_travel_m; 2])
+    }
+
+    /// [`Self::link_poses`] with each pad at its own travel: `pad_travel_m` = inward travel of
+    /// the left and the right pad from fully open (m), [`PAD_JOINTS`] order.
+    pub fn link_poses_with_pads(&self, q: &Joints, pad_travel_m: [f64; 2]) -> Vec<DMat4> {
         let mut poses = vec![DMat4::IDENTITY; self.links.len()];
         for (ji, j) in self.joints.iter().enumerate() {
             let value = if let Some(k) = self.arm_joints.iter().position(|a| *a == ji) {
                 q[k]
-            } else if self.pad_joints.contains(&ji) {
-                pad_travel_m
+            } else if let Some(side) = self.pad_joints.iter().position(|p| *p == ji) {
+                pad_travel_m[side]
             } else {
                 0.0
             };

@@ -356,3 +356,54 @@ pub fn box_mesh(size_m: Vec3) -> TriMesh {
     }
     mesh
 }
+
+/// A closed cylinder of the given radius and length (m) along the z axis with its base at
+/// z = 0 (the mesh convention): `segments` side quads with smooth normals and flat caps,
+/// uvs (angle, height) on the side and the unit disc mapped to [0, 1]^2 on the caps.
+pub fn cylinder_mesh(radius_m: f32, length_m: f32, segments: u32) -> TriMesh {
+    let segments = segments.max(3);
+    let mut m = TriMesh::default();
+    let ring = |s: u32| {
+        let phi = std::f32::consts::TAU * s as f32 / segments as f32;
+        Vec2::new(phi.cos(), phi.sin())
+    };
+    // Side: two vertices per segment boundary (bottom, top), the seam duplicated for the uvs.
+    for s in 0..=segments {
+        let c = ring(s);
+        let n = Vec3::new(c.x, c.y, 0.0);
+        for (k, z) in [0.0, length_m].into_iter().enumerate() {
+            m.positions
+                .push(Vec3::new(radius_m * c.x, radius_m * c.y, z));
+            m.normals.push(n);
+            m.uvs.push(Vec2::new(s as f32 / segments as f32, k as f32));
+        }
+    }
+    for s in 0..segments {
+        let (b0, t0, b1, t1) = (2 * s, 2 * s + 1, 2 * s + 2, 2 * s + 3);
+        m.triangles.push([b0, b1, t1]);
+        m.triangles.push([b0, t1, t0]);
+    }
+    // Caps: a centre vertex and a ring each, fans wound outward.
+    for (z, n) in [(0.0, -Vec3::Z), (length_m, Vec3::Z)] {
+        let centre = m.positions.len() as u32;
+        m.positions.push(Vec3::new(0.0, 0.0, z));
+        m.normals.push(n);
+        m.uvs.push(Vec2::splat(0.5));
+        for s in 0..segments {
+            let c = ring(s);
+            m.positions
+                .push(Vec3::new(radius_m * c.x, radius_m * c.y, z));
+            m.normals.push(n);
+            m.uvs.push(0.5 * (c + Vec2::ONE));
+        }
+        for s in 0..segments {
+            let (a, b) = (centre + 1 + s, centre + 1 + (s + 1) % segments);
+            if n.z > 0.0 {
+                m.triangles.push([centre, a, b]);
+            } else {
+                m.triangles.push([centre, b, a]);
+            }
+        }
+    }
+    m
+}

@@ -35,7 +35,7 @@ mod shading;
 
 pub use geometry::{
     Albedo, FLOOR_BELOW_TABLE_TOP_M, FLOOR_SIZE_M, Material, RenderObject, RenderScene, box_mesh,
-    floor_material, sphere_mesh, table_material,
+    cylinder_mesh, floor_material, sphere_mesh, table_material,
 };
 
 use glam::{Vec2, Vec3};
