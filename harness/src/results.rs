@@ -221,6 +221,9 @@ pub enum FigureKind {
     DepthNormal,
     /// Grasp proposals, before and after the normal filter (paper Fig. 5).
     GraspProposals,
+    /// Keyframes of Table II grasp trials: the robot and the scene at pre-grasp, closed,
+    /// lifted and hold end.
+    GraspKeyframes,
     /// Renders before and after a scene update (paper Fig. 6).
     UpdateBeforeAfter,
     /// Anything else.
@@ -229,10 +232,11 @@ pub enum FigureKind {
 
 impl FigureKind {
     /// Every kind, in report order.
-    pub const ALL: [FigureKind; 5] = [
+    pub const ALL: [FigureKind; 6] = [
         FigureKind::RelevanceMap,
         FigureKind::DepthNormal,
         FigureKind::GraspProposals,
+        FigureKind::GraspKeyframes,
         FigureKind::UpdateBeforeAfter,
         FigureKind::Other,
     ];
@@ -243,6 +247,7 @@ impl FigureKind {
             Self::RelevanceMap => "Relevance maps (paper Fig. 3)",
             Self::DepthNormal => "Rendered depth and normals against ground truth (paper Fig. 4)",
             Self::GraspProposals => "Grasp proposals (paper Fig. 5)",
+            Self::GraspKeyframes => "Grasp trial keyframes (Table II)",
             Self::UpdateBeforeAfter => "Before and after the scene update (paper Fig. 6)",
             Self::Other => "Other figures",
         }

@@ -31,8 +31,12 @@
 //! `--physics mujoco` MuJoCo alone simulates. `--ablate normal-filter` runs `ours` without the
 //! filter. The first trial's proposals on the
 //! `ours` field are kept for Fig. 5, which this stage draws (see `crate::figures::fig5`).
+//! It also draws the grasp keyframe strips (`crate::figures::grasps`): per method, the first
+//! successful trial and the first trial of each failure reason that has keyframes (reached the
+//! simulation), the first engine's outcome only; an error drawing one is a failure of stage
+//! `figures`.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 use anyhow::Context as _;
@@ -53,7 +57,7 @@ use scenes::sensor::RenderScene;
 
 use crate::config::TrialVariation;
 use crate::figures::{
-    STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, ours_field, table2_draws_fig5,
+    STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, grasps, ours_field, table2_draws_fig5,
 };
 use crate::grasping::{
     CloudProposals, TargetProposals, cloud_cameras, cloud_proposals, filter_order_with, filter_use,
@@ -91,6 +95,8 @@ struct Attempt {
     filter: Option<grasp::FilterOutcome>,
     /// The filter's part in the trial, when the ordering ran it.
     normal_filter: Option<FilterUse>,
+    /// The first engine's full outcome (with its keyframes), when there were proposals.
+    first_outcome: Option<robots::TrialOutcome>,
 }
 
 /// Proposals on `cloud`, ordered by `ordering`, executed on the scene in every engine of
@@ -122,6 +128,7 @@ fn attempt(
                 proposals: Err(reason),
                 filter: None,
                 normal_filter: None,
+                first_outcome: None,
             });
         }
     };
@@ -175,6 +182,7 @@ fn attempt(
         outcomes,
         proposals: Ok(proposals),
         filter,
+        first_outcome: Some(outcome),
     })
 }
 
@@ -242,6 +250,9 @@ impl SceneStage for Table2Stage {
         // Fig. 5: the trial-0 proposals on the `ours` field, one per target in scene order
         // (every method on that field draws the same ones; a filter ordering adds its verdicts).
         let mut fig5_products: Vec<TargetProposals> = Vec::new();
+        // Grasp keyframe strips: per method, the outcomes already drawn (`None` = success).
+        let mut strips: Vec<grasps::StripTrial> = Vec::new();
+        let mut drawn: Vec<BTreeSet<Option<FailureReason>>> = vec![BTreeSet::new(); methods.len()];
         // One capture per trial with `recapture`; one capture (the run's) for every trial with
         // `proposal-seed`.
         let captures: Vec<(u32, Vec<u32>)> = if recapture {
@@ -347,7 +358,7 @@ impl SceneStage for Table2Stage {
                     }
                     let cloud = clouds[mi].as_ref().context("object cloud")?;
                     let ordering = method.grasp_ordering(&ctx);
-                    let a = attempt(input, &model, cloud, *target, ordering, seed, &engines)?;
+                    let mut a = attempt(input, &model, cloud, *target, ordering, seed, &engines)?;
                     let seconds = started.elapsed().as_secs_f64();
                     for o in &a.outcomes {
                         out.trial_records.push(TrialRecord {
@@ -362,6 +373,19 @@ impl SceneStage for Table2Stage {
                             seconds,
                             normal_filter: a.normal_filter,
                             engine: record_engine.then(|| o.engine.name().to_owned()),
+                        });
+                    }
+                    if let Some(o) = a.first_outcome.take()
+                        && !o.keyframes.is_empty()
+                        && drawn[mi].insert(o.failure)
+                    {
+                        strips.push(grasps::StripTrial {
+                            method: method.id().to_owned(),
+                            target: *target,
+                            type_name: (*type_name).to_owned(),
+                            trial,
+                            engine: engines[0],
+                            outcome: o,
                         });
                     }
                     if capture == 0
@@ -386,7 +410,34 @@ impl SceneStage for Table2Stage {
             }
         }
         draw_fig5(input, out, &fig5_products);
+        draw_keyframes(input, out, &model, &strips);
         Ok(())
+    }
+}
+
+/// The grasp keyframe strips of the chosen trials (their errors are failures of stage
+/// `figures`, with the method).
+fn draw_keyframes(
+    input: &SceneInput<'_, '_>,
+    out: &mut SceneResult,
+    model: &RobotModel,
+    strips: &[grasps::StripTrial],
+) {
+    input
+        .progress
+        .set_message(format!("table2 {} keyframe strips", input.scene.name));
+    for t in strips {
+        match grasps::trial_figure(input, model, t) {
+            Ok(f) => out.figures.extend(f),
+            Err(e) => out.fail(
+                FIGURES_STAGE,
+                Some(&t.method),
+                format!(
+                    "grasp keyframes ({} instance {} trial {}): {e:#}",
+                    t.type_name, t.target, t.trial
+                ),
+            ),
+        }
     }
 }
 

@@ -25,6 +25,10 @@
 //!   then the normal-guided filter, all taken from Table II's products when Table II runs
 //!   `ours` (it then draws the figure itself, [`fig5::from_products`]), else built here; the best [`DRAWN_PROPOSALS`] drawn ([`grasp::draw`]) before and after
 //!   the filter on a crop around the object, in the view where it shows most.
+//! - **Grasp keyframes** ([`FigureKind::GraspKeyframes`], [`grasps`]). Drawn by the Table II
+//!   stage: per scene and method, the first successful trial and the first trial of each
+//!   failure reason that reached the simulation, one panel per keyframe (pre-grasp, closed,
+//!   lifted, hold end) rendered with the robot from a fixed overview camera.
 //!
 //! A figure whose inputs did not run (no `ours` field, no baseline, nothing visible) is left out
 //! without a failure; an error while computing or writing a figure is recorded as a failure of
@@ -35,6 +39,7 @@ pub mod draw;
 pub mod fig3;
 pub mod fig4;
 pub mod fig5;
+pub mod grasps;
 
 use grasper::features::FeatureField;
 use grasper::query::QueryEngine;
