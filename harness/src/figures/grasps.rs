@@ -207,8 +207,8 @@ pub fn caption(scene: &str, t: &StripTrial, titles: &[String]) -> String {
     format!(
         "Grasp keyframes, {scene}, {method}, {type_name} (instance {target}), trial {trial}, \
          {engine}: {outcome}. Panels: {panels} (simulated time). Overview camera {dist:.2} m \
-         from the target at {el:.0} deg elevation, away from the robot base; arm at the \
-         planned joints, gripper and objects at their simulated poses.",
+         from a point {above:.2} m above the target at {el:.0} deg elevation, away from the \
+         robot base; arm at the planned joints, gripper and objects at their simulated poses.",
         method = t.method,
         type_name = t.type_name,
         target = t.target,
@@ -217,6 +217,7 @@ pub fn caption(scene: &str, t: &StripTrial, titles: &[String]) -> String {
         outcome = outcome_text(&t.outcome),
         panels = titles.join(" | "),
         dist = CAMERA_DISTANCE_M,
+        above = LOOK_ABOVE_TARGET_M,
         el = CAMERA_ELEVATION_DEG,
     )
 }
