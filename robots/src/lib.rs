@@ -10,21 +10,24 @@
 //!   the trial protocol and its outcomes.
 //! - [`physics`]: the physics seam, [`physics::GraspPhysics`], and its rapier backend
 //!   [`physics::RapierPhysics`]; [`PhysicsBackend`] picks one.
+//! - [`meshes`]: world-frame triangle meshes of the arm and gripper links, for pictures.
 //! - [`reach`]: reachability of camera views as wrist-camera poses.
 
 pub mod collision;
 pub mod execute;
 pub mod gripper;
 pub mod ik;
+pub mod meshes;
 pub mod model;
 pub mod physics;
 pub mod plan;
 pub mod reach;
 
 pub use execute::{
-    ExecConfig, ExecError, FailureReason, MujocoCone, MujocoSettings, PlaceOutcome, PlaceTarget,
-    TrialOutcome, check_grasp, execute_first_feasible, execute_first_feasible_on, execute_grasp,
-    execute_grasp_on, execute_grasp_with, pick_and_place, pick_and_place_on,
+    ExecConfig, ExecError, FailureReason, Keyframe, KeyframeObject, MujocoCone, MujocoSettings,
+    PlaceOutcome, PlaceTarget, TrialOutcome, TrialPhase, check_grasp, execute_first_feasible,
+    execute_first_feasible_on, execute_grasp, execute_grasp_on, execute_grasp_with, pick_and_place,
+    pick_and_place_on,
 };
 pub use model::RobotModel;
 pub use physics::PhysicsBackend;
