@@ -593,6 +593,7 @@ fn figure_missing_reason(
         FigureKind::DepthNormal => (TableId::Table1, "Fig. 4", "table1"),
         FigureKind::GraspProposals => (TableId::Table1, "Fig. 5", "table1"),
         FigureKind::UpdateBeforeAfter => (TableId::Table3, "", "table3"),
+        FigureKind::GraspKeyframes => (TableId::Table2, "grasp keyframes", "table2"),
         FigureKind::Other => return None,
     };
     if !config.config.tables.contains(&table) {

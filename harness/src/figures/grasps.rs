@@ -31,13 +31,17 @@ use scenes::catalogue::{Closure, SurfaceKind, Texture};
 use scenes::sensor::{Albedo, Material, RenderObject, RenderScene, Sensor, SensorConfig};
 use scenes::{Catalogue, Scene};
 
-use super::draw::{slug, strip, write_figure};
+use super::draw::{Panel, slug, strip, write_figure};
 use crate::stages::{Figure, FigureKind, SceneInput};
 
 /// Panel width (px).
 pub const PANEL_WIDTH_PX: u32 = 320;
 /// Panel height (px).
 pub const PANEL_HEIGHT_PX: u32 = 240;
+/// The overview camera's focal length over the scaled D455's (a narrower view, so that the
+/// gripper and the object fill the panel; the camera is a figure's, not a sensor's).
+pub const CAMERA_ZOOM: f32 = 1.8;
+
 /// Distance of the overview camera from the point it looks at (m).
 pub const CAMERA_DISTANCE_M: f32 = 0.8;
 /// Elevation of the overview camera above the horizontal through that point (deg).
@@ -81,10 +85,13 @@ pub fn overview_camera(scene: &Scene, target: u16) -> anyhow::Result<CameraView>
     let horizontal = turn.transform_vector3(away);
     let el = CAMERA_ELEVATION_DEG.to_radians();
     let eye = look + CAMERA_DISTANCE_M * (el.cos() * horizontal + el.sin() * Vec3::Z);
+    let mut intrinsics = Intrinsics::d455_640x480().scaled_to(PANEL_WIDTH_PX, PANEL_HEIGHT_PX);
+    intrinsics.fx *= CAMERA_ZOOM;
+    intrinsics.fy *= CAMERA_ZOOM;
     Ok(CameraView {
         index: 0,
         role: ViewRole::Eval,
-        intrinsics: Intrinsics::d455_640x480().scaled_to(PANEL_WIDTH_PX, PANEL_HEIGHT_PX),
+        intrinsics,
         world_from_camera: scenes::rig::look_at(eye, look)?,
         wrist_joints_rad: None,
     })
@@ -238,21 +245,23 @@ pub fn file_name(t: &StripTrial) -> String {
     )
 }
 
-/// Writes the strip of titled panels as a figure. For now the titles go into the caption
-/// only (the strip helper draws untitled panels).
+/// Writes the keyframes as a strip of titled panels.
 pub(crate) fn write_strip(
     input: &SceneInput<'_, '_>,
     file: &str,
     caption: &str,
     panels: &[(RgbImage, String)],
 ) -> anyhow::Result<Figure> {
-    let images: Vec<RgbImage> = panels.iter().map(|(i, _)| i.clone()).collect();
+    let panels: Vec<Panel> = panels
+        .iter()
+        .map(|(image, title)| Panel::new(image.clone(), title.clone()))
+        .collect();
     write_figure(
         input,
         file,
         caption,
         FigureKind::GraspKeyframes,
-        &strip(&images),
+        &strip(&panels)?,
     )
 }
 
