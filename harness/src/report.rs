@@ -885,11 +885,12 @@ pub fn report_html_with(
          .missing-figure{{color:#555;font-style:italic}}nav a{{margin-right:0.8em}}\
          </style></head><body>\n\
          <h1>ggbench: preset {p}, seed {s}</h1>\n\
-         <p>{n} scenes; {secs:.1} s of scene work. {files}</p>\n\
+         <p>{n} scene{plural}; {secs:.1} s of scene work. {files}</p>\n\
          <nav><a href=\"#summary\">Summary</a><a href=\"#scenes\">Scenes</a>{scene_links}</nav>\n",
         p = escape(&r.preset),
         s = r.seed,
         n = r.scenes.len(),
+        plural = if r.scenes.len() == 1 { "" } else { "s" },
         secs = r.timings.total_seconds,
         files = match images {
             ReportImages::Linked =>
