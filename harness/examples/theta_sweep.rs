@@ -33,6 +33,7 @@ use grasper::method::{GraspInputs, Method, TableId};
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use harness::config::BenchConfig;
 use harness::figures::ours_field;
+use harness::grasping::reason_name;
 use harness::grasping::{
     CloudProposals, cloud_cameras, cloud_proposals, filter_order_with, filter_use,
     graspable_objects, proposal_seed,
@@ -40,7 +41,6 @@ use harness::grasping::{
 use harness::run::{OutMode, RunOptions, run_benchmark};
 use harness::stages::{SceneInput, SceneResult, SceneStage};
 use harness::table1::Table1Stage;
-use harness::table2::reason_name;
 use metrics::{BootstrapConfig, FilterUse, TrialRecord};
 use robots::{RobotModel, TrialOutcome, check_grasp, execute_grasp_with};
 

@@ -404,8 +404,10 @@ pub fn run_command(args: &RunArgs, registry: &MethodRegistry) -> anyhow::Result<
         }
     }
     eprintln!(
-        "wrote {CONFIG_FILE}, {RESULTS_FILE}, {TABLES_FILE} and {REPORT_FILE} to {}; tables not \
-         built: {}",
+        "{} scenes computed, {} resumed; wrote {CONFIG_FILE}, {RESULTS_FILE}, {TABLES_FILE} and \
+         {REPORT_FILE} to {}; tables not built: {}",
+        summary.computed.len(),
+        summary.skipped.len(),
         opts.out.display(),
         if r.stages_not_built.is_empty() {
             "none".to_owned()
@@ -495,7 +497,10 @@ pub fn run_with(cli: &Cli, registry: &MethodRegistry) -> anyhow::Result<()> {
         }
         Some(Command::Run(args)) => run_command(args, registry),
         Some(Command::List) => {
-            print!("{}", crate::registry::list_text(registry));
+            print!(
+                "{}",
+                crate::registry::list_text(registry, &BenchConfig::budget_line)
+            );
             Ok(())
         }
         Some(Command::Reconstruct {

@@ -245,6 +245,22 @@ impl BenchConfig {
         self.update.train_downsample = 2;
     }
 
+    /// One line on what `preset` captures and trains (for `bench list`).
+    pub fn budget_line(preset: &str) -> String {
+        let mut c = Self::default();
+        c.apply_budget(preset);
+        let d = c.grasper.geometry.train_downsample.max(1);
+        format!(
+            "capture {}x{}, training {}x{}, {} grasp trial(s) per object; every field trains \
+             to its plateau",
+            c.resolution.width,
+            c.resolution.height,
+            c.resolution.width / d,
+            c.resolution.height / d,
+            c.grasp_trials,
+        )
+    }
+
     /// The grasper configuration of a run: `grasper` with the ablations applied
     /// (`depth-loss`/`normal-loss`: geometry weights 0; `contrastive`: weight and pairs 0;
     /// `sam-prior`: fixed-patch supervision; `distill-module`: `ours` trains the 512-d

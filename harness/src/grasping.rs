@@ -147,3 +147,11 @@ pub struct TargetProposals {
     /// The normal filter's output on them, when Table II ran the filter.
     pub filter: Option<FilterOutcome>,
 }
+
+/// The serde name of a failure reason (`ik_unreachable`, ...), as trial records give it.
+pub fn reason_name(r: FailureReason) -> String {
+    serde_json::to_value(r)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_else(|| format!("{r:?}"))
+}

@@ -100,7 +100,7 @@ pub fn check_preset(name: &str) -> anyhow::Result<&'static str> {
 }
 
 /// The text `bench list` prints: the methods of `registry` per table, ablations, presets.
-pub fn list_text(registry: &MethodRegistry) -> String {
+pub fn list_text(registry: &MethodRegistry, budget: &dyn Fn(&str) -> String) -> String {
     let mut s = String::from("Methods\n");
     for t in TableId::ALL {
         s += &format!("  Table {} ({})\n", t.number(), t.description());
@@ -115,19 +115,10 @@ pub fn list_text(registry: &MethodRegistry) -> String {
     s += "Presets (--preset NAME)\n";
     for (name, description) in crate::presets::presets() {
         s += &format!("    {name:<24} {description}\n");
-        let mut c = crate::config::BenchConfig::default();
-        c.apply_budget(name);
-        let d = c.grasper.geometry.train_downsample.max(1);
-        s += &format!(
-            "    {:<24} capture {}x{}, training {}x{}, {} grasp trial(s) per object; every \
-             field trains to its plateau\n",
-            "",
-            c.resolution.width,
-            c.resolution.height,
-            c.resolution.width / d,
-            c.resolution.height / d,
-            c.grasp_trials,
-        );
+        let budget = budget(name);
+        if !budget.is_empty() {
+            s += &format!("    {:<24} {budget}\n", "");
+        }
     }
     s
 }
@@ -149,7 +140,7 @@ mod tests {
         let e = Ablation::from_name("x").unwrap_err().to_string();
         assert!(e.contains("normal-loss"), "{e}");
         assert!(check_preset("smoke").is_ok() && check_preset("huge").is_err());
-        let list = list_text(&MethodRegistry::builtin());
+        let list = list_text(&MethodRegistry::builtin(), &|_| String::new());
         assert!(
             list.contains("lseg+depth") && list.contains("normal-filter"),
             "{list}"

@@ -59,6 +59,7 @@ use crate::config::TrialVariation;
 use crate::figures::{
     STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, grasps, ours_field, table2_draws_fig5,
 };
+use crate::grasping::reason_name;
 use crate::grasping::{
     CloudProposals, TargetProposals, cloud_cameras, cloud_proposals, filter_order_with, filter_use,
     graspable_objects, proposal_seed,
@@ -68,14 +69,6 @@ use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
 
 /// The Table II stage.
 pub struct Table2Stage;
-
-/// The serde name of a failure reason (`ik_unreachable`, ...), as trial records give it.
-pub fn reason_name(r: FailureReason) -> String {
-    serde_json::to_value(r)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_else(|| format!("{r:?}"))
-}
 
 /// One engine's outcome of a grasp attempt.
 struct EngineOutcome {

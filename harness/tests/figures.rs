@@ -38,6 +38,29 @@ fn strip_width(panels: u32) -> u32 {
     panels * PANEL.0 + (panels - 1) * PANEL_GAP_PX
 }
 
+/// A figure strip's layout: `images` panels of [`PANEL`] size and `panels` titled panels in
+/// all (the rest colour bars or a legend), under a title band of one or two 10 px lines.
+fn assert_strip(run: &Path, figure: &Value, images: u32, panels: usize) {
+    let (w, h) = png_size(run, figure);
+    let extra = panels as u32 - images;
+    assert!(
+        w > strip_width(images) + PANEL_GAP_PX * extra,
+        "{figure}: width {w}"
+    );
+    assert!(
+        [PANEL.1 + 12, PANEL.1 + 22].contains(&h),
+        "{figure}: height {h}"
+    );
+    let titles = figure["panels"].as_array().unwrap();
+    assert_eq!(titles.len(), panels, "{figure}");
+    assert!(
+        titles
+            .iter()
+            .all(|t| !t.as_str().unwrap().trim().is_empty()),
+        "{figure}"
+    );
+}
+
 /// The figures of kind `kind` in a list of figure entries.
 fn of_kind<'a>(figures: &'a [Value], kind: &str) -> Vec<&'a Value> {
     figures.iter().filter(|f| f["kind"] == kind).collect()
@@ -128,10 +151,11 @@ fn smoke_run_writes_figs_3_4_5_listed_and_shown_in_the_report() {
     let records = per["query_records"].as_array().unwrap();
     let mut queries = Vec::new();
     for f in &fig3 {
-        assert_eq!(png_size(&run, f), (strip_width(5), PANEL.1), "{f}");
+        // RGB, ground truth, three methods, the relevance colour bar.
+        assert_strip(&run, f, 5, 6);
         let caption = f["caption"].as_str().unwrap();
         assert!(
-            caption.contains("RGB | ground truth | ours (IoU "),
+            caption.contains(" | ground truth: ") && caption.contains(" | ours (IoU "),
             "{caption}"
         );
         let (query, view) = (caption_query(caption), caption_view(caption));
@@ -159,7 +183,8 @@ fn smoke_run_writes_figs_3_4_5_listed_and_shown_in_the_report() {
     // Fig. 4: five panels and finite errors in the caption.
     let fig4 = of_kind(&figures, "depth_normal");
     assert_eq!(fig4.len(), 1, "{figures:?}");
-    assert_eq!(png_size(&run, fig4[0]), (strip_width(5), PANEL.1));
+    // Five renders, colour bars for depth and error.
+    assert_strip(&run, fig4[0], 5, 7);
     let caption = fig4[0]["caption"].as_str().unwrap();
     assert!(
         caption.contains(" mm, mean normal angle error ") && !caption.contains("NaN"),
@@ -169,7 +194,8 @@ fn smoke_run_writes_figs_3_4_5_listed_and_shown_in_the_report() {
     // Fig. 5: before | after, with counts.
     let fig5 = of_kind(&figures, "grasp_proposals");
     assert_eq!(fig5.len(), 1, "{figures:?}");
-    assert_eq!(png_size(&run, fig5[0]), (strip_width(2), PANEL.1));
+    // Before and after the filter, the legend.
+    assert_strip(&run, fig5[0], 2, 3);
     let caption = fig5[0]["caption"].as_str().unwrap();
     assert!(
         caption.contains(" proposals, ") && caption.contains(" feasible after the normal filter"),
@@ -249,13 +275,12 @@ fn without_ours_only_the_baselines_relevance_maps_are_drawn() {
     let fig3 = of_kind(&figures, "relevance_map");
     assert!(!fig3.is_empty());
     for f in fig3 {
-        assert_eq!(
-            png_size(&tmp.path().join("run"), f),
-            (strip_width(4), PANEL.1)
-        );
+        assert_strip(&tmp.path().join("run"), f, 4, 5);
         let caption = f["caption"].as_str().unwrap();
         assert!(
-            caption.contains("RGB | ground truth | lseg (IoU ") && !caption.contains("ours"),
+            caption.contains(" | ground truth: ")
+                && caption.contains(" | lseg (IoU ")
+                && !caption.contains("ours"),
             "{caption}"
         );
     }

@@ -111,10 +111,23 @@ fn table3_rows_quality_second_grasp_and_figure() {
     let png = out.join(fig["path"].as_str().unwrap());
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[1..4], b"PNG");
-    // Four 160 x 120 panels (eval renders at half the 320 x 240 resolution), 4 px apart.
+    // Panels at the eval views' 320 x 240 (not the training resolution) under a title band:
+    // before, after, their difference, its colour bar, the full rebuild, the captured image.
     let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
     let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
-    assert_eq!((width, height), (4 * 160 + 12, 120));
+    let panels: Vec<&str> = fig["panels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p.as_str().unwrap())
+        .collect();
+    assert_eq!(panels.len(), 6, "{panels:?}");
+    assert_eq!(panels[2], "|before - after|");
+    assert_eq!(height, 240 + 12, "one title line over 240 px panels");
+    assert!(
+        width > 5 * 320,
+        "five 320 px panels and a colour bar: {width}"
+    );
 }
 
 #[test]

@@ -199,7 +199,7 @@ pub fn outcome_text(outcome: &TrialOutcome) -> String {
             1e3 * outcome.slip_m
         ),
         Some(reason) => {
-            let name = crate::table2::reason_name(reason);
+            let name = crate::grasping::reason_name(reason);
             if outcome.detail.is_empty() {
                 name
             } else {
@@ -234,7 +234,7 @@ pub fn file_name(t: &StripTrial) -> String {
     let outcome = t
         .outcome
         .failure
-        .map_or_else(|| "success".to_owned(), crate::table2::reason_name);
+        .map_or_else(|| "success".to_owned(), crate::grasping::reason_name);
     format!(
         "grasp_{}_{}-{}_t{}_{}.png",
         slug(&t.method),
