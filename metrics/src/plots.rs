@@ -179,43 +179,32 @@ pub fn line_chart_svg(
             .x_label_area_size(40)
             .y_label_area_size(70);
         let colour = |k: usize| Palette99::pick(k).mix(0.9);
-        if log_y {
-            let mut chart = builder
-                .build_cartesian_2d(0.0..x_max, (y_lo * 0.9..y_hi * 1.1).log_scale())
-                .map_err(|e| plot_err(title, e))?;
+        // On a log axis the lines are drawn through log10(y) on a linear axis whose labels
+        // are the values themselves.
+        let to_axis = |y: f64| if log_y { y.log10() } else { y };
+        let (lo, hi) = (to_axis(y_lo), to_axis(y_hi));
+        let pad = ((hi - lo) * 0.05).max(1e-9);
+        let mut chart = builder
+            .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
+            .map_err(|e| plot_err(title, e))?;
+        let label = |v: &f64| {
+            let y = if log_y { 10f64.powf(*v) } else { *v };
+            format!("{y:.3}")
+        };
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .y_label_formatter(&label)
+            .draw()
+            .map_err(|e| plot_err(title, e))?;
+        for (k, s) in series.iter().enumerate() {
             chart
-                .configure_mesh()
-                .x_desc(x_label)
-                .y_desc(y_label)
-                .draw()
+                .draw_series(LineSeries::new(
+                    s.points.iter().map(|&(x, y)| (x, to_axis(y))),
+                    colour(k).stroke_width(2),
+                ))
                 .map_err(|e| plot_err(title, e))?;
-            for (k, s) in series.iter().enumerate() {
-                chart
-                    .draw_series(LineSeries::new(
-                        s.points.iter().copied(),
-                        colour(k).stroke_width(2),
-                    ))
-                    .map_err(|e| plot_err(title, e))?;
-            }
-        } else {
-            let pad = ((y_hi - y_lo) * 0.05).max(1e-9);
-            let mut chart = builder
-                .build_cartesian_2d(0.0..x_max, (y_lo - pad)..(y_hi + pad))
-                .map_err(|e| plot_err(title, e))?;
-            chart
-                .configure_mesh()
-                .x_desc(x_label)
-                .y_desc(y_label)
-                .draw()
-                .map_err(|e| plot_err(title, e))?;
-            for (k, s) in series.iter().enumerate() {
-                chart
-                    .draw_series(LineSeries::new(
-                        s.points.iter().copied(),
-                        colour(k).stroke_width(2),
-                    ))
-                    .map_err(|e| plot_err(title, e))?;
-            }
         }
         // The legend beside the plot, never over a line.
         for (k, s) in series.iter().enumerate() {
