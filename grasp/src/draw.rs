@@ -48,6 +48,12 @@ pub enum DrawError {
     },
 }
 
+/// Colour of the cross on a rejected proposal (magenta).
+pub const REJECTED_COLOUR: Rgb<u8> = Rgb([255, 0, 255]);
+
+/// Colour of the contact normals (blue).
+pub const CONTACT_NORMAL_COLOUR: Rgb<u8> = Rgb([40, 120, 255]);
+
 /// Score colour: red (low) through yellow to green (high), `t` in [0, 1].
 pub fn score_colour(t: f32) -> Rgb<u8> {
     let t = if t.is_finite() {
@@ -197,7 +203,7 @@ pub fn draw_proposals(
         };
         draw_grasp(image, camera, g, geometry, score_colour(t), stroke);
         if rejected && let Some(c) = camera.project(g.translation) {
-            let magenta = Rgb([255, 0, 255]);
+            let magenta = REJECTED_COLOUR;
             draw_segment(
                 image,
                 c - Vec2::splat(4.0),
@@ -220,7 +226,7 @@ pub fn draw_proposals(
                     camera,
                     c.point,
                     c.point + 0.02 * c.normal,
-                    Rgb([40, 120, 255]),
+                    CONTACT_NORMAL_COLOUR,
                     Stroke::Solid,
                 );
             }

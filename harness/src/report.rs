@@ -188,6 +188,15 @@ fn failures_markdown(r: &RunResults) -> String {
     s
 }
 
+/// A training's table cell: its iterations, and whether it converged (`flag` when not).
+fn fit_cell(f: &Option<metrics::Fit>, flag: &str) -> String {
+    match f {
+        Some(f) if f.converged => format!("{} (converged)", f.iterations),
+        Some(f) => format!("{} {flag}", f.iterations),
+        None => "—".into(),
+    }
+}
+
 /// Per field method and scene: geometry and feature iterations, whether each converged, the
 /// final losses and the geometry's eval-view errors; a field that stopped at its maximum
 /// without converging is flagged.
@@ -201,23 +210,13 @@ fn training_markdown(r: &RunResults) -> String {
     if trained.is_empty() {
         return "No field was trained.\n".into();
     }
-    let fit = |f: &Option<metrics::Fit>| match f {
-        Some(f) if f.converged => format!("{} (converged)", f.iterations),
-        Some(f) => format!("{} **NOT CONVERGED**", f.iterations),
-        None => "—".into(),
-    };
+    let fit = |f: &Option<metrics::Fit>| fit_cell(f, "**NOT CONVERGED**");
     let mut s = String::from(
         "| scene | method | geometry iterations | feature iterations | feature samples | \
          distill loss | PSNR (dB) | depth table+objects median / mean (mm) | normal objects \
          median / mean (deg) |\n|---|---|---|---|---:|---:|---:|---|---|\n",
     );
-    let mut unconverged = 0;
     for (c, t) in &trained {
-        for f in [&t.geometry, &t.features].into_iter().flatten() {
-            if !f.converged {
-                unconverged += 1;
-            }
-        }
         let (depth, normal) = t.geometry_errors.as_ref().map_or_else(
             || ("—".to_owned(), "—".to_owned()),
             |e| {
@@ -250,6 +249,7 @@ fn training_markdown(r: &RunResults) -> String {
             t.geometry_psnr_db,
         );
     }
+    let unconverged = r.unconverged_fields().len();
     if unconverged > 0 {
         let _ = writeln!(
             s,
@@ -625,6 +625,11 @@ fn mean(x: impl Iterator<Item = f64>) -> f64 {
     if n == 0 { 0.0 } else { s / n as f64 }
 }
 
+/// The records of `scene` (`scene_of` gives a record's scene).
+fn of_scene<'a, T>(records: &'a [T], scene: &str, scene_of: impl Fn(&T) -> &String) -> Vec<&'a T> {
+    records.iter().filter(|x| scene_of(x) == scene).collect()
+}
+
 /// One scene's collapsible section: its tables, trials, training curves, figures and
 /// failures.
 fn scene_section_html(
@@ -634,31 +639,11 @@ fn scene_section_html(
     out: &Path,
     images: ReportImages,
 ) -> String {
-    let queries: Vec<_> = r
-        .detail
-        .query_records
-        .iter()
-        .filter(|q| q.scene == scene)
-        .collect();
-    let trials: Vec<_> = r
-        .detail
-        .trial_records
-        .iter()
-        .filter(|t| t.scene == scene)
-        .collect();
-    let updates: Vec<_> = r
-        .detail
-        .update_records
-        .iter()
-        .filter(|u| u.scene == scene)
-        .collect();
-    let costs: Vec<_> = r
-        .detail
-        .method_costs
-        .iter()
-        .filter(|c| c.scene == scene)
-        .collect();
-    let failures: Vec<_> = r.failures.iter().filter(|f| f.scene == scene).collect();
+    let queries = of_scene(&r.detail.query_records, scene, |q| &q.scene);
+    let trials = of_scene(&r.detail.trial_records, scene, |t| &t.scene);
+    let updates = of_scene(&r.detail.update_records, scene, |u| &u.scene);
+    let costs = of_scene(&r.detail.method_costs, scene, |c| &c.scene);
+    let failures = of_scene(&r.failures, scene, |f| &f.scene);
     let ours_miou = mean(queries.iter().filter(|q| q.method == "ours").map(|q| q.iou));
     let ours_trials: Vec<_> = trials.iter().filter(|t| t.method == "ours").collect();
     let mut h = format!(
@@ -808,11 +793,7 @@ fn training_curves_html(costs: &[&metrics::MethodCost]) -> String {
                 points: curve(f),
             });
         }
-        let fit = |f: &Option<metrics::Fit>| match f {
-            Some(f) if f.converged => format!("{} (converged)", f.iterations),
-            Some(f) => format!("{} <b>NOT CONVERGED</b>", f.iterations),
-            None => "—".into(),
-        };
+        let fit = |f: &Option<metrics::Fit>| fit_cell(f, "<b>NOT CONVERGED</b>");
         let _ = writeln!(
             rows,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td></tr>",

@@ -247,6 +247,22 @@ pub struct RunResults {
 }
 
 impl RunResults {
+    /// Every training that stopped at its maximum without converging: (scene, method,
+    /// `geometry` or `features`), in record order.
+    pub fn unconverged_fields(&self) -> Vec<(&str, &str, &'static str)> {
+        self.detail
+            .method_costs
+            .iter()
+            .filter_map(|c| c.training.as_ref().map(|t| (c, t)))
+            .flat_map(|(c, t)| {
+                [("geometry", &t.geometry), ("features", &t.features)]
+                    .into_iter()
+                    .filter(|(_, f)| f.as_ref().is_some_and(|f| !f.converged))
+                    .map(move |(what, _)| (c.scene.as_str(), c.method.as_str(), what))
+            })
+            .collect()
+    }
+
     /// The three tables.
     pub fn tables(&self) -> Tables {
         Tables {

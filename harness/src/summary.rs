@@ -8,8 +8,18 @@ use std::path::Path;
 use crate::results::RunResults;
 
 /// A percentage with its CI: `88.3 [81.9, 93.1]`.
-fn pct_ci(v: f64, lo: f64, hi: f64) -> String {
-    format!("{:5.1} [{:.1}, {:.1}]", 100.0 * v, 100.0 * lo, 100.0 * hi)
+fn pct_ci(v: f64, ci: metrics::Interval) -> String {
+    format!(
+        "{:5.1} [{:.1}, {:.1}]",
+        100.0 * v,
+        100.0 * ci.lo,
+        100.0 * ci.hi
+    )
+}
+
+/// Width of a table's method column: its longest label, at least the header's.
+fn method_width(labels: impl Iterator<Item = usize>) -> usize {
+    labels.fold("method".len(), usize::max)
 }
 
 /// Minutes and seconds.
@@ -35,13 +45,7 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
         duration(r.timings.total_seconds),
     );
     if !r.table1.is_empty() {
-        let w = r
-            .table1
-            .iter()
-            .map(|x| x.method.len())
-            .max()
-            .unwrap_or(6)
-            .max(6);
+        let w = method_width(r.table1.iter().map(|x| x.method.len()));
         let _ = writeln!(
             s,
             "\nTable I: localisation\n  {:w$}  {:<20}  {:<20}  found %",
@@ -52,8 +56,8 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
                 s,
                 "  {:w$}  {:<20}  {:<20}  {:5.1}",
                 row.method,
-                pct_ci(row.miou, row.miou_ci.lo, row.miou_ci.hi),
-                pct_ci(row.accuracy, row.accuracy_ci.lo, row.accuracy_ci.hi),
+                pct_ci(row.miou, row.miou_ci),
+                pct_ci(row.accuracy, row.accuracy_ci),
                 100.0 * row.found,
             );
         }
@@ -62,13 +66,7 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
         let label = |row: &metrics::Table2Row| {
             metrics::records::row_label(&row.method, row.engine.as_deref())
         };
-        let w = r
-            .table2
-            .iter()
-            .map(|x| label(x).len())
-            .max()
-            .unwrap_or(6)
-            .max(6);
+        let w = method_width(r.table2.iter().map(|x| label(x).len()));
         let _ = writeln!(
             s,
             "\nTable II: grasping\n  {:w$}  {:<20}  successes",
@@ -79,20 +77,14 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
                 s,
                 "  {:w$}  {:<20}  {}/{}",
                 label(row),
-                pct_ci(row.success_rate, row.success_ci.lo, row.success_ci.hi),
+                pct_ci(row.success_rate, row.success_ci),
                 row.successes,
                 row.trials,
             );
         }
     }
     if !r.table3.is_empty() {
-        let w = r
-            .table3
-            .iter()
-            .map(|x| x.method.len())
-            .max()
-            .unwrap_or(6)
-            .max(6);
+        let w = method_width(r.table3.iter().map(|x| x.method.len()));
         let _ = writeln!(
             s,
             "\nTable III: scene update\n  {:w$}  moved-object IoU %  2nd grasp  time s",
@@ -119,22 +111,7 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
             );
         }
     }
-    let fields: Vec<(String, String, &'static str)> = r
-        .detail
-        .method_costs
-        .iter()
-        .filter_map(|c| c.training.as_ref().map(|t| (c, t)))
-        .flat_map(|(c, t)| {
-            [("geometry", &t.geometry), ("features", &t.features)]
-                .into_iter()
-                .filter_map(move |(what, f)| {
-                    f.as_ref()
-                        .map(|f| (c.scene.clone(), c.method.clone(), what, f.converged))
-                })
-        })
-        .filter(|(.., converged)| !converged)
-        .map(|(scene, method, what, _)| (scene, method, what))
-        .collect();
+    let fields = r.unconverged_fields();
     let trained = r
         .detail
         .method_costs
@@ -205,7 +182,7 @@ mod tests {
             let line = format!(
                 "  {:w$}  {}",
                 row.method,
-                pct_ci(row.miou, row.miou_ci.lo, row.miou_ci.hi),
+                pct_ci(row.miou, row.miou_ci),
                 w = 22
             );
             assert!(s.contains(line.trim_end()), "{line:?} not in\n{s}");

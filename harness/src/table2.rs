@@ -57,7 +57,8 @@ use scenes::sensor::RenderScene;
 
 use crate::config::TrialVariation;
 use crate::figures::{
-    STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, grasps, ours_field, table2_draws_fig5,
+    NO_EVAL_VIEW, NO_PROPOSALS, STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, grasps,
+    no_ours_note, ours_field, table2_draws_fig5,
 };
 use crate::grasping::reason_name;
 use crate::grasping::{
@@ -446,15 +447,12 @@ fn draw_fig5(input: &SceneInput<'_, '_>, out: &mut SceneResult, products: &[Targ
         .get()
         .and_then(|table1| ours_field(input, table1))
     else {
-        out.no_figure(
-            FigureKind::GraspProposals,
-            "no `ours` field: no Table I method that trains it has a row on this scene",
-        );
+        out.no_figure(FigureKind::GraspProposals, no_ours_note(input));
         return;
     };
     let evals = input.eval();
     let Some(view) = chosen_eval_view(&evals, input) else {
-        out.no_figure(FigureKind::GraspProposals, "the scene has no eval view");
+        out.no_figure(FigureKind::GraspProposals, NO_EVAL_VIEW);
         return;
     };
     let figs = QueryEngine::new(
@@ -466,10 +464,7 @@ fn draw_fig5(input: &SceneInput<'_, '_>, out: &mut SceneResult, products: &[Targ
     .map_err(anyhow::Error::from)
     .and_then(|engine| fig5::from_products(input, &view, &engine, products));
     match figs {
-        Ok(f) if f.is_empty() => out.no_figure(
-            FigureKind::GraspProposals,
-            "no graspable object that the `ours` field localises in 3D gave proposals",
-        ),
+        Ok(f) if f.is_empty() => out.no_figure(FigureKind::GraspProposals, NO_PROPOSALS),
         Ok(f) => out.figures.extend(f),
         Err(e) => out.fail(
             FIGURES_STAGE,

@@ -62,7 +62,6 @@ use scenes::rng::derive_seed;
 use scenes::scene::Scene;
 use scenes::sensor::RenderScene;
 
-use crate::figures::save_png_small;
 use crate::grasping::{cloud_cameras, cloud_proposals, filter_order, is_graspable};
 use crate::registry::TableId;
 use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
@@ -703,9 +702,7 @@ impl SceneStage for Table3Stage {
             .collect();
         let mut sorted = diff.clone();
         sorted.sort_by(f32::total_cmp);
-        let diff_max = sorted
-            .get((sorted.len() * 99 / 100).min(sorted.len().saturating_sub(1)))
-            .copied()
+        let diff_max = crate::figures::fig4::percentile(&sorted, 99)
             .unwrap_or(0.0)
             .max(0.05);
         let diff_rgb: Vec<f32> = diff
@@ -748,13 +745,13 @@ impl SceneStage for Table3Stage {
             gt_full.0,
             gt_full.1,
         );
-        let (path, mut figure) = input.figure(
+        let figure = crate::figures::draw::write_figure(
+            input,
             "update_before_after.png",
             &caption,
             FigureKind::UpdateBeforeAfter,
-        );
-        save_png_small(&strip.image, &path)?;
-        figure.panels = strip.titles;
+            &strip,
+        )?;
         out.figures.push(figure);
         Ok(())
     }

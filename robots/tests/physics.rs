@@ -1,10 +1,11 @@
 //! Physics: grasps of a 0.2 kg box executed in rapier, failure reasons, determinism,
-//! bad input, pick-and-place.
+//! bad input, pick-and-place, the keyframes a trial records.
 
 use glam::{Mat3, Mat4, Vec2, Vec3};
 use grasp::Grasp;
 use robots::execute::{
-    ExecConfig, ExecError, FailureReason, PlaceTarget, execute_grasp, pick_and_place,
+    ExecConfig, ExecError, FailureReason, Keyframe, PlaceTarget, TrialPhase, execute_grasp,
+    pick_and_place,
 };
 use scenes::{Catalogue, PlacedObject, Scene};
 
@@ -296,4 +297,69 @@ fn coupled_pads_centre_an_off_centre_box() {
     let [l, r] = o.final_pad_travel_m;
     assert!((l - r).abs() < 0.001, "pad travels {l} {r}");
     assert!((o.final_opening_m - 0.05).abs() < 0.003, "{o:?}");
+}
+
+/// The 0.2 kg block at [`BOX_AT`] (instance 1) with a second one 15 cm beside it.
+fn two_blocks() -> Scene {
+    scene(vec![
+        object(1, "toy block", BOX_AT),
+        object(2, "toy block", BOX_AT + Vec3::new(0.0, 0.15, 0.0)),
+    ])
+}
+
+#[test]
+fn keyframes_of_a_success_come_in_phase_order_with_the_block_lifted() {
+    let (catalogue, scene) = (catalogue(), two_blocks());
+    let cfg = ExecConfig::default();
+    let g = top_down(BOX_AT + Vec3::Z * 0.025);
+    let o = execute_grasp(&scene, &catalogue, 1, &g, &cfg).unwrap();
+    assert!(o.success, "{o:?}");
+    let phases: Vec<TrialPhase> = o.keyframes.iter().map(|k| k.phase).collect();
+    assert_eq!(phases, TrialPhase::ALL);
+    for w in o.keyframes.windows(2) {
+        assert!(w[0].simulated_secs <= w[1].simulated_secs, "{w:?}");
+    }
+    let [pre, closed, lifted, end] = [0, 1, 2, 3].map(|i| &o.keyframes[i]);
+    assert!(pre.simulated_secs >= cfg.settle_secs - 1e-9);
+    assert_eq!(end.simulated_secs as f32, o.simulated_secs);
+    // Every object, scene order; the target up by the lift, the other one in place.
+    for k in &o.keyframes {
+        let ids: Vec<u16> = k.objects.iter().map(|x| x.instance_id).collect();
+        assert_eq!(ids, [1, 2]);
+        assert_eq!(k.objects[1].scene_index, 1);
+    }
+    let z = |k: &Keyframe, id| k.world_from_object(id).unwrap().w_axis.z;
+    assert!(
+        z(lifted, 1) - z(pre, 1) > 0.1,
+        "{} {}",
+        z(pre, 1),
+        z(lifted, 1)
+    );
+    assert!((z(end, 2) - z(pre, 2)).abs() < 1e-3);
+    // The pads closed on the 5 cm block, the gripper went up with it.
+    assert!(pre.pad_travel_m[0] < closed.pad_travel_m[0]);
+    assert!(closed.pad_travel_m[0] < robots::gripper::PAD_TRAVEL_M - 0.0015);
+    assert!(lifted.world_from_gripper.w_axis.z - closed.world_from_gripper.w_axis.z > 0.1);
+    assert_eq!(end.arm_joints_rad, lifted.arm_joints_rad);
+    assert_eq!(Some(closed.arm_joints_rad), o.grasp_joints_rad);
+    // Deterministic, keyframes included (wall time aside).
+    let again = execute_grasp(&scene, &catalogue, 1, &g, &cfg).unwrap();
+    assert_eq!(again.keyframes, o.keyframes);
+}
+
+#[test]
+fn keyframes_stop_where_the_trial_ended() {
+    let (catalogue, scene) = (catalogue(), two_blocks());
+    let cfg = ExecConfig::default();
+    // Closing on air above the block: a miss after the close, no lift.
+    let air = top_down(BOX_AT + Vec3::Z * 0.2);
+    let o = execute_grasp(&scene, &catalogue, 1, &air, &cfg).unwrap();
+    assert_eq!(o.failure, Some(FailureReason::Missed), "{o:?}");
+    let phases: Vec<TrialPhase> = o.keyframes.iter().map(|k| k.phase).collect();
+    assert_eq!(phases, [TrialPhase::PreGrasp, TrialPhase::Closed]);
+    // Out of reach: a planning failure, nothing simulated, no keyframes.
+    let far = top_down(Vec3::new(1.5, 0.0, 0.025));
+    let o = execute_grasp(&scene, &catalogue, 1, &far, &cfg).unwrap();
+    assert_eq!(o.failure, Some(FailureReason::IkUnreachable), "{o:?}");
+    assert!(o.keyframes.is_empty());
 }

@@ -161,15 +161,15 @@ pub fn panel_title(keyframe: &Keyframe) -> String {
     )
 }
 
-/// One panel per keyframe of `outcome` (protocol order) with its title, rendered from the
-/// overview camera on `target`; empty when the trial has no keyframes.
-pub fn keyframe_panels(
+/// One titled panel per keyframe of `outcome` (protocol order), rendered from the overview
+/// camera on `target`; empty when the trial has no keyframes.
+pub(crate) fn keyframe_panels(
     scene: &Scene,
     catalogue: &Catalogue,
     model: &RobotModel,
     target: u16,
     outcome: &TrialOutcome,
-) -> anyhow::Result<Vec<(RgbImage, String)>> {
+) -> anyhow::Result<Vec<Panel>> {
     if outcome.keyframes.is_empty() {
         return Ok(Vec::new());
     }
@@ -184,7 +184,7 @@ pub fn keyframe_panels(
             let image = RgbImage::from_fn(frame.width(), frame.height(), |u, v| {
                 Rgb(frame.rgb[frame.index(u, v)])
             });
-            Ok((image, panel_title(k)))
+            Ok(Panel::new(image, panel_title(k)))
         })
         .collect()
 }
@@ -245,26 +245,6 @@ pub fn file_name(t: &StripTrial) -> String {
     )
 }
 
-/// Writes the keyframes as a strip of titled panels.
-pub(crate) fn write_strip(
-    input: &SceneInput<'_, '_>,
-    file: &str,
-    caption: &str,
-    panels: &[(RgbImage, String)],
-) -> anyhow::Result<Figure> {
-    let panels: Vec<Panel> = panels
-        .iter()
-        .map(|(image, title)| Panel::new(image.clone(), title.clone()))
-        .collect();
-    write_figure(
-        input,
-        file,
-        caption,
-        FigureKind::GraspKeyframes,
-        &strip(&panels)?,
-    )
-}
-
 /// The figure of one trial; `None` when it has no keyframes.
 pub(crate) fn trial_figure(
     input: &SceneInput<'_, '_>,
@@ -275,9 +255,16 @@ pub(crate) fn trial_figure(
     if panels.is_empty() {
         return Ok(None);
     }
-    let titles: Vec<String> = panels.iter().map(|(_, s)| s.clone()).collect();
+    let titles: Vec<String> = panels.iter().map(|p| p.title.clone()).collect();
     let caption = caption(&input.scene.name, t, &titles);
-    write_strip(input, &file_name(t), &caption, &panels).map(Some)
+    write_figure(
+        input,
+        &file_name(t),
+        &caption,
+        FigureKind::GraspKeyframes,
+        &strip(&panels)?,
+    )
+    .map(Some)
 }
 
 #[cfg(test)]
@@ -336,7 +323,7 @@ mod tests {
         let panels = keyframe_panels(&scene, &catalogue, &model, 1, &o).unwrap();
         assert_eq!(panels.len(), o.keyframes.len());
         assert_eq!(panels.len(), TrialPhase::ALL.len());
-        for ((image, title), k) in panels.iter().zip(&o.keyframes) {
+        for (Panel { image, title }, k) in panels.iter().zip(&o.keyframes) {
             assert_eq!(
                 (image.width(), image.height()),
                 (PANEL_WIDTH_PX, PANEL_HEIGHT_PX)
@@ -345,7 +332,7 @@ mod tests {
         }
         // The gripper went up between pre-grasp and lift: pixels change, around where the
         // lifted gripper is seen.
-        let (pre, lifted) = (&panels[0].0, &panels[2].0);
+        let (pre, lifted) = (&panels[0].image, &panels[2].image);
         let changed: Vec<(u32, u32)> = pre
             .enumerate_pixels()
             .filter(|(u, v, p)| *p != lifted.get_pixel(*u, *v))

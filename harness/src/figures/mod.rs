@@ -62,6 +62,21 @@ pub const DRAWN_PROPOSALS: usize = 20;
 /// Fig. 4 counts a pixel as rendered when its accumulated alpha is at least this.
 pub const MIN_ALPHA: f32 = 0.5;
 
+/// Why a scene has no figure: it has no eval view.
+pub(crate) const NO_EVAL_VIEW: &str = "the scene has no eval view";
+
+/// Why a scene has no Fig. 5: the `ours` field gave no proposals to draw.
+pub(crate) const NO_PROPOSALS: &str =
+    "no graspable object that the `ours` field localises in 3D gave proposals";
+
+/// Why a scene has no figure of the `ours` field.
+pub(crate) fn no_ours_note(input: &SceneInput<'_, '_>) -> String {
+    format!(
+        "no `{}` field: no Table I method that trains it has a row on this scene",
+        input.grasper.ours_variant.id()
+    )
+}
+
 /// The figures stage: Figs. 3, 4 and 5 of the paper for every scene (runs with Table I).
 pub struct FiguresStage;
 
@@ -110,7 +125,7 @@ impl SceneStage for FiguresStage {
         ];
         let Some(view) = chosen_eval_view(&evals, input) else {
             for kind in kinds {
-                out.no_figure(kind, "the scene has no eval view");
+                out.no_figure(kind, NO_EVAL_VIEW);
             }
             return Ok(());
         };
@@ -126,10 +141,6 @@ impl SceneStage for FiguresStage {
             .set_message(format!("figures {}", input.scene.name));
         let config = input.grasper;
         let ours = ours_field(input, products);
-        let no_ours = format!(
-            "no `{}` field: no Table I method that trains it has a row on this scene",
-            config.ours_variant.id()
-        );
         let figures_before = out.figures.len();
         let mut record = |what: &str, r: anyhow::Result<Vec<Figure>>| match r {
             Ok(figs) => out.figures.extend(figs),
@@ -178,6 +189,7 @@ impl SceneStage for FiguresStage {
             out.no_figure(FigureKind::RelevanceMap, reason);
         }
         if ours.is_none() {
+            let no_ours = no_ours_note(input);
             out.no_figure(FigureKind::DepthNormal, no_ours.clone());
             if !table2_draws_fig5(input) {
                 out.no_figure(FigureKind::GraspProposals, no_ours);
@@ -186,10 +198,7 @@ impl SceneStage for FiguresStage {
             && !drawn(FigureKind::GraspProposals, out)
             && !failed("Fig. 5", out)
         {
-            out.no_figure(
-                FigureKind::GraspProposals,
-                "no graspable object that the `ours` field localises in 3D gave proposals",
-            );
+            out.no_figure(FigureKind::GraspProposals, NO_PROPOSALS);
         }
         input.progress.inc(1);
         Ok(())
