@@ -121,7 +121,7 @@ pub enum BackendChoice {
     Auto,
     /// The CPU tile rasterizer.
     Cpu,
-    /// The wgpu backend (needs the `wgpu` cargo feature; not built yet, issue 22).
+    /// The wgpu backend (needs the `wgpu` cargo feature).
     Wgpu,
 }
 
@@ -153,10 +153,13 @@ impl BackendChoice {
 /// The rasterizer a run renders and trains with: chosen once ([`Backend::select`]) and passed
 /// down to every stage. A new backend is one more variant here (and in [`BackendState`]) plus
 /// its [`Rasterizer`] implementation in its own module.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub enum Backend {
     /// The CPU tile rasterizer.
     Cpu(CpuRasterizer),
+    /// The wgpu rasterizer (cargo feature `wgpu`).
+    #[cfg(feature = "wgpu")]
+    Wgpu(crate::gpu::WgpuRasterizer),
 }
 
 impl Default for Backend {
@@ -170,6 +173,9 @@ impl Default for Backend {
 pub enum BackendState {
     /// The CPU rasterizer's state.
     Cpu(ForwardState),
+    /// The wgpu rasterizer's state (its buffers stay on the device).
+    #[cfg(feature = "wgpu")]
+    Wgpu(crate::gpu::GpuState),
 }
 
 impl Backend {
@@ -179,33 +185,81 @@ impl Backend {
         config: RasterConfig::DEFAULT,
     });
 
-    /// The backend for `choice`: `auto` and `cpu` give the CPU rasterizer (no GPU backend is
-    /// built in yet); `wgpu` is refused with the reason.
+    /// The backend for `choice`. `cpu` is the CPU rasterizer. `wgpu` opens a hardware GPU
+    /// adapter, or the adapter `GGBENCH_WGPU_ADAPTER` names (software ones such as lavapipe
+    /// only so), and fails with the adapters tried when there is none, or when this binary was
+    /// built without the `wgpu` feature. `auto` is `wgpu` where that succeeds and `cpu`
+    /// otherwise.
     pub fn select(choice: BackendChoice) -> Result<Self, SplatError> {
         match choice {
-            BackendChoice::Auto | BackendChoice::Cpu => Ok(Self::CPU),
-            BackendChoice::Wgpu => Err(SplatError::InvalidConfig {
-                name: "backend",
-                problem: "the wgpu backend is not built into this binary (no `wgpu` feature \
-                          yet); use --backend cpu or auto"
-                    .into(),
-            }),
+            BackendChoice::Cpu => Ok(Self::CPU),
+            BackendChoice::Auto => Ok(Self::open_wgpu().unwrap_or(Self::CPU)),
+            BackendChoice::Wgpu => Self::open_wgpu(),
         }
     }
 
-    /// The backend's name as recorded in `config.json` (`cpu`).
+    #[cfg(feature = "wgpu")]
+    fn open_wgpu() -> Result<Self, SplatError> {
+        crate::gpu::WgpuRasterizer::open(
+            &crate::gpu::AdapterRequest::from_env(),
+            RasterConfig::DEFAULT,
+        )
+        .map(Self::Wgpu)
+    }
+
+    #[cfg(not(feature = "wgpu"))]
+    fn open_wgpu() -> Result<Self, SplatError> {
+        Err(SplatError::InvalidConfig {
+            name: "backend",
+            problem: "the wgpu backend is not built into this binary; rebuild with                       `--features harness/wgpu` (or splat/wgpu), or use --backend cpu or auto"
+                .into(),
+        })
+    }
+
+    /// The backend's name as recorded in `config.json` (`cpu` or `wgpu`).
     pub fn name(&self) -> &'static str {
         match self {
             Self::Cpu(_) => "cpu",
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(_) => "wgpu",
         }
     }
 
-    /// The CPU rasterizer settings, when this is the CPU backend (the frozen-geometry latent
-    /// path of [`crate::contrib`] is CPU code and uses them).
+    /// The device that renders: `cpu`, or the wgpu adapter as `name (API, device type)`.
+    pub fn device_name(&self) -> String {
+        match self {
+            Self::Cpu(_) => "cpu".to_owned(),
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(r) => r.context().adapter_name(),
+        }
+    }
+
+    /// The rasterizer settings (culling, low-pass, checks). Every backend has them; the
+    /// frozen-geometry latent path of [`crate::contrib`], which is CPU code whatever the
+    /// backend, composites with them.
     pub fn cpu_config(&self) -> Option<&RasterConfig> {
         match self {
             Self::Cpu(c) => Some(&c.config),
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(r) => Some(&r.config),
         }
+    }
+}
+
+macro_rules! each_backend {
+    ($self:ident, $r:ident => $body:expr) => {
+        match $self {
+            Self::Cpu($r) => $body.map(|(o, s)| (o, BackendState::Cpu(s))),
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu($r) => $body.map(|(o, s)| (o, BackendState::Wgpu(s))),
+        }
+    };
+}
+
+#[cfg(feature = "wgpu")]
+fn state_mismatch() -> SplatError {
+    SplatError::StateMismatch {
+        problem: "the forward state comes from another backend".into(),
     }
 }
 
@@ -218,11 +272,7 @@ impl Rasterizer for Backend {
         camera: &Camera,
         channels: ChannelSet,
     ) -> Result<(RenderOutput, BackendState), SplatError> {
-        match self {
-            Self::Cpu(r) => r
-                .forward(field, camera, channels)
-                .map(|(o, s)| (o, BackendState::Cpu(s))),
-        }
+        each_backend!(self, r => r.forward(field, camera, channels))
     }
 
     fn forward_sparse(
@@ -232,11 +282,7 @@ impl Rasterizer for Backend {
         channels: ChannelSet,
         pixels: &[[u32; 2]],
     ) -> Result<(RenderOutput, BackendState), SplatError> {
-        match self {
-            Self::Cpu(r) => r
-                .forward_sparse(field, camera, channels, pixels)
-                .map(|(o, s)| (o, BackendState::Cpu(s))),
-        }
+        each_backend!(self, r => r.forward_sparse(field, camera, channels, pixels))
     }
 
     fn backward(
@@ -247,6 +293,10 @@ impl Rasterizer for Backend {
     ) -> Result<FieldGrad, SplatError> {
         match (self, state) {
             (Self::Cpu(r), BackendState::Cpu(s)) => r.backward(field, s, grad),
+            #[cfg(feature = "wgpu")]
+            (Self::Wgpu(r), BackendState::Wgpu(s)) => r.backward(field, s, grad),
+            #[cfg(feature = "wgpu")]
+            _ => Err(state_mismatch()),
         }
     }
 
@@ -258,6 +308,10 @@ impl Rasterizer for Backend {
     ) -> Result<FieldGrad, SplatError> {
         match (self, state) {
             (Self::Cpu(r), BackendState::Cpu(s)) => r.backward_sparse(field, s, grad),
+            #[cfg(feature = "wgpu")]
+            (Self::Wgpu(r), BackendState::Wgpu(s)) => r.backward_sparse(field, s, grad),
+            #[cfg(feature = "wgpu")]
+            _ => Err(state_mismatch()),
         }
     }
 }

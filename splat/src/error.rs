@@ -65,6 +65,13 @@ pub enum SplatError {
         /// What is wrong with the file.
         problem: String,
     },
+    /// The GPU backend failed: no adapter, a kernel that does not compile, a device lost or
+    /// out of memory.
+    #[error("wgpu backend: {problem}")]
+    Gpu {
+        /// What went wrong.
+        problem: String,
+    },
     /// An I/O error while reading or writing a file.
     #[error("I/O error on {path}: {source}")]
     Io {

@@ -4,6 +4,7 @@
 //! - [`raster`]: projection, 16 x 16 tile binning, compositing and the exact backward pass,
 //!   full images and sparse pixel lists.
 //! - [`backend`]: the [`backend::Rasterizer`] trait callers use, with the CPU implementation.
+//! - `gpu` (cargo feature `wgpu`): the same rasterizer as WGSL compute kernels on wgpu.
 //! - [`loss`]: L1, SSIM, depth L1 and the normal loss, each with its gradient.
 //! - [`optim`]: Adam with parameter groups and schedules; densification.
 //! - [`converge`]: the plateau rule every training loop stops by, and its record.
@@ -23,6 +24,8 @@ pub mod converge;
 pub mod error;
 mod fastmath;
 pub mod field;
+#[cfg(feature = "wgpu")]
+pub mod gpu;
 pub mod init;
 pub mod loss;
 pub mod optim;

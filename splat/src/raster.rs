@@ -425,7 +425,12 @@ pub fn forward(
     Ok((output, state))
 }
 
-fn scatter_pixel(output: &mut RenderOutput, layout: &FeatureLayout, o: usize, f: &[f32]) {
+pub(crate) fn scatter_pixel(
+    output: &mut RenderOutput,
+    layout: &FeatureLayout,
+    o: usize,
+    f: &[f32],
+) {
     if let Some(at) = layout.rgb {
         output.rgb[3 * o..3 * o + 3].copy_from_slice(&f[at..at + 3]);
     }
@@ -441,7 +446,7 @@ fn scatter_pixel(output: &mut RenderOutput, layout: &FeatureLayout, o: usize, f:
     }
 }
 
-fn check_grad_shape(
+pub(crate) fn check_grad_shape(
     name: &'static str,
     v: &[f32],
     pixels: usize,
@@ -458,7 +463,12 @@ fn check_grad_shape(
 }
 
 /// Gathers d loss / d packed features and d loss / d alpha of output pixel `o`.
-fn gather_grad(grad: &RenderOutput, layout: &FeatureLayout, o: usize, g: &mut [f32]) -> f32 {
+pub(crate) fn gather_grad(
+    grad: &RenderOutput,
+    layout: &FeatureLayout,
+    o: usize,
+    g: &mut [f32],
+) -> f32 {
     g.fill(0.0);
     if let Some(at) = layout.rgb
         && !grad.rgb.is_empty()

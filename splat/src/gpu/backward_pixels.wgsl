@@ -1,0 +1,108 @@
+// Backward of the compositing: one invocation per pixel walks its splats back to front from
+// its last contributor and adds its share of every splat's gradient row
+// `[d x, d y, d conic a, b, c, d opacity, d features F]` to that Gaussian's row. Mirrors
+// `splat::raster::backward_job`. WGSL has no float atomics, so the adds are compare-and-swap
+// loops on the bit patterns; their order depends on scheduling, so sums agree with the CPU's
+// to float rounding, not bit for bit.
+
+@group(0) @binding(1) var<storage, read> proj: array<f32>;
+@group(0) @binding(2) var<storage, read> feats: array<f32>;
+@group(0) @binding(3) var<storage, read> tile_offsets: array<u32>;
+@group(0) @binding(4) var<storage, read> entries: array<vec2<u32>>;
+@group(0) @binding(5) var<storage, read> pixels: array<vec2<u32>>;
+// [P, F + 1]: d loss / d packed features, then d loss / d alpha.
+@group(0) @binding(6) var<storage, read> grad_out: array<f32>;
+@group(0) @binding(7) var<storage, read> pixel_state: array<vec2<u32>>;
+// [N, GEOM + F] per-Gaussian gradient rows (f32 bit patterns).
+@group(0) @binding(8) var<storage, read_write> rows: array<atomic<u32>>;
+
+fn add_f32(index: u32, value: f32) {
+    if value == 0.0 {
+        return;
+    }
+    var old = atomicLoad(&rows[index]);
+    loop {
+        let sum = bitcast<u32>(bitcast<f32>(old) + value);
+        let swap = atomicCompareExchangeWeak(&rows[index], old, sum);
+        if swap.exchanged {
+            break;
+        }
+        old = swap.old_value;
+    }
+}
+
+@compute @workgroup_size(256)
+fn backward_pixels(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_index) local: u32,
+) {
+    let group = wg.x + wg.y * 65535u;
+    var su = 0u;
+    var sv = 0u;
+    if params.misc.y == 1u {
+        let p = group * 256u + local;
+        if p < pixel_count() {
+            su = pixels[p].x;
+            sv = pixels[p].y;
+        }
+    }
+    let pix = pixel_of(group, local, su, sv);
+    if pix.x == NONE {
+        return;
+    }
+    let o = pix.z;
+    let px = f32(pix.x) + 0.5;
+    let py = f32(pix.y) + 0.5;
+    let tile = tile_of(pix.x, pix.y);
+    let start = tile_offsets[tile];
+    let state = pixel_state[o];
+    let t_final = bitcast<f32>(state.x);
+    let n = state.y;
+    var g: array<f32, F_ARRAY>;
+    var behind: array<f32, F_ARRAY>;
+    for (var f = 0u; f < F; f++) {
+        g[f] = grad_out[(F + 1u) * o + f];
+    }
+    let g_alpha_out = grad_out[(F + 1u) * o + F];
+    let row = GEOM + F;
+    var t = t_final;
+    for (var j = n; j > 0u; j--) {
+        let s = entries[start + j - 1u].y;
+        let po = PROJ * s;
+        let dx = proj[po] - px;
+        let dy = proj[po + 1u] - py;
+        let a = proj[po + 2u];
+        let b = proj[po + 3u];
+        let c = proj[po + 4u];
+        let op = proj[po + 5u];
+        let sigma = 0.5 * a * dx * dx + 0.5 * c * dy * dy + b * dx * dy;
+        let e = exp_nonpositive(-sigma);
+        let raw = op * e;
+        let alpha = min(raw, MAX_ALPHA);
+        if sigma < 0.0 || alpha < ALPHA_THRESHOLD {
+            continue;
+        }
+        let inv = 1.0 / (1.0 - alpha);
+        let t_i = t * inv;
+        let w = alpha * t_i;
+        var ga = g_alpha_out * t_final * inv;
+        let fo = F * s;
+        let ro = row * s;
+        for (var f = 0u; f < F; f++) {
+            let v = feats[fo + f];
+            ga += g[f] * (v * t_i - behind[f] * inv);
+            add_f32(ro + GEOM + f, w * g[f]);
+            behind[f] += w * v;
+        }
+        if raw <= MAX_ALPHA {
+            let g_sigma = -raw * ga;
+            add_f32(ro, g_sigma * (a * dx + b * dy));
+            add_f32(ro + 1u, g_sigma * (c * dy + b * dx));
+            add_f32(ro + 2u, g_sigma * 0.5 * dx * dx);
+            add_f32(ro + 3u, g_sigma * dx * dy);
+            add_f32(ro + 4u, g_sigma * 0.5 * dy * dy);
+            add_f32(ro + 5u, e * ga);
+        }
+        t = t_i;
+    }
+}

@@ -1,0 +1,833 @@
+//! The wgpu rasterizer backend (cargo feature `wgpu`): the CPU rasterizer's algorithm as WGSL
+//! compute kernels, behind [`crate::Rasterizer`].
+//!
+//! One forward is seven dispatches over buffers that stay on the device until the backward:
+//!
+//! 1. `project` (per Gaussian): EWA projection, packed features, per-tile splat counts;
+//! 2. `scan` (one workgroup): tile offsets; the total is read back to size the pair buffer;
+//! 3. `emit` (per Gaussian): (depth bits, index) pairs into each covered tile's segment;
+//! 4. `sort_tiles` (per tile): a bitonic sort of the segment, front to back;
+//! 5. `forward` (per pixel): front-to-back compositing of every requested channel;
+//!
+//! and the backward two more: `backward_pixels` (per pixel, back to front, adding to
+//! per-Gaussian gradient rows) and `backward_gaussians` (per Gaussian, projection backward).
+//!
+//! Conventions are the CPU backend's: the same culling, Jacobian clamp, low-pass, alpha clamp
+//! (0.99), skip below 1/255, exclusive early stop at transmittance 1e-4, depth-then-index order.
+//! Results agree with the CPU to float rounding, not bit for bit: GPU `exp`, `log` and division
+//! are not correctly rounded, the compiler may fuse multiply-adds, and the backward's per-Gaussian
+//! sums are float atomics (compare-and-swap loops) whose order depends on scheduling, so the
+//! backward is not bit-reproducible from run to run either.
+//!
+//! What is not on the device yet: the field is uploaded at every forward and gradients come
+//! back to the host, where the optimiser (Adam) runs, as with the CPU backend.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use wgpu::util::DeviceExt as _;
+
+use crate::camera::Camera;
+use crate::channels::{ChannelSet, FeatureLayout, RenderOutput};
+use crate::error::SplatError;
+use crate::field::{FieldGrad, GaussianField};
+use crate::project::{CamPre, TILE_SIZE};
+use crate::raster::{self, CheckMode, Pixels, RasterConfig};
+
+/// The environment variable that names a wgpu adapter (a case-insensitive substring of its
+/// name, e.g. `llvmpipe` for Mesa's software Vulkan); without it only hardware adapters are
+/// taken.
+pub const ADAPTER_ENV: &str = "GGBENCH_WGPU_ADAPTER";
+
+const COMMON: &str = include_str!("common.wgsl");
+const KERNELS: [(&str, &str); 7] = [
+    ("project", include_str!("project.wgsl")),
+    ("scan", include_str!("scan.wgsl")),
+    ("emit", include_str!("emit.wgsl")),
+    ("sort_tiles", include_str!("sort.wgsl")),
+    ("forward", include_str!("forward.wgsl")),
+    ("backward_pixels", include_str!("backward_pixels.wgsl")),
+    (
+        "backward_gaussians",
+        include_str!("backward_gaussians.wgsl"),
+    ),
+];
+/// Invocations per workgroup of every kernel.
+const WORKGROUP: u32 = 256;
+/// Largest workgroup count along one dispatch dimension (WebGPU's guaranteed limit).
+const MAX_GROUPS: u32 = 65_535;
+/// Floats per Gaussian in the projected buffer (`PROJ` in common.wgsl).
+const PROJ: usize = 10;
+/// Leading entries of a per-Gaussian gradient row (`GEOM` in common.wgsl).
+const GEOM: usize = 6;
+
+/// Which adapter to open.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum AdapterRequest {
+    /// The first hardware adapter (discrete before integrated before virtual); software
+    /// adapters are never taken.
+    Hardware,
+    /// The first adapter, hardware or software, whose name contains this (case-insensitive).
+    Named(String),
+}
+
+impl AdapterRequest {
+    /// [`ADAPTER_ENV`] when set and non-empty, else [`AdapterRequest::Hardware`].
+    pub fn from_env() -> Self {
+        match std::env::var(ADAPTER_ENV) {
+            Ok(name) if !name.trim().is_empty() => Self::Named(name.trim().to_owned()),
+            _ => Self::Hardware,
+        }
+    }
+}
+
+/// The pipelines of one packed feature length.
+struct Kernels {
+    pipelines: HashMap<&'static str, wgpu::ComputePipeline>,
+}
+
+impl Kernels {
+    fn get(&self, name: &str) -> &wgpu::ComputePipeline {
+        &self.pipelines[name]
+    }
+}
+
+/// An open device: adapter, queue and the compiled kernels (per feature length).
+pub struct GpuContext {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    kernels: Mutex<HashMap<usize, Arc<Kernels>>>,
+}
+
+impl std::fmt::Debug for GpuContext {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.adapter_name())
+            .finish()
+    }
+}
+
+fn gpu_error(problem: impl Into<String>) -> SplatError {
+    SplatError::Gpu {
+        problem: problem.into(),
+    }
+}
+
+fn describe(info: &wgpu::AdapterInfo) -> String {
+    format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type)
+}
+
+impl GpuContext {
+    /// Opens the adapter `request` names. Fails with the list of adapters tried when none
+    /// fits.
+    pub fn open(request: &AdapterRequest) -> Result<Self, SplatError> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY));
+        let tried: Vec<String> = adapters.iter().map(|a| describe(&a.get_info())).collect();
+        let tried_text = if tried.is_empty() {
+            "no adapter at all (no Vulkan, Metal or DX12 driver answered)".to_owned()
+        } else {
+            tried.join(", ")
+        };
+        let rank = |t: wgpu::DeviceType| match t {
+            wgpu::DeviceType::DiscreteGpu => Some(0),
+            wgpu::DeviceType::IntegratedGpu => Some(1),
+            wgpu::DeviceType::VirtualGpu => Some(2),
+            _ => None,
+        };
+        let chosen = match request {
+            AdapterRequest::Hardware => adapters
+                .into_iter()
+                .filter_map(|a| rank(a.get_info().device_type).map(|r| (r, a)))
+                .min_by_key(|(r, _)| *r)
+                .map(|(_, a)| a)
+                .ok_or_else(|| {
+                    gpu_error(format!(
+                        "no hardware GPU adapter found; tried: {tried_text}. A software adapter \
+                         is used only by name: set {ADAPTER_ENV}=llvmpipe (Mesa lavapipe), or \
+                         use --backend cpu"
+                    ))
+                })?,
+            AdapterRequest::Named(name) => {
+                let want = name.to_lowercase();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&want))
+                    .ok_or_else(|| {
+                        gpu_error(format!(
+                            "no wgpu adapter named like {name:?} ({ADAPTER_ENV}); tried: \
+                             {tried_text}"
+                        ))
+                    })?
+            }
+        };
+        let info = chosen.get_info();
+        let (device, queue) = pollster::block_on(chosen.request_device(&wgpu::DeviceDescriptor {
+            label: Some("ggbench splat"),
+            required_features: wgpu::Features::empty(),
+            required_limits: chosen.limits(),
+            ..Default::default()
+        }))
+        .map_err(|e| gpu_error(format!("opening {}: {e}", describe(&info))))?;
+        Ok(Self {
+            device,
+            queue,
+            info,
+            kernels: Mutex::new(HashMap::new()),
+        })
+    }
+
+    /// The adapter, as `name (backend, device type)`.
+    pub fn adapter_name(&self) -> String {
+        describe(&self.info)
+    }
+
+    /// Whether the adapter is a software one (such as lavapipe).
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    fn kernels(&self, dim: usize) -> Result<Arc<Kernels>, SplatError> {
+        let mut cache = self
+            .kernels
+            .lock()
+            .map_err(|_| gpu_error("kernel cache poisoned by an earlier panic"))?;
+        if let Some(k) = cache.get(&dim) {
+            return Ok(k.clone());
+        }
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let common = COMMON
+            .replace("FEATURE_DIMu", &format!("{dim}u"))
+            .replace("FEATURE_ARRAYu", &format!("{}u", dim.max(1)));
+        let mut pipelines = HashMap::new();
+        for (entry, source) in KERNELS {
+            let module = self
+                .device
+                .create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(entry),
+                    source: wgpu::ShaderSource::Wgsl(format!("{common}\n{source}").into()),
+                });
+            let pipeline = self
+                .device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(entry),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    cache: None,
+                });
+            pipelines.insert(entry, pipeline);
+        }
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(gpu_error(format!("compiling the kernels: {e}")));
+        }
+        let kernels = Arc::new(Kernels { pipelines });
+        cache.insert(dim, kernels.clone());
+        Ok(kernels)
+    }
+
+    fn storage(&self, label: &str, bytes: &[u8]) -> wgpu::Buffer {
+        // Bindings must not be empty: pad to one 16-byte block.
+        let padded;
+        let contents = if bytes.len() < 16 {
+            let mut v = bytes.to_vec();
+            v.resize(16, 0);
+            padded = v;
+            &padded[..]
+        } else {
+            bytes
+        };
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    fn zeroed(&self, label: &str, bytes: usize) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes.max(16).next_multiple_of(4) as u64,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    fn bind(&self, kernels: &Kernels, entry: &str, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let pipeline = kernels.get(entry);
+        let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
+            .iter()
+            .enumerate()
+            .map(|(binding, b)| wgpu::BindGroupEntry {
+                binding: binding as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(entry),
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &entries,
+        })
+    }
+
+    /// Copies `len` bytes of each `(buffer, len)` into mappable buffers, submits `encoder`,
+    /// waits and returns the bytes.
+    fn submit_and_read(
+        &self,
+        mut encoder: wgpu::CommandEncoder,
+        reads: &[(&wgpu::Buffer, usize)],
+    ) -> Result<Vec<Vec<u8>>, SplatError> {
+        let staging: Vec<(wgpu::Buffer, usize)> = reads
+            .iter()
+            .map(|&(src, len)| {
+                let size = len.max(4).next_multiple_of(4) as u64;
+                let dst = self.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("readback"),
+                    size,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                });
+                encoder.copy_buffer_to_buffer(src, 0, &dst, 0, size);
+                (dst, len)
+            })
+            .collect();
+        self.queue.submit([encoder.finish()]);
+        for (buffer, _) in &staging {
+            buffer.map_async(wgpu::MapMode::Read, .., |_| {});
+        }
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| gpu_error(format!("waiting for the device: {e}")))?;
+        staging
+            .iter()
+            .map(|(buffer, len)| {
+                let view = buffer
+                    .get_mapped_range(..)
+                    .map_err(|e| gpu_error(format!("reading a result back: {e}")))?;
+                let bytes = view[..*len].to_vec();
+                drop(view);
+                buffer.unmap();
+                Ok(bytes)
+            })
+            .collect()
+    }
+
+    /// Runs `work` inside validation and out-of-memory error scopes, so that a failure is an
+    /// error (naming `what`) instead of a panic.
+    fn guarded<T>(
+        &self,
+        what: &str,
+        work: impl FnOnce() -> Result<T, SplatError>,
+    ) -> Result<T, SplatError> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let result = work();
+        let validation = pollster::block_on(validation.pop());
+        let oom = pollster::block_on(oom.pop());
+        if let Some(e) = oom {
+            return Err(gpu_error(format!("{what}: out of device memory: {e}")));
+        }
+        if let Some(e) = validation {
+            return Err(gpu_error(format!("{what}: {e}")));
+        }
+        result
+    }
+}
+
+/// The per-render constants (`Params` in common.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    rot0: [f32; 4],
+    rot1: [f32; 4],
+    rot2: [f32; 4],
+    trans: [f32; 4],
+    intr: [f32; 4],
+    lim: [f32; 4],
+    centre: [f32; 4],
+    image: [u32; 4],
+    sizes: [u32; 4],
+    layout: [u32; 4],
+    misc: [u32; 4],
+}
+
+const NONE: u32 = u32::MAX;
+
+impl Params {
+    fn new(
+        cam: &CamPre,
+        camera: &Camera,
+        field: &GaussianField,
+        layout: &FeatureLayout,
+        sparse: bool,
+        pixel_count: usize,
+    ) -> Self {
+        let row = |k: usize| {
+            let r = cam.rot.row(k);
+            [r.x, r.y, r.z, 0.0]
+        };
+        let off = |o: Option<usize>| o.map_or(NONE, |v| v as u32);
+        Self {
+            rot0: row(0),
+            rot1: row(1),
+            rot2: row(2),
+            trans: [cam.trans.x, cam.trans.y, cam.trans.z, cam.near_m],
+            intr: [cam.fx, cam.fy, cam.cx, cam.cy],
+            lim: [cam.lim_x_pos, cam.lim_x_neg, cam.lim_y_pos, cam.lim_y_neg],
+            centre: [cam.centre.x, cam.centre.y, cam.centre.z, cam.blur_px2],
+            image: [camera.width, camera.height, cam.tiles_x, cam.tiles_y],
+            sizes: [
+                field.len() as u32,
+                field.sh_degree,
+                field.latent_dim as u32,
+                pixel_count as u32,
+            ],
+            layout: [
+                off(layout.rgb),
+                off(layout.depth),
+                off(layout.normal),
+                off(layout.latent),
+            ],
+            misc: [
+                field.sh_coeffs() as u32,
+                u32::from(sparse),
+                cam.tiles_x * cam.tiles_y,
+                0,
+            ],
+        }
+    }
+}
+
+/// A dispatch of `groups` workgroups, folded into two dimensions past 65,535 (the kernels
+/// read the group as `x + 65535 y`).
+fn dispatch(pass: &mut wgpu::ComputePass<'_>, groups: u32) {
+    if groups == 0 {
+        return;
+    }
+    if groups <= MAX_GROUPS {
+        pass.dispatch_workgroups(groups, 1, 1);
+    } else {
+        pass.dispatch_workgroups(MAX_GROUPS, groups.div_ceil(MAX_GROUPS), 1);
+    }
+}
+
+fn run(
+    encoder: &mut wgpu::CommandEncoder,
+    kernels: &Kernels,
+    entry: &str,
+    bind: &wgpu::BindGroup,
+    groups: u32,
+) {
+    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+        label: Some(entry),
+        timestamp_writes: None,
+    });
+    pass.set_pipeline(kernels.get(entry));
+    pass.set_bind_group(0, bind, &[]);
+    dispatch(&mut pass, groups);
+}
+
+/// What a wgpu forward keeps on the device for its backward.
+pub struct GpuState {
+    layout: FeatureLayout,
+    gaussian_count: usize,
+    pixel_count: usize,
+    groups: u32,
+    check: CheckMode,
+    kernels: Arc<Kernels>,
+    params: wgpu::Buffer,
+    field: wgpu::Buffer,
+    proj: wgpu::Buffer,
+    feats: wgpu::Buffer,
+    tile_offsets: wgpu::Buffer,
+    entries: wgpu::Buffer,
+    pixels: wgpu::Buffer,
+    pixel_state: wgpu::Buffer,
+    intersections: usize,
+}
+
+impl std::fmt::Debug for GpuState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuState")
+            .field("gaussian_count", &self.gaussian_count)
+            .field("pixel_count", &self.pixel_count)
+            .field("intersections", &self.intersections)
+            .finish()
+    }
+}
+
+impl GpuState {
+    /// Number of (tile, Gaussian) pairs binned.
+    pub fn intersection_count(&self) -> usize {
+        self.intersections
+    }
+}
+
+/// The wgpu rasterizer: an open device plus the rasterizer settings (shared with the CPU
+/// backend, whose conventions it follows).
+#[derive(Clone, Debug)]
+pub struct WgpuRasterizer {
+    context: Arc<GpuContext>,
+    /// Rasterizer settings.
+    pub config: RasterConfig,
+}
+
+fn floats(bytes: &[u8]) -> Vec<f32> {
+    bytemuck::pod_collect_to_vec(bytes)
+}
+
+impl WgpuRasterizer {
+    /// A rasterizer on the adapter `request` names.
+    pub fn open(request: &AdapterRequest, config: RasterConfig) -> Result<Self, SplatError> {
+        Ok(Self {
+            context: Arc::new(GpuContext::open(request)?),
+            config,
+        })
+    }
+
+    /// The open device.
+    pub fn context(&self) -> &GpuContext {
+        &self.context
+    }
+
+    fn forward_impl(
+        &self,
+        field: &GaussianField,
+        camera: &Camera,
+        channels: ChannelSet,
+        pixels: Pixels<'_>,
+    ) -> Result<(RenderOutput, GpuState), SplatError> {
+        raster::validate_inputs(field, camera, &self.config)?;
+        let ctx = &*self.context;
+        let cam = CamPre::new(camera, self.config.near_m, self.config.blur_px2);
+        let layout = FeatureLayout::new(channels, field.latent_dim);
+        let dim = layout.dim;
+        let n = field.len();
+        let tiles = (cam.tiles_x * cam.tiles_y) as usize;
+        let (sparse, list, pixel_count, needed) = match pixels {
+            Pixels::Full => (false, Vec::new(), camera.pixel_count(), vec![1u32; tiles]),
+            Pixels::Sparse(samples) => {
+                let mut needed = vec![0u32; tiles];
+                let mut list = Vec::with_capacity(samples.len() * 2);
+                for (index, &[u, v]) in samples.iter().enumerate() {
+                    if u >= camera.width || v >= camera.height {
+                        return Err(SplatError::PixelOutOfRange {
+                            index,
+                            u,
+                            v,
+                            width: camera.width,
+                            height: camera.height,
+                        });
+                    }
+                    needed[((v / TILE_SIZE) * cam.tiles_x + u / TILE_SIZE) as usize] = 1;
+                    list.extend([u, v]);
+                }
+                (true, list, samples.len(), needed)
+            }
+        };
+        let groups = if sparse {
+            (pixel_count as u32).div_ceil(WORKGROUP)
+        } else {
+            tiles as u32
+        };
+        if groups.div_ceil(MAX_GROUPS) > MAX_GROUPS {
+            return Err(gpu_error(format!(
+                "{pixel_count} pixels exceed the dispatch limit"
+            )));
+        }
+        let kernels = ctx.kernels(dim)?;
+        ctx.guarded("wgpu forward", || {
+            let params = Params::new(&cam, camera, field, &layout, sparse, pixel_count);
+            let params_buf = ctx
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("params"),
+                    contents: bytemuck::bytes_of(&params),
+                    usage: wgpu::BufferUsages::UNIFORM,
+                });
+            let mut packed = Vec::with_capacity(
+                field.means.len()
+                    + field.log_scales.len()
+                    + field.rotations.len()
+                    + field.opacity_logits.len()
+                    + field.sh.len()
+                    + field.latents.len(),
+            );
+            for a in [
+                &field.means,
+                &field.log_scales,
+                &field.rotations,
+                &field.opacity_logits,
+                &field.sh,
+                &field.latents,
+            ] {
+                packed.extend_from_slice(a);
+            }
+            let field_buf = ctx.storage("field", bytemuck::cast_slice(&packed));
+            let needed_buf = ctx.storage("needed", bytemuck::cast_slice(&needed));
+            let pixels_buf = ctx.storage("pixels", bytemuck::cast_slice(&list));
+            let proj = ctx.zeroed("proj", n * PROJ * 4);
+            let rects = ctx.zeroed("rects", n * 16);
+            let feats = ctx.zeroed("feats", n * dim * 4);
+            let tile_counts = ctx.zeroed("tile counts", tiles * 4);
+            let tile_offsets = ctx.zeroed("tile offsets", (tiles + 1) * 4);
+            let cursors = ctx.zeroed("cursors", tiles * 4);
+
+            let mut encoder = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("bin") });
+            let gaussian_groups = (n as u32).div_ceil(WORKGROUP);
+            let b = ctx.bind(
+                &kernels,
+                "project",
+                &[
+                    &params_buf,
+                    &field_buf,
+                    &needed_buf,
+                    &proj,
+                    &rects,
+                    &feats,
+                    &tile_counts,
+                ],
+            );
+            run(&mut encoder, &kernels, "project", &b, gaussian_groups);
+            let b = ctx.bind(
+                &kernels,
+                "scan",
+                &[&params_buf, &tile_counts, &tile_offsets],
+            );
+            run(&mut encoder, &kernels, "scan", &b, 1);
+            // The total sits at index `tiles`: copy it to the front of a small buffer.
+            let total = ctx.zeroed("total", 4);
+            encoder.copy_buffer_to_buffer(&tile_offsets, (tiles * 4) as u64, &total, 0, 4);
+            let read = ctx.submit_and_read(encoder, &[(&total, 4)])?;
+            let intersections = bytemuck::pod_read_unaligned::<u32>(&read[0][..4]) as usize;
+
+            let entries = ctx.zeroed("entries", intersections * 8);
+            let out_feats = ctx.zeroed("out feats", pixel_count * dim * 4);
+            let pixel_state = ctx.zeroed("pixel state", pixel_count * 8);
+            let mut encoder = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("composite"),
+                });
+            let b = ctx.bind(
+                &kernels,
+                "emit",
+                &[
+                    &params_buf,
+                    &proj,
+                    &rects,
+                    &needed_buf,
+                    &tile_offsets,
+                    &cursors,
+                    &entries,
+                ],
+            );
+            run(&mut encoder, &kernels, "emit", &b, gaussian_groups);
+            let b = ctx.bind(
+                &kernels,
+                "sort_tiles",
+                &[&params_buf, &tile_offsets, &entries],
+            );
+            run(&mut encoder, &kernels, "sort_tiles", &b, tiles as u32);
+            let b = ctx.bind(
+                &kernels,
+                "forward",
+                &[
+                    &params_buf,
+                    &proj,
+                    &feats,
+                    &tile_offsets,
+                    &entries,
+                    &pixels_buf,
+                    &out_feats,
+                    &pixel_state,
+                ],
+            );
+            run(&mut encoder, &kernels, "forward", &b, groups);
+            let read = ctx.submit_and_read(
+                encoder,
+                &[
+                    (&out_feats, pixel_count * dim * 4),
+                    (&pixel_state, pixel_count * 8),
+                ],
+            )?;
+            let composited = floats(&read[0]);
+            let states: Vec<u32> = bytemuck::pod_collect_to_vec(&read[1]);
+            let mut output = RenderOutput::zeros(pixel_count, channels, field.latent_dim);
+            for o in 0..pixel_count {
+                raster::scatter_pixel(&mut output, &layout, o, &composited[o * dim..(o + 1) * dim]);
+                output.alpha[o] = 1.0 - f32::from_bits(states[2 * o]);
+            }
+            let state = GpuState {
+                layout,
+                gaussian_count: n,
+                pixel_count,
+                groups,
+                check: self.config.check,
+                kernels: kernels.clone(),
+                params: params_buf,
+                field: field_buf,
+                proj,
+                feats,
+                tile_offsets,
+                entries,
+                pixels: pixels_buf,
+                pixel_state,
+                intersections,
+            };
+            Ok((output, state))
+        })
+    }
+
+    fn backward_impl(
+        &self,
+        field: &GaussianField,
+        state: &GpuState,
+        grad: &RenderOutput,
+    ) -> Result<FieldGrad, SplatError> {
+        if field.len() != state.gaussian_count {
+            return Err(SplatError::StateMismatch {
+                problem: format!(
+                    "field has {} Gaussians, forward had {}",
+                    field.len(),
+                    state.gaussian_count
+                ),
+            });
+        }
+        let p = state.pixel_count;
+        if grad.pixel_count != p {
+            return Err(SplatError::StateMismatch {
+                problem: format!("gradient has {} pixels, forward had {p}", grad.pixel_count),
+            });
+        }
+        raster::check_grad_shape("grad.rgb", &grad.rgb, p, 3)?;
+        raster::check_grad_shape("grad.depth", &grad.depth, p, 1)?;
+        raster::check_grad_shape("grad.normal", &grad.normal, p, 3)?;
+        raster::check_grad_shape("grad.latent", &grad.latent, p, field.latent_dim)?;
+        raster::check_grad_shape("grad.alpha", &grad.alpha, p, 1)?;
+        let ctx = &*self.context;
+        let dim = state.layout.dim;
+        let n = state.gaussian_count;
+        let mut packed = vec![0.0f32; p * (dim + 1)];
+        let mut row = vec![0.0f32; dim];
+        for (o, dst) in packed.chunks_exact_mut(dim + 1).enumerate() {
+            let g_alpha = raster::gather_grad(grad, &state.layout, o, &mut row);
+            dst[..dim].copy_from_slice(&row);
+            dst[dim] = g_alpha;
+        }
+        let k = field.sh_coeffs();
+        let d = field.latent_dim;
+        let grad_len = n * (3 + 3 + 4 + 1 + 3 * k + d + 2);
+        let kernels = &state.kernels;
+        let out = ctx.guarded("wgpu backward", || {
+            let grad_out = ctx.storage("grad out", bytemuck::cast_slice(&packed));
+            let rows = ctx.zeroed("rows", n * (GEOM + dim) * 4);
+            let grad_buf = ctx.zeroed("grad", grad_len * 4);
+            let mut encoder = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("backward"),
+                });
+            let b = ctx.bind(
+                kernels,
+                "backward_pixels",
+                &[
+                    &state.params,
+                    &state.proj,
+                    &state.feats,
+                    &state.tile_offsets,
+                    &state.entries,
+                    &state.pixels,
+                    &grad_out,
+                    &state.pixel_state,
+                    &rows,
+                ],
+            );
+            run(&mut encoder, kernels, "backward_pixels", &b, state.groups);
+            let b = ctx.bind(
+                kernels,
+                "backward_gaussians",
+                &[&state.params, &state.field, &state.proj, &rows, &grad_buf],
+            );
+            run(
+                &mut encoder,
+                kernels,
+                "backward_gaussians",
+                &b,
+                (n as u32).div_ceil(WORKGROUP),
+            );
+            let read = ctx.submit_and_read(encoder, &[(&grad_buf, grad_len * 4)])?;
+            let all = floats(&read[0]);
+            let mut rest = &all[..];
+            let mut take = |len: usize| {
+                let (head, tail) = rest.split_at(len);
+                rest = tail;
+                head.to_vec()
+            };
+            Ok(FieldGrad {
+                means: take(3 * n),
+                log_scales: take(3 * n),
+                rotations: take(4 * n),
+                opacity_logits: take(n),
+                sh: take(3 * k * n),
+                latents: take(d * n),
+                mean2d_norm: take(n),
+                radius_px: take(n),
+            })
+        })?;
+        if state.check == CheckMode::Finite {
+            out.check_finite(field)?;
+        }
+        Ok(out)
+    }
+}
+
+impl crate::backend::Rasterizer for WgpuRasterizer {
+    type State = GpuState;
+
+    fn forward(
+        &self,
+        field: &GaussianField,
+        camera: &Camera,
+        channels: ChannelSet,
+    ) -> Result<(RenderOutput, GpuState), SplatError> {
+        self.forward_impl(field, camera, channels, Pixels::Full)
+    }
+
+    fn forward_sparse(
+        &self,
+        field: &GaussianField,
+        camera: &Camera,
+        channels: ChannelSet,
+        pixels: &[[u32; 2]],
+    ) -> Result<(RenderOutput, GpuState), SplatError> {
+        self.forward_impl(field, camera, channels, Pixels::Sparse(pixels))
+    }
+
+    fn backward(
+        &self,
+        field: &GaussianField,
+        state: &GpuState,
+        grad: &RenderOutput,
+    ) -> Result<FieldGrad, SplatError> {
+        self.backward_impl(field, state, grad)
+    }
+
+    fn backward_sparse(
+        &self,
+        field: &GaussianField,
+        state: &GpuState,
+        grad: &RenderOutput,
+    ) -> Result<FieldGrad, SplatError> {
+        self.backward_impl(field, state, grad)
+    }
+}
