@@ -91,6 +91,11 @@ pub enum Command {
     /// schema, preset, seed, config_hash, views, resolution and methods first; exits 0 with
     /// no regression, 1 on a regression, 2 when the inputs are refused.
     Compare(crate::compare_cmd::CompareArgs),
+    /// Time the rasterizer per backend: forward and backward of a 640 x 480 frame with 100k
+    /// Gaussians (ms and G splat-pixel evaluations per second) and one geometry view of the
+    /// paper preset. `--backend all` times the CPU and, where built in and an adapter opens,
+    /// wgpu (a software adapter only when GGBENCH_WGPU_ADAPTER names it).
+    Perf(crate::perf::PerfArgs),
     /// Combine the folders of `bench run --shard I/N` runs (same configuration) into one
     /// results folder and aggregate it.
     Merge {
@@ -511,6 +516,7 @@ pub fn run_with(cli: &Cli, registry: &MethodRegistry) -> anyhow::Result<()> {
             backend,
         }) => reconstruct_command(dataset, out, features, *seed, backend),
         Some(Command::Compare(args)) => crate::compare_cmd::compare_command(args),
+        Some(Command::Perf(args)) => crate::perf::perf_command(args),
         Some(Command::Merge { out, shards }) => {
             let r = merge(out, shards)?;
             eprintln!(

@@ -67,9 +67,9 @@ pub struct BenchConfig {
     /// The Table III scene update (default: `grasper::update::UpdateConfig`'s documented
     /// defaults: 60 fine-tuning iterations at 160 x 120 on the 5 update views).
     pub update: grasper::update::UpdateConfig,
-    /// The rasterizer backend (default: `auto`, the GPU backend where one is built in and
-    /// found, else the CPU; recorded only when not the default, so it changes the hash only
-    /// then).
+    /// The rasterizer backend (default: `auto`, the GPU backend where one is built in and a
+    /// hardware adapter is found, else the CPU; recorded only when not the default, and never
+    /// part of the hash: backends agree to float tolerance).
     #[serde(default, skip_serializing_if = "is_default_backend")]
     pub backend: BackendChoice,
     /// The physics engine(s) of the grasp trials (default: `rapier`; recorded only when not
@@ -382,7 +382,11 @@ impl BenchConfig {
     /// Stable hash (FNV-1a 64, hex) of this configuration and the stage list: runs with equal
     /// hashes produce the same results.
     pub fn hash(&self, stages: &[String]) -> anyhow::Result<String> {
-        let text = serde_json::to_string(&(self, stages)).context("serialising the config")?;
+        // The backend is left out: backends agree to float tolerance (issue 22), so a run's
+        // identity, and whether a folder may be resumed, does not depend on it.
+        let mut hashed = self.clone();
+        hashed.backend = BackendChoice::default();
+        let text = serde_json::to_string(&(&hashed, stages)).context("serialising the config")?;
         Ok(format!("{:016x}", metrics::stats::stable_hash(&text)))
     }
 }
@@ -740,6 +744,36 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("models_2d.bogus"), "{e}");
+    }
+
+    /// Issue 22: the backend is recorded but not hashed (backends agree to float tolerance).
+    #[test]
+    fn the_backend_does_not_change_the_config_hash() {
+        let stages = vec!["perception_2d".to_owned()];
+        let auto = BenchConfig::default();
+        let cpu = BenchConfig {
+            backend: BackendChoice::Cpu,
+            ..BenchConfig::default()
+        };
+        let wgpu = BenchConfig {
+            backend: BackendChoice::Wgpu,
+            ..BenchConfig::default()
+        };
+        let h = auto.hash(&stages).unwrap();
+        assert_eq!(cpu.hash(&stages).unwrap(), h);
+        assert_eq!(wgpu.hash(&stages).unwrap(), h);
+        let mut other = BenchConfig::default();
+        other.seed += 1;
+        assert_ne!(
+            other.hash(&stages).unwrap(),
+            h,
+            "the hash still sees the config"
+        );
+        let json = serde_json::to_string(&cpu).unwrap();
+        assert!(
+            json.contains("\"backend\":\"cpu\""),
+            "recorded when not the default"
+        );
     }
 
     /// Issue 17, fault 8: `nan`/`inf` and wrong-type values name their key.

@@ -13,6 +13,7 @@ pub mod figures;
 pub mod grasping;
 pub mod lock;
 pub mod memory;
+pub mod perf;
 pub mod presets;
 pub mod registry;
 pub mod report;

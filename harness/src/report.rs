@@ -894,7 +894,7 @@ pub fn report_html_with(
          <tr><td>revision (at build time)</td><td><code>{git}</code></td></tr>\
          <tr><td>config_hash</td><td><code>{hash}</code></td></tr>\
          <tr><td>machine</td><td>{cpu}; {cpus} logical CPUs; {mem:.1} GiB; {os}/{arch}</td></tr>\
-         <tr><td>rasterizer backend</td><td>{backend}</td></tr>\
+         <tr><td>rasterizer backend</td><td>{backend} ({device})</td></tr>\
          <tr><td>threads</td><td>{threads}</td></tr></table>",
         git = escape(&config.git_revision),
         hash = escape(&r.config_hash),
@@ -908,6 +908,11 @@ pub fn report_html_with(
         os = escape(&m.os),
         arch = escape(&m.arch),
         backend = escape(&config.backend),
+        device = escape(if config.backend_device.is_empty() {
+            "device not recorded"
+        } else {
+            &config.backend_device
+        }),
         threads = config.threads,
     );
     for t in table_sections(config, r) {

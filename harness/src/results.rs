@@ -115,9 +115,14 @@ pub struct RunConfig {
     pub git_revision: String,
     /// The machine.
     pub machine: Machine,
-    /// The rasterizer backend the run used (`cpu`; absent in runs before it was recorded).
+    /// The rasterizer backend the run used (`cpu` or `wgpu`; absent in runs before it was
+    /// recorded). Not part of `config_hash`.
     #[serde(default)]
     pub backend: String,
+    /// The device that rendered: `cpu`, or the wgpu adapter as `name (API, device type)`
+    /// (absent in runs before it was recorded).
+    #[serde(default)]
+    pub backend_device: String,
     /// Each table's method rows in order, as the run's registry had them (how `results.json`
     /// orders its rows; absent in runs before they were recorded: the built-in order).
     #[serde(default)]

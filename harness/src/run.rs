@@ -244,12 +244,13 @@ pub fn run_benchmark(
 ) -> anyhow::Result<RunSummary> {
     let config = &opts.config;
     let hash = run_hash(config, stages)?;
+    // First, so that a backend that cannot open fails before any folder is touched.
+    let backend = Backend::select(config.backend).context("rasterizer backend")?;
     crate::memory::check_run(config, &opts.registry)?;
     crate::capture::refuse_dangling_link(&opts.out)?;
     let _lock = crate::lock::RunLock::acquire(&opts.out)?;
     let resume = prepare_out(&opts.out, &hash, opts.mode)?;
 
-    let backend = Backend::select(config.backend).context("rasterizer backend")?;
     let grasper = config.grasper_config();
     let catalogue = Catalogue::standard();
     let sensor = Sensor::new(config.sensor.clone()).context("invalid sensor config")?;
@@ -300,6 +301,7 @@ pub fn run_benchmark(
         git_revision: git_revision(),
         machine: Machine::this(),
         backend: backend.name().to_owned(),
+        backend_device: backend.device_name(),
         method_rows: TableId::ALL
             .into_iter()
             .map(|t| {

@@ -1,13 +1,15 @@
 //! The wgpu rasterizer backend (cargo feature `wgpu`): the CPU rasterizer's algorithm as WGSL
 //! compute kernels, behind [`crate::Rasterizer`].
 //!
-//! One forward is seven dispatches over buffers that stay on the device until the backward:
+//! One forward is five dispatches over buffers that stay on the device until the backward:
 //!
 //! 1. `project` (per Gaussian): EWA projection, packed features, per-tile splat counts;
 //! 2. `scan` (one workgroup): tile offsets; the total is read back to size the pair buffer;
 //! 3. `emit` (per Gaussian): (depth bits, index) pairs into each covered tile's segment;
 //! 4. `sort_tiles` (per tile): a bitonic sort of the segment, front to back;
-//! 5. `forward` (per pixel): front-to-back compositing of every requested channel;
+//! 5. `forward_tile` (full images: per tile, the splats loaded into workgroup memory in
+//!    batches) or `forward` (sparse lists: per pixel): front-to-back compositing of every
+//!    requested channel;
 //!
 //! and the backward two more: `backward_pixels` (per pixel, back to front, adding to
 //! per-Gaussian gradient rows) and `backward_gaussians` (per Gaussian, projection backward).
@@ -40,13 +42,15 @@ use crate::raster::{self, CheckMode, Pixels, RasterConfig};
 pub const ADAPTER_ENV: &str = "GGBENCH_WGPU_ADAPTER";
 
 const COMMON: &str = include_str!("common.wgsl");
-const KERNELS: [(&str, &str); 7] = [
+const KERNELS: [(&str, &str); 9] = [
     ("project", include_str!("project.wgsl")),
     ("scan", include_str!("scan.wgsl")),
     ("emit", include_str!("emit.wgsl")),
     ("sort_tiles", include_str!("sort.wgsl")),
     ("forward", include_str!("forward.wgsl")),
+    ("forward_tile", include_str!("forward_tile.wgsl")),
     ("backward_pixels", include_str!("backward_pixels.wgsl")),
+    ("backward_tile", include_str!("backward_tile.wgsl")),
     (
         "backward_gaussians",
         include_str!("backward_gaussians.wgsl"),
@@ -439,6 +443,7 @@ pub struct GpuState {
     layout: FeatureLayout,
     gaussian_count: usize,
     pixel_count: usize,
+    sparse: bool,
     groups: u32,
     check: CheckMode,
     kernels: Arc<Kernels>,
@@ -638,21 +643,38 @@ impl WgpuRasterizer {
                 &[&params_buf, &tile_offsets, &entries],
             );
             run(&mut encoder, &kernels, "sort_tiles", &b, tiles as u32);
-            let b = ctx.bind(
-                &kernels,
-                "forward",
-                &[
-                    &params_buf,
-                    &proj,
-                    &feats,
-                    &tile_offsets,
-                    &entries,
-                    &pixels_buf,
-                    &out_feats,
-                    &pixel_state,
-                ],
-            );
-            run(&mut encoder, &kernels, "forward", &b, groups);
+            if sparse {
+                let b = ctx.bind(
+                    &kernels,
+                    "forward",
+                    &[
+                        &params_buf,
+                        &proj,
+                        &feats,
+                        &tile_offsets,
+                        &entries,
+                        &pixels_buf,
+                        &out_feats,
+                        &pixel_state,
+                    ],
+                );
+                run(&mut encoder, &kernels, "forward", &b, groups);
+            } else {
+                let b = ctx.bind(
+                    &kernels,
+                    "forward_tile",
+                    &[
+                        &params_buf,
+                        &proj,
+                        &feats,
+                        &tile_offsets,
+                        &entries,
+                        &out_feats,
+                        &pixel_state,
+                    ],
+                );
+                run(&mut encoder, &kernels, "forward_tile", &b, groups);
+            }
             let read = ctx.submit_and_read(
                 encoder,
                 &[
@@ -671,6 +693,7 @@ impl WgpuRasterizer {
                 layout,
                 gaussian_count: n,
                 pixel_count,
+                sparse,
                 groups,
                 check: self.config.check,
                 kernels: kernels.clone(),
@@ -737,22 +760,40 @@ impl WgpuRasterizer {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("backward"),
                 });
-            let b = ctx.bind(
-                kernels,
-                "backward_pixels",
-                &[
-                    &state.params,
-                    &state.proj,
-                    &state.feats,
-                    &state.tile_offsets,
-                    &state.entries,
-                    &state.pixels,
-                    &grad_out,
-                    &state.pixel_state,
-                    &rows,
-                ],
-            );
-            run(&mut encoder, kernels, "backward_pixels", &b, state.groups);
+            if state.sparse {
+                let b = ctx.bind(
+                    kernels,
+                    "backward_pixels",
+                    &[
+                        &state.params,
+                        &state.proj,
+                        &state.feats,
+                        &state.tile_offsets,
+                        &state.entries,
+                        &state.pixels,
+                        &grad_out,
+                        &state.pixel_state,
+                        &rows,
+                    ],
+                );
+                run(&mut encoder, kernels, "backward_pixels", &b, state.groups);
+            } else {
+                let b = ctx.bind(
+                    kernels,
+                    "backward_tile",
+                    &[
+                        &state.params,
+                        &state.proj,
+                        &state.feats,
+                        &state.tile_offsets,
+                        &state.entries,
+                        &grad_out,
+                        &state.pixel_state,
+                        &rows,
+                    ],
+                );
+                run(&mut encoder, kernels, "backward_tile", &b, state.groups);
+            }
             let b = ctx.bind(
                 kernels,
                 "backward_gaussians",

@@ -1,0 +1,150 @@
+// Backward of the compositing for full images: one workgroup per 16 x 16 tile, one invocation
+// per pixel, the same per-pixel arithmetic as `backward_pixels` (and `splat::raster::
+// backward_job`). The tile's splat list is walked back to front in chunks whose gradient rows
+// fit in workgroup memory: each pixel adds its shares to the chunk's rows there, then the
+// chunk's non-zero sums go to the per-Gaussian rows in global memory, one atomic add per
+// (splat, component) per tile instead of one per pixel.
+
+@group(0) @binding(1) var<storage, read> proj: array<f32>;
+@group(0) @binding(2) var<storage, read> feats: array<f32>;
+@group(0) @binding(3) var<storage, read> tile_offsets: array<u32>;
+@group(0) @binding(4) var<storage, read> entries: array<vec2<u32>>;
+// [P, F + 1]: d loss / d packed features, then d loss / d alpha.
+@group(0) @binding(5) var<storage, read> grad_out: array<f32>;
+@group(0) @binding(6) var<storage, read> pixel_state: array<vec2<u32>>;
+// [N, GEOM + F] per-Gaussian gradient rows (f32 bit patterns).
+@group(0) @binding(7) var<storage, read_write> rows: array<atomic<u32>>;
+
+// 16 KiB of workgroup memory (WebGPU's guaranteed minimum).
+const ACC: u32 = 4096u;
+var<workgroup> acc: array<atomic<u32>, 4096>;
+var<workgroup> segment: vec2<u32>;
+
+fn add_shared(index: u32, value: f32) {
+    if value == 0.0 {
+        return;
+    }
+    var old = atomicLoad(&acc[index]);
+    loop {
+        let sum = bitcast<u32>(bitcast<f32>(old) + value);
+        let swap = atomicCompareExchangeWeak(&acc[index], old, sum);
+        if swap.exchanged {
+            break;
+        }
+        old = swap.old_value;
+    }
+}
+
+fn add_global(index: u32, value: f32) {
+    var old = atomicLoad(&rows[index]);
+    loop {
+        let sum = bitcast<u32>(bitcast<f32>(old) + value);
+        let swap = atomicCompareExchangeWeak(&rows[index], old, sum);
+        if swap.exchanged {
+            break;
+        }
+        old = swap.old_value;
+    }
+}
+
+@compute @workgroup_size(256)
+fn backward_tile(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_index) local: u32,
+) {
+    let tile = wg.x + wg.y * 65535u;
+    if tile >= tile_count() {
+        return;
+    }
+    if local == 0u {
+        segment = vec2<u32>(tile_offsets[tile], tile_offsets[tile + 1u] - tile_offsets[tile]);
+    }
+    let seg = workgroupUniformLoad(&segment);
+    let start = seg.x;
+    let len = seg.y;
+
+    let u = (tile % params.image.z) * TILE + local % TILE;
+    let v = (tile / params.image.z) * TILE + local / TILE;
+    let inside = u < params.image.x && v < params.image.y;
+    let o = v * params.image.x + u;
+    let px = f32(u) + 0.5;
+    let py = f32(v) + 0.5;
+    var t_final = 1.0;
+    var n = 0u;
+    var g: array<f32, F_ARRAY>;
+    var behind: array<f32, F_ARRAY>;
+    var g_alpha_out = 0.0;
+    if inside {
+        let state = pixel_state[o];
+        t_final = bitcast<f32>(state.x);
+        n = state.y;
+        for (var f = 0u; f < F; f++) {
+            g[f] = grad_out[(F + 1u) * o + f];
+        }
+        g_alpha_out = grad_out[(F + 1u) * o + F];
+    }
+    let row = GEOM + F;
+    let per_chunk = max(ACC / row, 1u);
+    let chunks = (len + per_chunk - 1u) / per_chunk;
+    var t = t_final;
+    // This pixel's next splat (exclusive), walking down from its contributor count.
+    var j = n;
+    for (var c = chunks; c > 0u; c--) {
+        let lo = (c - 1u) * per_chunk;
+        let hi = min(lo + per_chunk, len);
+        let size = (hi - lo) * row;
+        for (var k = local; k < size; k += 256u) {
+            atomicStore(&acc[k], 0u);
+        }
+        workgroupBarrier();
+        while j > lo {
+            j -= 1u;
+            let s = entries[start + j].y;
+            let po = PROJ * s;
+            let dx = proj[po] - px;
+            let dy = proj[po + 1u] - py;
+            let a = proj[po + 2u];
+            let b = proj[po + 3u];
+            let cc = proj[po + 4u];
+            let op = proj[po + 5u];
+            let sigma = 0.5 * a * dx * dx + 0.5 * cc * dy * dy + b * dx * dy;
+            let e = exp_nonpositive(-sigma);
+            let raw = op * e;
+            let alpha = min(raw, MAX_ALPHA);
+            if sigma < 0.0 || alpha < ALPHA_THRESHOLD {
+                continue;
+            }
+            let inv = 1.0 / (1.0 - alpha);
+            let t_i = t * inv;
+            let w = alpha * t_i;
+            var ga = g_alpha_out * t_final * inv;
+            let fo = F * s;
+            let ro = row * (j - lo);
+            for (var f = 0u; f < F; f++) {
+                let value = feats[fo + f];
+                ga += g[f] * (value * t_i - behind[f] * inv);
+                add_shared(ro + GEOM + f, w * g[f]);
+                behind[f] += w * value;
+            }
+            if raw <= MAX_ALPHA {
+                let g_sigma = -raw * ga;
+                add_shared(ro, g_sigma * (a * dx + b * dy));
+                add_shared(ro + 1u, g_sigma * (cc * dy + b * dx));
+                add_shared(ro + 2u, g_sigma * 0.5 * dx * dx);
+                add_shared(ro + 3u, g_sigma * dx * dy);
+                add_shared(ro + 4u, g_sigma * 0.5 * dy * dy);
+                add_shared(ro + 5u, e * ga);
+            }
+            t = t_i;
+        }
+        workgroupBarrier();
+        for (var k = local; k < size; k += 256u) {
+            let sum = bitcast<f32>(atomicLoad(&acc[k]));
+            if sum != 0.0 {
+                let s = entries[start + lo + k / row].y;
+                add_global(row * s + k % row, sum);
+            }
+        }
+        workgroupBarrier();
+    }
+}
