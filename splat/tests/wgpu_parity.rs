@@ -298,3 +298,26 @@ fn a_backward_with_a_mismatched_gradient_is_refused() {
         .expect("empty field renders");
     assert!(out.alpha.iter().all(|a| *a == 0.0));
 }
+
+#[test]
+fn wide_latents_are_composited_on_the_cpu() {
+    // Methods without the distillation module composite CLIP-width latents; renders wider than
+    // MAX_DEVICE_FEATURES run on the CPU rasterizer inside the wgpu backend, so they match.
+    let Some(gpu) = open() else { return };
+    let cam = common::camera(64, 48);
+    let wide = common::random_field(9, 120, 0, 512, &cam);
+    let (_, state) = gpu.forward(&wide, &cam, ChannelSet::ALL).expect("forward");
+    assert!(
+        !state.on_device(),
+        "3 + 1 + 3 + 512 values exceed the device limit"
+    );
+    compare(&gpu, "512-d latents", &wide, &cam, false);
+    // 128-d latents with every channel is the widest render on the device.
+    let widest = common::random_field(9, 120, 0, 128, &cam);
+    let (_, state) = gpu
+        .forward(&widest, &cam, ChannelSet::ALL)
+        .expect("forward");
+    assert!(state.on_device(), "135 values are composited on the device");
+    compare(&gpu, "128-d latents", &widest, &cam, false);
+    compare(&gpu, "128-d latents", &widest, &cam, true);
+}

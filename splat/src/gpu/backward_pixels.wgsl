@@ -10,8 +10,10 @@
 @group(0) @binding(3) var<storage, read> tile_offsets: array<u32>;
 @group(0) @binding(4) var<storage, read> entries: array<vec2<u32>>;
 @group(0) @binding(5) var<storage, read> pixels: array<vec2<u32>>;
-// [P, F + 1]: d loss / d packed features, then d loss / d alpha.
-@group(0) @binding(6) var<storage, read> grad_out: array<f32>;
+// [P, 2F + 1]: d loss / d packed features, d loss / d alpha, then F floats of scratch for the
+// features composited behind the current splat (kept here, not in per-invocation arrays, which
+// some drivers cannot hold for CLIP-width latents).
+@group(0) @binding(6) var<storage, read_write> grad_out: array<f32>;
 @group(0) @binding(7) var<storage, read> pixel_state: array<vec2<u32>>;
 // [N, GEOM + F] per-Gaussian gradient rows (f32 bit patterns).
 @group(0) @binding(8) var<storage, read_write> rows: array<atomic<u32>>;
@@ -58,13 +60,10 @@ fn backward_pixels(
     let state = pixel_state[o];
     let t_final = bitcast<f32>(state.x);
     let n = state.y;
-    var g: array<f32, F_ARRAY>;
-    var behind: array<f32, F_ARRAY>;
-    for (var f = 0u; f < F; f++) {
-        g[f] = grad_out[(F + 1u) * o + f];
-    }
-    let g_alpha_out = grad_out[(F + 1u) * o + F];
+    let g_alpha_out = grad_out[(2u * F + 1u) * o + F];
     let row = GEOM + F;
+    // This pixel's gradient row in grad_out.
+    let go = (2u * F + 1u) * o;
     var t = t_final;
     for (var j = n; j > 0u; j--) {
         let s = entries[start + j - 1u].y;
@@ -90,9 +89,11 @@ fn backward_pixels(
         let ro = row * s;
         for (var f = 0u; f < F; f++) {
             let v = feats[fo + f];
-            ga += g[f] * (v * t_i - behind[f] * inv);
-            add_f32(ro + GEOM + f, w * g[f]);
-            behind[f] += w * v;
+            let gf = grad_out[go + f];
+            let bf = grad_out[go + F + 1u + f];
+            ga += gf * (v * t_i - bf * inv);
+            add_f32(ro + GEOM + f, w * gf);
+            grad_out[go + F + 1u + f] = bf + w * v;
         }
         if raw <= MAX_ALPHA {
             let g_sigma = -raw * ga;

@@ -9,8 +9,10 @@
 @group(0) @binding(2) var<storage, read> feats: array<f32>;
 @group(0) @binding(3) var<storage, read> tile_offsets: array<u32>;
 @group(0) @binding(4) var<storage, read> entries: array<vec2<u32>>;
-// [P, F + 1]: d loss / d packed features, then d loss / d alpha.
-@group(0) @binding(5) var<storage, read> grad_out: array<f32>;
+// [P, 2F + 1]: d loss / d packed features, d loss / d alpha, then F floats of scratch for the
+// features composited behind the current splat (kept here, not in per-invocation arrays, which
+// some drivers cannot hold for CLIP-width latents).
+@group(0) @binding(5) var<storage, read_write> grad_out: array<f32>;
 @group(0) @binding(6) var<storage, read> pixel_state: array<vec2<u32>>;
 // [N, GEOM + F] per-Gaussian gradient rows (f32 bit patterns).
 @group(0) @binding(7) var<storage, read_write> rows: array<atomic<u32>>;
@@ -71,19 +73,16 @@ fn backward_tile(
     let py = f32(v) + 0.5;
     var t_final = 1.0;
     var n = 0u;
-    var g: array<f32, F_ARRAY>;
-    var behind: array<f32, F_ARRAY>;
     var g_alpha_out = 0.0;
     if inside {
         let state = pixel_state[o];
         t_final = bitcast<f32>(state.x);
         n = state.y;
-        for (var f = 0u; f < F; f++) {
-            g[f] = grad_out[(F + 1u) * o + f];
-        }
-        g_alpha_out = grad_out[(F + 1u) * o + F];
+        g_alpha_out = grad_out[(2u * F + 1u) * o + F];
     }
     let row = GEOM + F;
+    // This pixel's gradient row in grad_out.
+    let go = (2u * F + 1u) * o;
     let per_chunk = max(ACC / row, 1u);
     let chunks = (len + per_chunk - 1u) / per_chunk;
     var t = t_final;
@@ -122,9 +121,11 @@ fn backward_tile(
             let ro = row * (j - lo);
             for (var f = 0u; f < F; f++) {
                 let value = feats[fo + f];
-                ga += g[f] * (value * t_i - behind[f] * inv);
-                add_shared(ro + GEOM + f, w * g[f]);
-                behind[f] += w * value;
+                let gf = grad_out[go + f];
+                let bf = grad_out[go + F + 1u + f];
+                ga += gf * (value * t_i - bf * inv);
+                add_shared(ro + GEOM + f, w * gf);
+                grad_out[go + F + 1u + f] = bf + w * value;
             }
             if raw <= MAX_ALPHA {
                 let g_sigma = -raw * ga;

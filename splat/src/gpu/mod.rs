@@ -34,7 +34,7 @@ use crate::channels::{ChannelSet, FeatureLayout, RenderOutput};
 use crate::error::SplatError;
 use crate::field::{FieldGrad, GaussianField};
 use crate::project::{CamPre, TILE_SIZE};
-use crate::raster::{self, CheckMode, Pixels, RasterConfig};
+use crate::raster::{self, CheckMode, ForwardState, Pixels, RasterConfig};
 
 /// The environment variable that names a wgpu adapter (a case-insensitive substring of its
 /// name, e.g. `llvmpipe` for Mesa's software Vulkan); without it only hardware adapters are
@@ -438,8 +438,26 @@ fn run(
     dispatch(&mut pass, groups);
 }
 
-/// What a wgpu forward keeps on the device for its backward.
+/// The widest packed feature vector (`[rgb 3 | depth 1 | normal 3 | latent D]`) the kernels
+/// composite: 135, i.e. every channel with latents up to 128-d. Wider renders (the CLIP-width
+/// latents of `ours-no-distill-module` and `ours-no-efd`) run on the CPU rasterizer inside
+/// this backend, because on Mesa's llvmpipe the backward kernels disagree with the CPU from
+/// about 200 values on (the forward agrees at 519; not yet understood, see the parity test
+/// `wide_latents_are_composited_on_the_cpu`).
+pub const MAX_DEVICE_FEATURES: usize = 135;
+
+/// What a wgpu forward keeps for its backward: device buffers, or the CPU rasterizer's state
+/// for a render wider than [`MAX_DEVICE_FEATURES`].
 pub struct GpuState {
+    inner: StateKind,
+}
+
+enum StateKind {
+    Device(DeviceState),
+    Host(ForwardState),
+}
+
+struct DeviceState {
     layout: FeatureLayout,
     gaussian_count: usize,
     pixel_count: usize,
@@ -460,6 +478,15 @@ pub struct GpuState {
 
 impl std::fmt::Debug for GpuState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.inner {
+            StateKind::Device(d) => d.fmt(f),
+            StateKind::Host(h) => f.debug_tuple("GpuState::Host").field(h).finish(),
+        }
+    }
+}
+
+impl std::fmt::Debug for DeviceState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("GpuState")
             .field("gaussian_count", &self.gaussian_count)
             .field("pixel_count", &self.pixel_count)
@@ -471,7 +498,16 @@ impl std::fmt::Debug for GpuState {
 impl GpuState {
     /// Number of (tile, Gaussian) pairs binned.
     pub fn intersection_count(&self) -> usize {
-        self.intersections
+        match &self.inner {
+            StateKind::Device(d) => d.intersections,
+            StateKind::Host(h) => h.intersection_count(),
+        }
+    }
+
+    /// Whether the render ran on the device (false: wider than [`MAX_DEVICE_FEATURES`], so on
+    /// the CPU rasterizer).
+    pub fn on_device(&self) -> bool {
+        matches!(self.inner, StateKind::Device(_))
     }
 }
 
@@ -509,11 +545,20 @@ impl WgpuRasterizer {
         channels: ChannelSet,
         pixels: Pixels<'_>,
     ) -> Result<(RenderOutput, GpuState), SplatError> {
+        let layout = FeatureLayout::new(channels, field.latent_dim);
+        let dim = layout.dim;
+        if dim > MAX_DEVICE_FEATURES {
+            let (output, state) = raster::forward(field, camera, channels, pixels, &self.config)?;
+            return Ok((
+                output,
+                GpuState {
+                    inner: StateKind::Host(state),
+                },
+            ));
+        }
         raster::validate_inputs(field, camera, &self.config)?;
         let ctx = &*self.context;
         let cam = CamPre::new(camera, self.config.near_m, self.config.blur_px2);
-        let layout = FeatureLayout::new(channels, field.latent_dim);
-        let dim = layout.dim;
         let n = field.len();
         let tiles = (cam.tiles_x * cam.tiles_y) as usize;
         let (sparse, list, pixel_count, needed) = match pixels {
@@ -689,7 +734,7 @@ impl WgpuRasterizer {
                 raster::scatter_pixel(&mut output, &layout, o, &composited[o * dim..(o + 1) * dim]);
                 output.alpha[o] = 1.0 - f32::from_bits(states[2 * o]);
             }
-            let state = GpuState {
+            let state = DeviceState {
                 layout,
                 gaussian_count: n,
                 pixel_count,
@@ -707,7 +752,12 @@ impl WgpuRasterizer {
                 pixel_state,
                 intersections,
             };
-            Ok((output, state))
+            Ok((
+                output,
+                GpuState {
+                    inner: StateKind::Device(state),
+                },
+            ))
         })
     }
 
@@ -717,6 +767,10 @@ impl WgpuRasterizer {
         state: &GpuState,
         grad: &RenderOutput,
     ) -> Result<FieldGrad, SplatError> {
+        let state = match &state.inner {
+            StateKind::Host(h) => return raster::backward(field, h, grad),
+            StateKind::Device(d) => d,
+        };
         if field.len() != state.gaussian_count {
             return Err(SplatError::StateMismatch {
                 problem: format!(
@@ -740,9 +794,10 @@ impl WgpuRasterizer {
         let ctx = &*self.context;
         let dim = state.layout.dim;
         let n = state.gaussian_count;
-        let mut packed = vec![0.0f32; p * (dim + 1)];
+        // Per pixel: d features (F), d alpha, and F zeros the kernels use as scratch.
+        let mut packed = vec![0.0f32; p * (2 * dim + 1)];
         let mut row = vec![0.0f32; dim];
-        for (o, dst) in packed.chunks_exact_mut(dim + 1).enumerate() {
+        for (o, dst) in packed.chunks_exact_mut(2 * dim + 1).enumerate() {
             let g_alpha = raster::gather_grad(grad, &state.layout, o, &mut row);
             dst[..dim].copy_from_slice(&row);
             dst[dim] = g_alpha;
