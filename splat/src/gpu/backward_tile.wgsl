@@ -17,9 +17,9 @@
 // [N, GEOM + F] per-Gaussian gradient rows (f32 bit patterns).
 @group(0) @binding(7) var<storage, read_write> rows: array<atomic<u32>>;
 
-// 16 KiB of workgroup memory (WebGPU's guaranteed minimum).
-const ACC: u32 = 4096u;
-var<workgroup> acc: array<atomic<u32>, 4096>;
+// With `segment`, just under 16 KiB of workgroup memory (WebGPU's guaranteed minimum).
+const ACC: u32 = 4080u;
+var<workgroup> acc: array<atomic<u32>, ACC>;
 var<workgroup> segment: vec2<u32>;
 
 fn add_shared(index: u32, value: f32) {
