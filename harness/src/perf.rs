@@ -21,9 +21,7 @@ use std::time::Instant;
 
 use anyhow::Context as _;
 use clap::Args;
-use glam::{Mat4, Vec3};
-use rand::{Rng as _, SeedableRng as _};
-use rand_chacha::ChaCha8Rng;
+use glam::Mat4;
 use serde::Serialize;
 use splat::{
     Backend, BackendChoice, BackendState, Camera, Channel, ChannelSet, GaussianField, Rasterizer,
@@ -87,30 +85,6 @@ pub struct PerfReport {
     pub backends: Vec<BackendPerf>,
     /// Backends asked for that could not be opened, with the reason.
     pub unavailable: Vec<String>,
-}
-
-fn throughput_field(n: usize, cam: &Camera) -> anyhow::Result<GaussianField> {
-    let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let mut f = GaussianField::new(n, 0, 0)?;
-    for i in 0..n {
-        let z: f32 = rng.random_range(0.4..1.0);
-        let u: f32 = rng.random_range(0.0..cam.width as f32);
-        let v: f32 = rng.random_range(0.0..cam.height as f32);
-        let p = Vec3::new((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z);
-        f.means[3 * i..3 * i + 3].copy_from_slice(&p.to_array());
-        for a in 0..3 {
-            f.log_scales[3 * i + a] = rng.random_range(0.002f32..0.008).ln();
-        }
-        for a in 0..4 {
-            f.rotations[4 * i + a] = rng.random_range(-1.0..1.0);
-        }
-        let o: f32 = rng.random_range(0.1..0.9);
-        f.opacity_logits[i] = (o / (1.0 - o)).ln();
-        for c in 0..3 {
-            f.sh[3 * i + c] = rng.random_range(-1.0..1.0);
-        }
-    }
-    Ok(f)
 }
 
 fn median_ms(repeats: usize, mut work: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
@@ -202,7 +176,7 @@ pub fn measure(args: &PerfArgs) -> anyhow::Result<PerfReport> {
     }
     let cam =
         Camera::from_world_from_camera(640, 480, [385.86, 385.38, 325.68, 243.56], Mat4::IDENTITY);
-    let field = throughput_field(args.gaussians, &cam)?;
+    let field = splat::field::throughput_field(args.gaussians, 0, &cam)?;
     let channels = ChannelSet::NONE.with(Channel::Rgb).with(Channel::Depth);
     let (_, cpu_state) = splat::raster::forward(
         &field,

@@ -19,32 +19,9 @@ fn camera() -> Camera {
     )
 }
 
-/// `n` Gaussians filling the view frustum at 0.4-1.0 m, sizes 2-8 mm (a few px), opacity 0.1-0.9.
+/// The shared throughput workload ([`splat::field::throughput_field`]).
 fn field(n: usize, latent_dim: usize, cam: &Camera) -> GaussianField {
-    let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let mut f = GaussianField::new(n, 0, latent_dim).expect("field");
-    for i in 0..n {
-        let z: f32 = rng.random_range(0.4..1.0);
-        let u: f32 = rng.random_range(0.0..cam.width as f32);
-        let v: f32 = rng.random_range(0.0..cam.height as f32);
-        let p = Vec3::new((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z);
-        f.means[3 * i..3 * i + 3].copy_from_slice(&p.to_array());
-        for a in 0..3 {
-            f.log_scales[3 * i + a] = rng.random_range(0.002f32..0.008).ln();
-        }
-        for a in 0..4 {
-            f.rotations[4 * i + a] = rng.random_range(-1.0..1.0);
-        }
-        let o: f32 = rng.random_range(0.1..0.9);
-        f.opacity_logits[i] = (o / (1.0 - o)).ln();
-        for c in 0..3 {
-            f.sh[3 * i + c] = rng.random_range(-1.0..1.0);
-        }
-        for d in 0..latent_dim {
-            f.latents[latent_dim * i + d] = rng.random_range(-1.0..1.0);
-        }
-    }
-    f
+    splat::field::throughput_field(n, latent_dim, cam).expect("field")
 }
 
 fn full_frame(c: &mut Criterion) {

@@ -8,7 +8,7 @@ use glam::{Mat4, Vec3};
 use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
 use splat::raster::{self, Pixels};
-use splat::{Camera, Channel, ChannelSet, GaussianField, RasterConfig, RenderOutput};
+use splat::{Camera, Channel, ChannelSet, RasterConfig, RenderOutput};
 
 /// Process CPU time (user + system) in seconds, from `/proc/self/stat` (Linux; 0 elsewhere).
 fn cpu_secs() -> f64 {
@@ -35,26 +35,7 @@ fn main() {
         [385.86, 385.38, 325.68, 243.56],
         Mat4::from_translation(Vec3::ZERO),
     );
-    let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let mut f = GaussianField::new(n, 0, 0).expect("field");
-    for i in 0..n {
-        let z: f32 = rng.random_range(0.4..1.0);
-        let u: f32 = rng.random_range(0.0..640.0);
-        let v: f32 = rng.random_range(0.0..480.0);
-        let p = Vec3::new((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z);
-        f.means[3 * i..3 * i + 3].copy_from_slice(&p.to_array());
-        for a in 0..3 {
-            f.log_scales[3 * i + a] = rng.random_range(0.002f32..0.008).ln();
-        }
-        for a in 0..4 {
-            f.rotations[4 * i + a] = rng.random_range(-1.0..1.0);
-        }
-        let o: f32 = rng.random_range(0.1..0.9);
-        f.opacity_logits[i] = (o / (1.0 - o)).ln();
-        for c in 0..3 {
-            f.sh[3 * i + c] = rng.random_range(-1.0..1.0);
-        }
-    }
+    let f = splat::field::throughput_field(n, 0, &cam).expect("field");
     let channels = ChannelSet::NONE.with(Channel::Rgb).with(Channel::Depth);
     let config = RasterConfig::default();
     let grad = RenderOutput {

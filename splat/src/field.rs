@@ -260,6 +260,46 @@ impl GaussianField {
     }
 }
 
+/// The throughput workload of the rasterizer benchmarks (`benches/raster.rs`,
+/// `examples/raster_throughput.rs`, `bench perf`): `n` Gaussians filling `camera`'s frustum at
+/// 0.4-1.0 m, 2-8 mm in scale (a few px), random rotations, opacity 0.1-0.9, SH degree 0 with
+/// random colour, latents in [-1, 1]; ChaCha8 seeded with 42.
+pub fn throughput_field(
+    n: usize,
+    latent_dim: usize,
+    camera: &crate::Camera,
+) -> Result<GaussianField, SplatError> {
+    use rand::{Rng as _, SeedableRng as _};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
+    let mut f = GaussianField::new(n, 0, latent_dim)?;
+    for i in 0..n {
+        let z: f32 = rng.random_range(0.4..1.0);
+        let u: f32 = rng.random_range(0.0..camera.width as f32);
+        let v: f32 = rng.random_range(0.0..camera.height as f32);
+        let p = [
+            (u - camera.cx) / camera.fx * z,
+            (v - camera.cy) / camera.fy * z,
+            z,
+        ];
+        f.means[3 * i..3 * i + 3].copy_from_slice(&p);
+        for a in 0..3 {
+            f.log_scales[3 * i + a] = rng.random_range(0.002f32..0.008).ln();
+        }
+        for a in 0..4 {
+            f.rotations[4 * i + a] = rng.random_range(-1.0..1.0);
+        }
+        let o: f32 = rng.random_range(0.1..0.9);
+        f.opacity_logits[i] = (o / (1.0 - o)).ln();
+        for c in 0..3 {
+            f.sh[3 * i + c] = rng.random_range(-1.0..1.0);
+        }
+        for d in 0..latent_dim {
+            f.latents[latent_dim * i + d] = rng.random_range(-1.0..1.0);
+        }
+    }
+    Ok(f)
+}
+
 /// Gradient of a scalar loss with respect to every parameter of a [`GaussianField`]; same
 /// layout and shapes as the field, plus the screen-space statistic densification needs.
 #[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]

@@ -190,15 +190,7 @@ pub(crate) fn build_jobs(
         Pixels::Sparse(samples) => {
             let mut keyed = Vec::with_capacity(samples.len());
             for (index, &[u, v]) in samples.iter().enumerate() {
-                if u >= camera.width || v >= camera.height {
-                    return Err(SplatError::PixelOutOfRange {
-                        index,
-                        u,
-                        v,
-                        width: camera.width,
-                        height: camera.height,
-                    });
-                }
+                check_sample(camera, index, [u, v])?;
                 let tile = (v / TILE_SIZE) * cam.tiles_x + u / TILE_SIZE;
                 keyed.push((tile, index as u32, u, v));
             }
@@ -446,7 +438,55 @@ pub(crate) fn scatter_pixel(
     }
 }
 
-pub(crate) fn check_grad_shape(
+/// Refuses a backward whose field or gradient does not belong to the forward that rendered
+/// `gaussian_count` Gaussians into `pixel_count` pixels (every backend's backward checks this).
+pub(crate) fn check_backward_inputs(
+    field: &GaussianField,
+    gaussian_count: usize,
+    pixel_count: usize,
+    grad: &RenderOutput,
+) -> Result<(), SplatError> {
+    if field.len() != gaussian_count {
+        return Err(SplatError::StateMismatch {
+            problem: format!(
+                "field has {} Gaussians, forward had {gaussian_count}",
+                field.len()
+            ),
+        });
+    }
+    let p = pixel_count;
+    if grad.pixel_count != p {
+        return Err(SplatError::StateMismatch {
+            problem: format!("gradient has {} pixels, forward had {p}", grad.pixel_count),
+        });
+    }
+    check_grad_shape("grad.rgb", &grad.rgb, p, 3)?;
+    check_grad_shape("grad.depth", &grad.depth, p, 1)?;
+    check_grad_shape("grad.normal", &grad.normal, p, 3)?;
+    check_grad_shape("grad.latent", &grad.latent, p, field.latent_dim)?;
+    check_grad_shape("grad.alpha", &grad.alpha, p, 1)?;
+    Ok(())
+}
+
+/// Refuses sample `index` at `(u, v)` when it lies outside `camera`'s image.
+pub(crate) fn check_sample(
+    camera: &Camera,
+    index: usize,
+    [u, v]: [u32; 2],
+) -> Result<(), SplatError> {
+    if u >= camera.width || v >= camera.height {
+        return Err(SplatError::PixelOutOfRange {
+            index,
+            u,
+            v,
+            width: camera.width,
+            height: camera.height,
+        });
+    }
+    Ok(())
+}
+
+fn check_grad_shape(
     name: &'static str,
     v: &[f32],
     pixels: usize,
@@ -504,26 +544,7 @@ pub fn backward(
     state: &ForwardState,
     grad: &RenderOutput,
 ) -> Result<FieldGrad, SplatError> {
-    if field.len() != state.gaussian_count {
-        return Err(SplatError::StateMismatch {
-            problem: format!(
-                "field has {} Gaussians, forward had {}",
-                field.len(),
-                state.gaussian_count
-            ),
-        });
-    }
-    let p = state.pixel_count;
-    if grad.pixel_count != p {
-        return Err(SplatError::StateMismatch {
-            problem: format!("gradient has {} pixels, forward had {p}", grad.pixel_count),
-        });
-    }
-    check_grad_shape("grad.rgb", &grad.rgb, p, 3)?;
-    check_grad_shape("grad.depth", &grad.depth, p, 1)?;
-    check_grad_shape("grad.normal", &grad.normal, p, 3)?;
-    check_grad_shape("grad.latent", &grad.latent, p, field.latent_dim)?;
-    check_grad_shape("grad.alpha", &grad.alpha, p, 1)?;
+    check_backward_inputs(field, state.gaussian_count, state.pixel_count, grad)?;
     let layout = &state.layout;
     let dim = layout.dim;
     let row = GEOM + dim;

@@ -3,7 +3,7 @@
 // `splat::project::backward_one` and the scatter of `splat::raster::backward`; a Gaussian not
 // binned into any requested tile gets zeros.
 
-@group(0) @binding(1) var<storage, read> field: array<f32>;
+// binding 1: `field` (geometry.wgsl).
 @group(0) @binding(2) var<storage, read> proj: array<f32>;
 @group(0) @binding(3) var<storage, read> rows: array<f32>;
 // means 3N | log_scales 3N | rotations 4N | opacity N | sh 3KN | latents DN | mean2d norm N |
@@ -40,37 +40,28 @@ fn backward_gaussians(@builtin(global_invocation_id) gid: vec3<u32>) {
     let gc = rows[ro + 4u];
     let g_opacity = rows[ro + 5u];
 
-    let mu = vec3<f32>(field[3u * i], field[3u * i + 1u], field[3u * i + 2u]);
+    let p = projection(i);
+    let mu = p.mu;
     let rot = cam_rot();
-    let t = rot * mu + params.trans.xyz;
-    let qo = off_rotations() + 4u * i;
-    let q_raw = vec4<f32>(field[qo], field[qo + 1u], field[qo + 2u], field[qo + 3u]);
-    let qnorm = sqrt(dot(q_raw, q_raw));
-    let q = q_raw / qnorm;
-    let r = rotation_matrix(q);
-    let so = off_log_scales() + 3u * i;
-    let s = vec3<f32>(exp(field[so]), exp(field[so + 1u]), exp(field[so + 2u]));
+    let t = p.t;
+    let q = p.q;
+    let qnorm = p.qnorm;
+    let r = p.r;
+    let s = p.s;
     let fx = params.intr.x;
     let fy = params.intr.y;
-    let rx = t.x / t.z;
-    let ry = t.y / t.z;
-    let ux = clamp(rx, -params.lim.y, params.lim.x);
-    let uy = clamp(ry, -params.lim.w, params.lim.z);
-    let j00 = fx / t.z;
-    let j02 = -fx * ux / t.z;
-    let j11 = fy / t.z;
-    let j12 = -fy * uy / t.z;
+    let ux = p.ux;
+    let uy = p.uy;
     let w0 = params.rot0.xyz;
     let w1 = params.rot1.xyz;
     let w2 = params.rot2.xyz;
-    let t0 = j00 * w0 + j02 * w2;
-    let t1 = j11 * w1 + j12 * w2;
-    let u0 = vec3<f32>(s.x * dot(r[0], t0), s.y * dot(r[1], t0), s.z * dot(r[2], t0));
-    let u1 = vec3<f32>(s.x * dot(r[0], t1), s.y * dot(r[1], t1), s.z * dot(r[2], t1));
-    let blur = params.centre.w;
-    let c00 = dot(u0, u0) + blur;
-    let c01 = dot(u0, u1);
-    let c11 = dot(u1, u1) + blur;
+    let t0 = p.t0;
+    let t1 = p.t1;
+    let u0 = p.u0;
+    let u1 = p.u1;
+    let c00 = p.c00;
+    let c01 = p.c01;
+    let c11 = p.c11;
     let det = c00 * c11 - c01 * c01;
     let a = c11 / det;
     let b = -c01 / det;
@@ -108,13 +99,13 @@ fn backward_gaussians(@builtin(global_invocation_id) gid: vec3<u32>) {
     let tz2 = tz * tz;
     var g_t = vec3<f32>(0.0);
     g_t.z += -fx / tz2 * gj00 - fy / tz2 * gj11;
-    if ux != rx {
+    if ux != p.rx {
         g_t.z += fx * ux / tz2 * gj02;
     } else {
         g_t.x += -fx / tz2 * gj02;
         g_t.z += 2.0 * fx * t.x / (tz2 * tz) * gj02;
     }
-    if uy != ry {
+    if uy != p.ry {
         g_t.z += fy * uy / tz2 * gj12;
     } else {
         g_t.y += -fy / tz2 * gj12;
@@ -134,19 +125,12 @@ fn backward_gaussians(@builtin(global_invocation_id) gid: vec3<u32>) {
     // Colour through SH, including the view direction.
     let rgb_at = params.offsets.x;
     if rgb_at != NONE {
-        let v = mu - params.centre.xyz;
-        let len = length(v);
-        var dir = vec3<f32>(0.0);
-        if len > 0.0 && is_finite(len) {
-            dir = v / len;
-        }
+        let view = view_direction(mu);
+        let dir = view.xyz;
+        let len = view.w;
         let basis = sh_basis(sh_degree(), dir);
         let co = off_sh() + 3u * k * i;
-        var raw = vec3<f32>(0.5);
-        for (var bk = 0u; bk < k; bk++) {
-            raw += basis[bk] * vec3<f32>(field[co + 3u * bk], field[co + 3u * bk + 1u],
-                field[co + 3u * bk + 2u]);
-        }
+        let raw = sh_colour(i, basis);
         var rgb_grad = vec3<f32>(0.0);
         for (var ch = 0u; ch < 3u; ch++) {
             if raw[ch] > 0.0 {
@@ -172,13 +156,8 @@ fn backward_gaussians(@builtin(global_invocation_id) gid: vec3<u32>) {
     // Normal: the shortest axis column, sign fixed (piecewise constant).
     let normal_at = params.offsets.z;
     if normal_at != NONE {
-        let kk = shortest_axis(s);
-        let axis = r[kk];
-        var sign = 1.0;
-        if dot(axis, params.centre.xyz - mu) < 0.0 {
-            sign = -1.0;
-        }
-        g_cols[kk] += sign * vec3<f32>(rows[ro + GEOM + normal_at],
+        let sign = normal_axis(p).w;
+        g_cols[shortest_axis(s)] += sign * vec3<f32>(rows[ro + GEOM + normal_at],
             rows[ro + GEOM + normal_at + 1u], rows[ro + GEOM + normal_at + 2u]);
     }
     grad[o_means + 3u * i] = g_mu.x;

@@ -1,4 +1,5 @@
-// Backward of the compositing: one invocation per pixel walks its splats back to front from
+// Backward of the compositing of a sparse pixel list (full images use `backward_tile`): one
+// invocation per listed pixel walks its splats back to front from
 // its last contributor and adds its share of every splat's gradient row
 // `[d x, d y, d conic a, b, c, d opacity, d features F]` to that Gaussian's row. Mirrors
 // `splat::raster::backward_job`. WGSL has no float atomics, so the adds are compare-and-swap
@@ -9,14 +10,13 @@
 @group(0) @binding(2) var<storage, read> feats: array<f32>;
 @group(0) @binding(3) var<storage, read> tile_offsets: array<u32>;
 @group(0) @binding(4) var<storage, read> entries: array<vec2<u32>>;
-@group(0) @binding(5) var<storage, read> pixels: array<vec2<u32>>;
 // [P, 2F + 1]: d loss / d packed features, d loss / d alpha, then F floats of scratch for the
 // features composited behind the current splat (kept here, not in per-invocation arrays, which
 // some drivers cannot hold for CLIP-width latents).
-@group(0) @binding(6) var<storage, read_write> grad_out: array<f32>;
-@group(0) @binding(7) var<storage, read> pixel_state: array<vec2<u32>>;
+@group(0) @binding(5) var<storage, read_write> grad_out: array<f32>;
+@group(0) @binding(6) var<storage, read> pixel_state: array<vec2<u32>>;
 // [N, GEOM + F] per-Gaussian gradient rows (f32 bit patterns).
-@group(0) @binding(8) var<storage, read_write> rows: array<atomic<u32>>;
+@group(0) @binding(7) var<storage, read_write> rows: array<atomic<u32>>;
 
 fn add_f32(index: u32, value: f32) {
     if value == 0.0 {
@@ -33,26 +33,20 @@ fn add_f32(index: u32, value: f32) {
     }
 }
 
+// The (u, v) of each listed pixel.
+@group(0) @binding(8) var<storage, read> pixels: array<vec2<u32>>;
+
 @compute @workgroup_size(256)
 fn backward_pixels(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(local_invocation_index) local: u32,
 ) {
-    let group = wg.x + wg.y * 65535u;
-    var su = 0u;
-    var sv = 0u;
-    if params.misc.y == 1u {
-        let p = group * 256u + local;
-        if p < pixel_count() {
-            su = pixels[p].x;
-            sv = pixels[p].y;
-        }
-    }
-    let pix = pixel_of(group, local, su, sv);
-    if pix.x == NONE {
+    // Output index: the position in the pixel list.
+    let o = (wg.x + wg.y * 65535u) * 256u + local;
+    if o >= pixel_count() {
         return;
     }
-    let o = pix.z;
+    let pix = pixels[o];
     let px = f32(pix.x) + 0.5;
     let py = f32(pix.y) + 0.5;
     let tile = tile_of(pix.x, pix.y);
@@ -74,7 +68,7 @@ fn backward_pixels(
         let b = proj[po + 3u];
         let c = proj[po + 4u];
         let op = proj[po + 5u];
-        let sigma = 0.5 * a * dx * dx + 0.5 * c * dy * dy + b * dx * dy;
+        let sigma = splat_sigma(dx, dy, a, b, c);
         let e = exp_nonpositive(-sigma);
         let raw = op * e;
         let alpha = min(raw, MAX_ALPHA);
@@ -96,13 +90,10 @@ fn backward_pixels(
             grad_out[go + F + 1u + f] = bf + w * v;
         }
         if raw <= MAX_ALPHA {
-            let g_sigma = -raw * ga;
-            add_f32(ro, g_sigma * (a * dx + b * dy));
-            add_f32(ro + 1u, g_sigma * (c * dy + b * dx));
-            add_f32(ro + 2u, g_sigma * 0.5 * dx * dx);
-            add_f32(ro + 3u, g_sigma * dx * dy);
-            add_f32(ro + 4u, g_sigma * 0.5 * dy * dy);
-            add_f32(ro + 5u, e * ga);
+            let geom = splat_geom_grad(dx, dy, a, b, c, raw, e, ga);
+            for (var k = 0u; k < GEOM; k++) {
+                add_f32(ro + k, geom[k]);
+            }
         }
         t = t_i;
     }

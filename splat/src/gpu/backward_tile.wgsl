@@ -106,7 +106,7 @@ fn backward_tile(
             let b = proj[po + 3u];
             let cc = proj[po + 4u];
             let op = proj[po + 5u];
-            let sigma = 0.5 * a * dx * dx + 0.5 * cc * dy * dy + b * dx * dy;
+            let sigma = splat_sigma(dx, dy, a, b, cc);
             let e = exp_nonpositive(-sigma);
             let raw = op * e;
             let alpha = min(raw, MAX_ALPHA);
@@ -128,13 +128,10 @@ fn backward_tile(
                 grad_out[go + F + 1u + f] = bf + w * value;
             }
             if raw <= MAX_ALPHA {
-                let g_sigma = -raw * ga;
-                add_shared(ro, g_sigma * (a * dx + b * dy));
-                add_shared(ro + 1u, g_sigma * (cc * dy + b * dx));
-                add_shared(ro + 2u, g_sigma * 0.5 * dx * dx);
-                add_shared(ro + 3u, g_sigma * dx * dy);
-                add_shared(ro + 4u, g_sigma * 0.5 * dy * dy);
-                add_shared(ro + 5u, e * ga);
+                let geom = splat_geom_grad(dx, dy, a, b, cc, raw, e, ga);
+                for (var k = 0u; k < GEOM; k++) {
+                    add_shared(ro + k, geom[k]);
+                }
             }
             t = t_i;
         }

@@ -37,7 +37,7 @@ struct Params {
     sizes: vec4<u32>,
     // Offsets of rgb, depth, normal, latent in the packed features (NONE when absent).
     offsets: vec4<u32>,
-    // SH coefficients per colour K, mode (0 full image, 1 sparse list), tile count, unused.
+    // SH coefficients per colour K, unused, tile count, unused.
     misc: vec4<u32>,
 }
 
@@ -207,26 +207,26 @@ fn sh_basis_grad(degree: u32, d: vec3<f32>) -> array<vec3<f32>, 16> {
     return out;
 }
 
-// The pixel a compositing invocation handles: (u, v, output index), or NONE in u when it has
-// none. Full mode: one workgroup per 16 x 16 tile; sparse: one invocation per listed pixel.
-fn pixel_of(wg: u32, local: u32, sparse_u: u32, sparse_v: u32) -> vec3<u32> {
-    let width = params.image.x;
-    let height = params.image.y;
-    if params.misc.y == 0u {
-        let tx = wg % params.image.z;
-        let ty = wg / params.image.z;
-        let u = tx * TILE + local % TILE;
-        let v = ty * TILE + local / TILE;
-        if u >= width || v >= height {
-            return vec3<u32>(NONE, 0u, 0u);
-        }
-        return vec3<u32>(u, v, v * width + u);
-    }
-    let p = wg * 256u + local;
-    if p >= pixel_count() {
-        return vec3<u32>(NONE, 0u, 0u);
-    }
-    return vec3<u32>(sparse_u, sparse_v, p);
+// The exponent of a splat at a pixel centre, `dx` = splat centre - pixel centre:
+// 0.5 (a dx^2 + c dy^2) + b dx dy.
+fn splat_sigma(dx: f32, dy: f32, a: f32, b: f32, c: f32) -> f32 {
+    return 0.5 * a * dx * dx + 0.5 * c * dy * dy + b * dx * dy;
+}
+
+// A splat's share at one pixel of d loss / d (x, y, conic a, b, c, opacity), given
+// d loss / d alpha (`ga`), the unclamped alpha `raw` = o e and the Gaussian factor `e`; the
+// caller skips it where alpha is clamped at 0.99 (zero gradient there).
+fn splat_geom_grad(dx: f32, dy: f32, a: f32, b: f32, c: f32, raw: f32, e: f32, ga: f32)
+    -> array<f32, 6> {
+    let g_sigma = -raw * ga;
+    return array<f32, 6>(
+        g_sigma * (a * dx + b * dy),
+        g_sigma * (c * dy + b * dx),
+        g_sigma * 0.5 * dx * dx,
+        g_sigma * dx * dy,
+        g_sigma * 0.5 * dy * dy,
+        e * ga,
+    );
 }
 
 fn tile_of(u: u32, v: u32) -> u32 {

@@ -64,7 +64,7 @@ fn forward_tile(
                 let dx = sh_xy[jj].x - px;
                 let dy = sh_xy[jj].y - py;
                 let q = sh_conic[jj];
-                let sigma = 0.5 * q.x * dx * dx + 0.5 * q.z * dy * dy + q.y * dx * dy;
+                let sigma = splat_sigma(dx, dy, q.x, q.y, q.z);
                 let alpha = min(q.w * exp_nonpositive(-sigma), MAX_ALPHA);
                 if sigma < 0.0 || alpha < ALPHA_THRESHOLD {
                     continue;

@@ -42,17 +42,25 @@ use crate::raster::{self, CheckMode, ForwardState, Pixels, RasterConfig};
 pub const ADAPTER_ENV: &str = "GGBENCH_WGPU_ADAPTER";
 
 const COMMON: &str = include_str!("common.wgsl");
-const KERNELS: [(&str, &str); 9] = [
-    ("project", include_str!("project.wgsl")),
-    ("scan", include_str!("scan.wgsl")),
-    ("emit", include_str!("emit.wgsl")),
-    ("sort_tiles", include_str!("sort.wgsl")),
-    ("forward", include_str!("forward.wgsl")),
-    ("forward_tile", include_str!("forward_tile.wgsl")),
-    ("backward_pixels", include_str!("backward_pixels.wgsl")),
-    ("backward_tile", include_str!("backward_tile.wgsl")),
+/// The field binding and projection terms `project` and `backward_gaussians` share.
+const GEOMETRY: &str = include_str!("geometry.wgsl");
+/// Each kernel: entry point, whether it takes [`GEOMETRY`], source.
+const KERNELS: [(&str, bool, &str); 9] = [
+    ("project", true, include_str!("project.wgsl")),
+    ("scan", false, include_str!("scan.wgsl")),
+    ("emit", false, include_str!("emit.wgsl")),
+    ("sort_tiles", false, include_str!("sort.wgsl")),
+    ("forward", false, include_str!("forward.wgsl")),
+    ("forward_tile", false, include_str!("forward_tile.wgsl")),
+    (
+        "backward_pixels",
+        false,
+        include_str!("backward_pixels.wgsl"),
+    ),
+    ("backward_tile", false, include_str!("backward_tile.wgsl")),
     (
         "backward_gaussians",
+        true,
         include_str!("backward_gaussians.wgsl"),
     ),
 ];
@@ -205,12 +213,15 @@ impl GpuContext {
             .replace("FEATURE_DIMu", &format!("{dim}u"))
             .replace("FEATURE_ARRAYu", &format!("{}u", dim.max(1)));
         let mut pipelines = HashMap::new();
-        for (entry, source) in KERNELS {
+        for (entry, geometry, source) in KERNELS {
+            let geometry = if geometry { GEOMETRY } else { "" };
             let module = self
                 .device
                 .create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(entry),
-                    source: wgpu::ShaderSource::Wgsl(format!("{common}\n{source}").into()),
+                    source: wgpu::ShaderSource::Wgsl(
+                        format!("{common}\n{geometry}\n{source}").into(),
+                    ),
                 });
             let pipeline = self
                 .device
@@ -264,7 +275,16 @@ impl GpuContext {
         })
     }
 
-    fn bind(&self, kernels: &Kernels, entry: &str, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+    /// Records one dispatch of kernel `entry` over `groups` workgroups, with `buffers` bound
+    /// in order at bindings 0, 1, ...
+    fn dispatch(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        kernels: &Kernels,
+        entry: &str,
+        buffers: &[&wgpu::Buffer],
+        groups: u32,
+    ) {
         let pipeline = kernels.get(entry);
         let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
             .iter()
@@ -274,11 +294,26 @@ impl GpuContext {
                 resource: b.as_entire_binding(),
             })
             .collect();
-        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(entry),
             layout: &pipeline.get_bind_group_layout(0),
             entries: &entries,
-        })
+        });
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(entry),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, &bind, &[]);
+        if groups == 0 {
+            return;
+        }
+        // Folded into two dimensions past 65,535 (the kernels read the group as x + 65535 y).
+        if groups <= MAX_GROUPS {
+            pass.dispatch_workgroups(groups, 1, 1);
+        } else {
+            pass.dispatch_workgroups(MAX_GROUPS, groups.div_ceil(MAX_GROUPS), 1);
+        }
     }
 
     /// Copies `len` bytes of each `(buffer, len)` into mappable buffers, submits `encoder`,
@@ -370,7 +405,6 @@ impl Params {
         camera: &Camera,
         field: &GaussianField,
         layout: &FeatureLayout,
-        sparse: bool,
         pixel_count: usize,
     ) -> Self {
         let row = |k: usize| {
@@ -399,43 +433,9 @@ impl Params {
                 off(layout.normal),
                 off(layout.latent),
             ],
-            misc: [
-                field.sh_coeffs() as u32,
-                u32::from(sparse),
-                cam.tiles_x * cam.tiles_y,
-                0,
-            ],
+            misc: [field.sh_coeffs() as u32, 0, cam.tiles_x * cam.tiles_y, 0],
         }
     }
-}
-
-/// A dispatch of `groups` workgroups, folded into two dimensions past 65,535 (the kernels
-/// read the group as `x + 65535 y`).
-fn dispatch(pass: &mut wgpu::ComputePass<'_>, groups: u32) {
-    if groups == 0 {
-        return;
-    }
-    if groups <= MAX_GROUPS {
-        pass.dispatch_workgroups(groups, 1, 1);
-    } else {
-        pass.dispatch_workgroups(MAX_GROUPS, groups.div_ceil(MAX_GROUPS), 1);
-    }
-}
-
-fn run(
-    encoder: &mut wgpu::CommandEncoder,
-    kernels: &Kernels,
-    entry: &str,
-    bind: &wgpu::BindGroup,
-    groups: u32,
-) {
-    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-        label: Some(entry),
-        timestamp_writes: None,
-    });
-    pass.set_pipeline(kernels.get(entry));
-    pass.set_bind_group(0, bind, &[]);
-    dispatch(&mut pass, groups);
 }
 
 /// The widest packed feature vector (`[rgb 3 | depth 1 | normal 3 | latent D]`) the kernels
@@ -567,15 +567,7 @@ impl WgpuRasterizer {
                 let mut needed = vec![0u32; tiles];
                 let mut list = Vec::with_capacity(samples.len() * 2);
                 for (index, &[u, v]) in samples.iter().enumerate() {
-                    if u >= camera.width || v >= camera.height {
-                        return Err(SplatError::PixelOutOfRange {
-                            index,
-                            u,
-                            v,
-                            width: camera.width,
-                            height: camera.height,
-                        });
-                    }
+                    raster::check_sample(camera, index, [u, v])?;
                     needed[((v / TILE_SIZE) * cam.tiles_x + u / TILE_SIZE) as usize] = 1;
                     list.extend([u, v]);
                 }
@@ -594,7 +586,7 @@ impl WgpuRasterizer {
         }
         let kernels = ctx.kernels(dim)?;
         ctx.guarded("wgpu forward", || {
-            let params = Params::new(&cam, camera, field, &layout, sparse, pixel_count);
+            let params = Params::new(&cam, camera, field, &layout, pixel_count);
             let params_buf = ctx
                 .device
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -634,7 +626,8 @@ impl WgpuRasterizer {
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("bin") });
             let gaussian_groups = (n as u32).div_ceil(WORKGROUP);
-            let b = ctx.bind(
+            ctx.dispatch(
+                &mut encoder,
                 &kernels,
                 "project",
                 &[
@@ -646,14 +639,10 @@ impl WgpuRasterizer {
                     &feats,
                     &tile_counts,
                 ],
+                gaussian_groups,
             );
-            run(&mut encoder, &kernels, "project", &b, gaussian_groups);
-            let b = ctx.bind(
-                &kernels,
-                "scan",
-                &[&params_buf, &tile_counts, &tile_offsets],
-            );
-            run(&mut encoder, &kernels, "scan", &b, 1);
+            let scan = [&params_buf, &tile_counts, &tile_offsets];
+            ctx.dispatch(&mut encoder, &kernels, "scan", &scan, 1);
             // The total sits at index `tiles`: copy it to the front of a small buffer.
             let total = ctx.zeroed("total", 4);
             encoder.copy_buffer_to_buffer(&tile_offsets, (tiles * 4) as u64, &total, 0, 4);
@@ -668,7 +657,8 @@ impl WgpuRasterizer {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("composite"),
                 });
-            let b = ctx.bind(
+            ctx.dispatch(
+                &mut encoder,
                 &kernels,
                 "emit",
                 &[
@@ -680,46 +670,27 @@ impl WgpuRasterizer {
                     &cursors,
                     &entries,
                 ],
+                gaussian_groups,
             );
-            run(&mut encoder, &kernels, "emit", &b, gaussian_groups);
-            let b = ctx.bind(
-                &kernels,
-                "sort_tiles",
-                &[&params_buf, &tile_offsets, &entries],
-            );
-            run(&mut encoder, &kernels, "sort_tiles", &b, tiles as u32);
-            if sparse {
-                let b = ctx.bind(
-                    &kernels,
-                    "forward",
-                    &[
-                        &params_buf,
-                        &proj,
-                        &feats,
-                        &tile_offsets,
-                        &entries,
-                        &pixels_buf,
-                        &out_feats,
-                        &pixel_state,
-                    ],
-                );
-                run(&mut encoder, &kernels, "forward", &b, groups);
+            let sort = [&params_buf, &tile_offsets, &entries];
+            ctx.dispatch(&mut encoder, &kernels, "sort_tiles", &sort, tiles as u32);
+            // The sparse kernel binds the same buffers plus the pixel list.
+            let mut composite = vec![
+                &params_buf,
+                &proj,
+                &feats,
+                &tile_offsets,
+                &entries,
+                &out_feats,
+                &pixel_state,
+            ];
+            let entry = if sparse {
+                composite.push(&pixels_buf);
+                "forward"
             } else {
-                let b = ctx.bind(
-                    &kernels,
-                    "forward_tile",
-                    &[
-                        &params_buf,
-                        &proj,
-                        &feats,
-                        &tile_offsets,
-                        &entries,
-                        &out_feats,
-                        &pixel_state,
-                    ],
-                );
-                run(&mut encoder, &kernels, "forward_tile", &b, groups);
-            }
+                "forward_tile"
+            };
+            ctx.dispatch(&mut encoder, &kernels, entry, &composite, groups);
             let read = ctx.submit_and_read(
                 encoder,
                 &[
@@ -771,26 +742,8 @@ impl WgpuRasterizer {
             StateKind::Host(h) => return raster::backward(field, h, grad),
             StateKind::Device(d) => d,
         };
-        if field.len() != state.gaussian_count {
-            return Err(SplatError::StateMismatch {
-                problem: format!(
-                    "field has {} Gaussians, forward had {}",
-                    field.len(),
-                    state.gaussian_count
-                ),
-            });
-        }
+        raster::check_backward_inputs(field, state.gaussian_count, state.pixel_count, grad)?;
         let p = state.pixel_count;
-        if grad.pixel_count != p {
-            return Err(SplatError::StateMismatch {
-                problem: format!("gradient has {} pixels, forward had {p}", grad.pixel_count),
-            });
-        }
-        raster::check_grad_shape("grad.rgb", &grad.rgb, p, 3)?;
-        raster::check_grad_shape("grad.depth", &grad.depth, p, 1)?;
-        raster::check_grad_shape("grad.normal", &grad.normal, p, 3)?;
-        raster::check_grad_shape("grad.latent", &grad.latent, p, field.latent_dim)?;
-        raster::check_grad_shape("grad.alpha", &grad.alpha, p, 1)?;
         let ctx = &*self.context;
         let dim = state.layout.dim;
         let n = state.gaussian_count;
@@ -815,50 +768,29 @@ impl WgpuRasterizer {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("backward"),
                 });
-            if state.sparse {
-                let b = ctx.bind(
-                    kernels,
-                    "backward_pixels",
-                    &[
-                        &state.params,
-                        &state.proj,
-                        &state.feats,
-                        &state.tile_offsets,
-                        &state.entries,
-                        &state.pixels,
-                        &grad_out,
-                        &state.pixel_state,
-                        &rows,
-                    ],
-                );
-                run(&mut encoder, kernels, "backward_pixels", &b, state.groups);
+            // The sparse kernel binds the same buffers plus the pixel list.
+            let mut composite = vec![
+                &state.params,
+                &state.proj,
+                &state.feats,
+                &state.tile_offsets,
+                &state.entries,
+                &grad_out,
+                &state.pixel_state,
+                &rows,
+            ];
+            let entry = if state.sparse {
+                composite.push(&state.pixels);
+                "backward_pixels"
             } else {
-                let b = ctx.bind(
-                    kernels,
-                    "backward_tile",
-                    &[
-                        &state.params,
-                        &state.proj,
-                        &state.feats,
-                        &state.tile_offsets,
-                        &state.entries,
-                        &grad_out,
-                        &state.pixel_state,
-                        &rows,
-                    ],
-                );
-                run(&mut encoder, kernels, "backward_tile", &b, state.groups);
-            }
-            let b = ctx.bind(
-                kernels,
-                "backward_gaussians",
-                &[&state.params, &state.field, &state.proj, &rows, &grad_buf],
-            );
-            run(
+                "backward_tile"
+            };
+            ctx.dispatch(&mut encoder, kernels, entry, &composite, state.groups);
+            ctx.dispatch(
                 &mut encoder,
                 kernels,
                 "backward_gaussians",
-                &b,
+                &[&state.params, &state.field, &state.proj, &rows, &grad_buf],
                 (n as u32).div_ceil(WORKGROUP),
             );
             let read = ctx.submit_and_read(encoder, &[(&grad_buf, grad_len * 4)])?;

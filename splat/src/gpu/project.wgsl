@@ -3,7 +3,7 @@
 // opacity below 1/255, degenerate quaternion or covariance, non-finite values, off-screen), the
 // same Jacobian clamp at 1.3x the field of view and the same tile rectangle.
 
-@group(0) @binding(1) var<storage, read> field: array<f32>;
+// binding 1: `field` (geometry.wgsl).
 // Per tile: 1 when some requested pixel lies in it.
 @group(0) @binding(2) var<storage, read> needed: array<u32>;
 @group(0) @binding(3) var<storage, read_write> proj: array<f32>;
@@ -33,54 +33,34 @@ fn project(@builtin(global_invocation_id) gid: vec3<u32>) {
     if i >= n {
         return;
     }
-    let mu = vec3<f32>(field[3u * i], field[3u * i + 1u], field[3u * i + 2u]);
-    let rot = cam_rot();
-    let t = rot * mu + params.trans.xyz;
+    let p = projection(i);
+    let t = p.t;
     if !is_finite3(t) || t.z < params.trans.w {
         cull(i);
         return;
     }
-    let logit = field[off_opacity() + i];
-    let opacity = sigmoid(logit);
+    let opacity = sigmoid(field[off_opacity() + i]);
     if !is_finite(opacity) || opacity < ALPHA_THRESHOLD {
         cull(i);
         return;
     }
-    let qo = off_rotations() + 4u * i;
-    let q_raw = vec4<f32>(field[qo], field[qo + 1u], field[qo + 2u], field[qo + 3u]);
-    let qnorm = sqrt(dot(q_raw, q_raw));
-    if !(is_finite(qnorm) && qnorm > 1e-12) {
+    if !(is_finite(p.qnorm) && p.qnorm > 1e-12) {
         cull(i);
         return;
     }
-    let r = rotation_matrix(q_raw / qnorm);
-    let so = off_log_scales() + 3u * i;
-    let s = vec3<f32>(exp(field[so]), exp(field[so + 1u]), exp(field[so + 2u]));
-    let rx = t.x / t.z;
-    let ry = t.y / t.z;
-    let ux = clamp(rx, -params.lim.y, params.lim.x);
-    let uy = clamp(ry, -params.lim.w, params.lim.z);
-    let fx = params.intr.x;
-    let fy = params.intr.y;
-    let j00 = fx / t.z;
-    let j02 = -fx * ux / t.z;
-    let j11 = fy / t.z;
-    let j12 = -fy * uy / t.z;
-    let t0 = j00 * params.rot0.xyz + j02 * params.rot2.xyz;
-    let t1 = j11 * params.rot1.xyz + j12 * params.rot2.xyz;
-    let u0 = vec3<f32>(s.x * dot(r[0], t0), s.y * dot(r[1], t0), s.z * dot(r[2], t0));
-    let u1 = vec3<f32>(s.x * dot(r[0], t1), s.y * dot(r[1], t1), s.z * dot(r[2], t1));
-    let blur = params.centre.w;
-    let c00 = dot(u0, u0) + blur;
-    let c01 = dot(u0, u1);
-    let c11 = dot(u1, u1) + blur;
+    let c00 = p.c00;
+    let c01 = p.c01;
+    let c11 = p.c11;
     let det = c00 * c11 - c01 * c01;
     if !is_finite(det) || det <= 0.0 {
         cull(i);
         return;
     }
     let conic = vec3<f32>(c11 / det, -c01 / det, c00 / det);
-    let xy = vec2<f32>(fx * t.x / t.z + params.intr.z, fy * t.y / t.z + params.intr.w);
+    let xy = vec2<f32>(
+        params.intr.x * t.x / t.z + params.intr.z,
+        params.intr.y * t.y / t.z + params.intr.w,
+    );
     let extent = sqrt(max(2.0 * log(255.0 * opacity), 0.0));
     let radius = vec2<f32>(extent * sqrt(c00), extent * sqrt(c11));
     if !(is_finite3(conic) && is_finite(xy.x) && is_finite(xy.y)) {
@@ -127,22 +107,10 @@ fn project(@builtin(global_invocation_id) gid: vec3<u32>) {
     let fo = F * i;
     let rgb_at = params.offsets.x;
     if rgb_at != NONE {
-        let v = mu - params.centre.xyz;
-        let len = length(v);
-        var dir = vec3<f32>(0.0);
-        if len > 0.0 && is_finite(len) {
-            dir = v / len;
-        }
-        let basis = sh_basis(sh_degree(), dir);
-        let k = sh_coeffs();
-        let co = off_sh() + 3u * k * i;
-        for (var ch = 0u; ch < 3u; ch++) {
-            var c = 0.5;
-            for (var b = 0u; b < k; b++) {
-                c += basis[b] * field[co + 3u * b + ch];
-            }
-            feats[fo + rgb_at + ch] = max(c, 0.0);
-        }
+        let colour = max(sh_colour(i, sh_basis(sh_degree(), view_direction(p.mu).xyz)), vec3(0.0));
+        feats[fo + rgb_at] = colour.x;
+        feats[fo + rgb_at + 1u] = colour.y;
+        feats[fo + rgb_at + 2u] = colour.z;
     }
     let depth_at = params.offsets.y;
     if depth_at != NONE {
@@ -150,10 +118,7 @@ fn project(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let normal_at = params.offsets.z;
     if normal_at != NONE {
-        var axis = r[shortest_axis(s)];
-        if dot(axis, params.centre.xyz - mu) < 0.0 {
-            axis = -axis;
-        }
+        let axis = normal_axis(p).xyz;
         feats[fo + normal_at] = axis.x;
         feats[fo + normal_at + 1u] = axis.y;
         feats[fo + normal_at + 2u] = axis.z;
