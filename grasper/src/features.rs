@@ -11,7 +11,10 @@
 //! [`splat::contrib`] instead: each scan view's projection and binning once, per iteration the
 //! sampled pixels' contributor lists, latents rendered from them (bit-identical) and a
 //! latent-only gradient (equal to float rounding). `FeatureConfig::latent_optimizer` can swap
-//! dense Adam for a row-sparse (lazy) Adam on that path, which changes the optimiser.
+//! dense Adam for a row-sparse (lazy) Adam on that path, which changes the optimiser. On a
+//! backend with device-resident training (wgpu), the full-rasterizer path keeps the latents and
+//! their Adam state on the device ([`splat::ResidentTraining`], recorded as
+//! [`FeatureStats::residency`]); the decoder and the losses stay on the host.
 //!
 //! Variants ([`FeatureVariant`]):
 //! - `ours` (EFD, paper Sec. III-B-2): latent D = 32 per Gaussian, decoder
@@ -81,7 +84,7 @@ use splat::{
 use crate::decoder::{Decoder, DecoderAdam, cosine_loss};
 use crate::error::{GrasperError, Result};
 use crate::frames::camera_downsampled;
-use crate::geometry::field_bytes;
+use crate::geometry::{Residency, field_bytes};
 
 /// Which feature method trains the latents.
 #[derive(
@@ -455,6 +458,10 @@ pub struct FeatureStats {
     /// moments and accumulator, decoder with its gradient and Adam moments, sample buffers (an
     /// exact account of what this stage allocates; rasterizer scratch not included).
     pub peak_memory_bytes: usize,
+    /// Where the latents and their Adam state lived (default host; the full-rasterizer path
+    /// on a backend with device-resident training: device). Not recorded at its default.
+    #[serde(default, skip_serializing_if = "Residency::is_host")]
+    pub residency: Residency,
 }
 
 /// The 2D supervision of one scan view.
@@ -1204,6 +1211,14 @@ pub fn train_features(
     let mut lerf_scale_range = (f32::INFINITY, f32::NEG_INFINITY);
     let mut samples_seen = 0u64;
     let mut step_losses: Vec<(f32, f32)> = Vec::new();
+    // The full-rasterizer path on a backend that keeps fields on its device (wgpu): the
+    // latents and their Adam state stay there, each iteration sends the sampled pixels and
+    // d loss / d latent and gets the rendered latents back; the field comes back at the end.
+    let mut resident = if contrib_path || lazy_adam.is_some() {
+        None
+    } else {
+        rast.resident_training(&field, &adam.config, channels)?
+    };
     for step in 0..monitor.max_iterations() {
         let vi = (step as usize * 7) % views.len();
         let view = &views[vi];
@@ -1276,7 +1291,10 @@ pub fn train_features(
             };
             (out, LatentState::Contributions(c))
         } else {
-            let (out, state) = rast.forward_sparse(&field, cam, channels, &low)?;
+            let (out, state) = match &resident {
+                Some(r) => r.forward_sparse(cam, channels, &low)?,
+                None => rast.forward_sparse(&field, cam, channels, &low)?,
+            };
             (out, LatentState::Full(Box::new(state)))
         };
         let s_count = out.pixel_count;
@@ -1438,8 +1456,16 @@ pub fn train_features(
         step_losses.push((distill_loss, contrast_loss));
         let path_bytes = match state {
             LatentState::Full(state) => {
-                let g = rast.backward_sparse(&field, &state, &grad)?;
-                adam.step(&mut field, &g, step)?;
+                match &mut resident {
+                    Some(r) => {
+                        r.backward(&state, &grad)?;
+                        r.step(step)?;
+                    }
+                    None => {
+                        let g = rast.backward_sparse(&field, &state, &grad)?;
+                        adam.step(&mut field, &g, step)?;
+                    }
+                }
                 field_bytes(&field) // the full gradient returned by the backward pass
                     + 3 * 4 * field.latents.len() // Adam m, v and accumulator
             }
@@ -1475,6 +1501,8 @@ pub fn train_features(
         peak = peak.max(bytes + batch_peak);
         samples.pixels.clear();
         {
+            // A device-resident field's latents are checked when they come back (a NaN
+            // there reaches the rendered latents, and so the loss, first).
             let bad_latent = field.latents.iter().position(|v| !v.is_finite());
             let bad_decoder = decoder.as_ref().is_some_and(|d| {
                 d.w1.iter()
@@ -1502,6 +1530,13 @@ pub fn train_features(
             break;
         }
     }
+    let residency = match resident {
+        Some(r) => {
+            field = r.field()?;
+            Residency::Device
+        }
+        None => Residency::Host,
+    };
     let tail = (step_losses.len() / 10).max(1);
     let tail_losses = &step_losses[step_losses.len().saturating_sub(tail)..];
     let (tail_distill, tail_contrast) =
@@ -1541,6 +1576,7 @@ pub fn train_features(
         final_contrastive_loss: (tail_contrast / tail) as f32,
         samples_seen,
         peak_memory_bytes: (peak + dec_total).max(init_bytes),
+        residency,
     };
     Ok((
         FeatureField {

@@ -8,6 +8,11 @@
 //! ([`crate::frames::depth_normals`]). Learning rates, schedules and densification are the
 //! official ones (`AdamConfig::official`, `DensifyConfig::default()`), with the departures each
 //! documented on its [`GeometryConfig`] field.
+//!
+//! Each iteration goes through [`Trainer`]: on the host (the CPU backend, or any training that
+//! densifies) the field is rendered through [`Rasterizer`] and stepped by the host's Adam; on a
+//! backend with device-resident training (wgpu) the field, its gradient and the Adam state stay
+//! on the device and only images and image gradients cross ([`GeometryStats::residency`]).
 
 use std::time::Instant;
 
@@ -17,8 +22,8 @@ use splat::init::{InitConfig, InitShape, RgbdView, VoxelSize, from_rgbd};
 use splat::loss::{NormalLossForm, SsimConfig, depth_l1, l1, normal_loss, ssim};
 use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig, DensifyStats};
 use splat::{
-    Backend, Camera, Channel, ChannelSet, Convergence, FitRecord, GaussianField, Monitor,
-    Rasterizer, RenderOutput, Verdict,
+    Backend, BackendState, Camera, Channel, ChannelSet, Convergence, FitRecord, GaussianField,
+    Monitor, Rasterizer, RenderOutput, Verdict,
 };
 
 use crate::error::{GrasperError, Result};
@@ -189,6 +194,25 @@ impl GeometryConfig {
     }
 }
 
+/// Where a training kept its field, gradient and optimiser state between iterations.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Residency {
+    /// In host memory, stepped by the host's Adam (the CPU backend; any backend when the
+    /// training densifies) (default).
+    #[default]
+    Host,
+    /// On the backend's device ([`splat::ResidentTraining`]), stepped there.
+    Device,
+}
+
+impl Residency {
+    /// Whether this is [`Residency::Host`] (records leave the default out).
+    pub fn is_host(&self) -> bool {
+        *self == Self::Host
+    }
+}
+
 /// What geometry training did.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GeometryStats {
@@ -209,6 +233,9 @@ pub struct GeometryStats {
     /// account of the arrays this stage allocates; the rasterizer's own per-call scratch is
     /// not included).
     pub peak_memory_bytes: usize,
+    /// Where the field and Adam state lived (default host; not recorded at its default).
+    #[serde(default, skip_serializing_if = "Residency::is_host")]
+    pub residency: Residency,
 }
 
 /// A trained geometry field (latent dimension 0) and its statistics.
@@ -255,7 +282,184 @@ pub fn check_scans(scans: &[&Frame]) -> Result<()> {
     Ok(())
 }
 
-fn composite(out: &RenderOutput, bg: [f32; 3]) -> Vec<f32> {
+/// The channels a geometry training renders (and [`view_loss`] differentiates).
+pub(crate) const GEOMETRY_CHANNELS: ChannelSet = ChannelSet::NONE
+    .with(Channel::Rgb)
+    .with(Channel::Depth)
+    .with(Channel::Normal);
+
+/// One training render's loss against its view (colour `0.8 L1 + 0.2 (1 - SSIM)` over the
+/// composited image, depth L1, the normal loss, weighted by `config`) and d loss / d render.
+pub(crate) struct ViewLoss {
+    /// The weighted loss.
+    pub loss: f32,
+    /// The render composited over the background, `[P, 3]`.
+    pub pred: Vec<f32>,
+    /// d loss / d render (zero outside `mask`).
+    pub grad: RenderOutput,
+}
+
+/// [`ViewLoss`] of the full render `out` of `view`; pixels outside `mask` (when given) take no
+/// gradient. A non-finite loss is a [`GrasperError::NonFinite`] of `stage` at `step`.
+pub(crate) fn view_loss(
+    out: &RenderOutput,
+    view: &TrainView,
+    config: &GeometryConfig,
+    mask: Option<&[bool]>,
+    (stage, step): (&str, u32),
+) -> Result<ViewLoss> {
+    let bg = config.background_rgb;
+    let pred = composite(out, bg);
+    let (w, h) = (view.camera.width as usize, view.camera.height as usize);
+    let g_l1 = l1(&pred, &view.rgb)?;
+    let g_ssim = ssim(&pred, &view.rgb, w, h, 3, &SsimConfig::default())?;
+    let g_depth = depth_l1(&out.depth, &view.depth_m, 0.05)?;
+    let g_normal = normal_loss(
+        &out.normal,
+        &view.normal_world,
+        &view.normal_valid,
+        config.normal_form,
+    )?;
+    let cw = config.colour_weight;
+    let loss = cw * (0.8 * g_l1.value + 0.2 * (1.0 - g_ssim.value))
+        + config.depth_weight * g_depth.value
+        + config.normal_weight * g_normal.value;
+    if !loss.is_finite() {
+        return Err(GrasperError::NonFinite {
+            stage: stage.into(),
+            step,
+            detail: format!("loss {loss}"),
+        });
+    }
+    let mut grad = RenderOutput::zeros(out.pixel_count, GEOMETRY_CHANNELS, 0);
+    for p in 0..out.pixel_count {
+        if mask.is_some_and(|m| !m[p]) {
+            continue;
+        }
+        let mut g_alpha = 0.0;
+        for (c, bg_c) in bg.iter().enumerate() {
+            let g = cw * (0.8 * g_l1.grad[3 * p + c] - 0.2 * g_ssim.grad[3 * p + c]);
+            grad.rgb[3 * p + c] = g;
+            g_alpha -= g * bg_c;
+        }
+        grad.alpha[p] = g_alpha;
+        grad.depth[p] = config.depth_weight * g_depth.grad[p];
+        for c in 0..3 {
+            grad.normal[3 * p + c] = config.normal_weight * g_normal.grad[3 * p + c];
+        }
+    }
+    Ok(ViewLoss { loss, pred, grad })
+}
+
+/// The host side of a [`Trainer`].
+pub(crate) struct HostTraining<'b> {
+    backend: &'b Backend,
+    adam: Adam,
+    densifier: Densifier,
+}
+
+/// Where a geometry training (stage 1, the scene update's fine-tune) keeps its field and
+/// optimiser.
+pub(crate) enum Trainer<'b> {
+    /// The host field through [`Rasterizer`], host Adam and densification.
+    Host(Box<HostTraining<'b>>),
+    /// The backend's device-resident field, gradient and Adam ([`splat::ResidentTraining`]);
+    /// the host field is stale until [`Trainer::finish`].
+    Device(Box<splat::ResidentTraining>),
+}
+
+impl<'b> Trainer<'b> {
+    /// On the device where `backend` offers it and `densify` never refines (refinement needs
+    /// the field and gradients on the host), else on the host.
+    pub(crate) fn new(
+        backend: &'b Backend,
+        field: &GaussianField,
+        adam: AdamConfig,
+        densify: DensifyConfig,
+        channels: ChannelSet,
+    ) -> Result<Self> {
+        if !densify.refines()
+            && let Some(resident) = backend.resident_training(field, &adam, channels)?
+        {
+            return Ok(Self::Device(Box::new(resident)));
+        }
+        Ok(Self::Host(Box::new(HostTraining {
+            backend,
+            adam: Adam::new(adam, field),
+            densifier: Densifier::new(densify, field.len()),
+        })))
+    }
+
+    /// Renders every pixel of the field being trained.
+    pub(crate) fn forward(
+        &self,
+        field: &GaussianField,
+        camera: &Camera,
+        channels: ChannelSet,
+    ) -> Result<(RenderOutput, BackendState)> {
+        Ok(match self {
+            Self::Host(host) => host.backend.forward(field, camera, channels)?,
+            Self::Device(resident) => resident.forward(camera, channels)?,
+        })
+    }
+
+    /// Backward of the render `state` saved, one Adam step at `step`, and (on the host)
+    /// densification; returns whether a refinement changed the field. On the host the field
+    /// is checked finite after the step (a [`GrasperError::NonFinite`] of `stage`).
+    pub(crate) fn step(
+        &mut self,
+        field: &mut GaussianField,
+        state: &BackendState,
+        grad: &RenderOutput,
+        camera: &Camera,
+        (stage, step): (&str, u32),
+    ) -> Result<bool> {
+        match self {
+            Self::Host(host) => {
+                let HostTraining {
+                    backend,
+                    adam,
+                    densifier,
+                } = &mut **host;
+                let g = backend.backward(field, state, grad)?;
+                densifier.record(&g, camera.width, camera.height);
+                adam.step(field, &g, step)?;
+                drop(g);
+                let refined = densifier.step(step + 1, field, adam)?;
+                field.check_finite().map_err(|e| GrasperError::NonFinite {
+                    stage: stage.into(),
+                    step,
+                    detail: e.to_string(),
+                })?;
+                Ok(refined != DensifyStats::default())
+            }
+            Self::Device(resident) => {
+                resident.backward(state, grad)?;
+                resident.step(step)?;
+                Ok(false)
+            }
+        }
+    }
+
+    /// Where the field and optimiser live.
+    pub(crate) fn residency(&self) -> Residency {
+        match self {
+            Self::Host(_) => Residency::Host,
+            Self::Device(_) => Residency::Device,
+        }
+    }
+
+    /// Brings the trained field to the host (a read back for a device-resident training).
+    pub(crate) fn finish(self, field: &mut GaussianField) -> Result<()> {
+        if let Self::Device(resident) = self {
+            *field = resident.field()?;
+        }
+        Ok(())
+    }
+}
+
+/// `out`'s colour composited over the background `bg`, `[P, 3]`.
+pub(crate) fn composite(out: &RenderOutput, bg: [f32; 3]) -> Vec<f32> {
     let mut c = Vec::with_capacity(out.pixel_count * 3);
     for p in 0..out.pixel_count {
         for (k, b) in bg.iter().enumerate() {
@@ -362,65 +566,23 @@ pub fn train_geometry(
         g.lr.lr_init *= config.lr_scale;
         g.lr.lr_final *= config.lr_scale;
     }
-    let mut adam = Adam::new(adam_cfg, &field);
-    let mut densifier = Densifier::new(config.densify, field.len());
-    let rast = backend;
-    let channels = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
-    let ssim_cfg = SsimConfig::default();
+    let channels = GEOMETRY_CHANNELS;
+    let mut trainer = Trainer::new(backend, &field, adam_cfg, config.densify, channels)?;
     let view_bytes: usize = views
         .iter()
         .map(|v| 4 * (v.rgb.len() + v.depth_m.len() + v.normal_world.len()) + v.normal_valid.len())
         .sum();
     let mut peak = 0usize;
     let mut final_loss = 0.0f32;
-    let bg = config.background_rgb;
     let mut monitor = config
         .convergence
         .monitor_for(config.iterations)
         .labelled("geometry");
     for step in 0..monitor.max_iterations() {
         let view = &views[(step as usize * 7) % views.len()];
-        let (out, state) = rast.forward(&field, &view.camera, channels)?;
-        let pred = composite(&out, bg);
-        let (w, h) = (view.camera.width as usize, view.camera.height as usize);
-        let g_l1 = l1(&pred, &view.rgb)?;
-        let g_ssim = ssim(&pred, &view.rgb, w, h, 3, &ssim_cfg)?;
-        let g_depth = depth_l1(&out.depth, &view.depth_m, 0.05)?;
-        let g_normal = normal_loss(
-            &out.normal,
-            &view.normal_world,
-            &view.normal_valid,
-            config.normal_form,
-        )?;
-        let loss = config.colour_weight * (0.8 * g_l1.value + 0.2 * (1.0 - g_ssim.value))
-            + config.depth_weight * g_depth.value
-            + config.normal_weight * g_normal.value;
-        if !loss.is_finite() {
-            return Err(GrasperError::NonFinite {
-                stage: "geometry".into(),
-                step,
-                detail: format!("loss {loss}"),
-            });
-        }
+        let (out, state) = trainer.forward(&field, &view.camera, channels)?;
+        let ViewLoss { loss, grad, .. } = view_loss(&out, view, config, None, ("geometry", step))?;
         final_loss = loss;
-        let mut grad = RenderOutput::zeros(out.pixel_count, channels, 0);
-        let cw = config.colour_weight;
-        for p in 0..out.pixel_count {
-            let mut g_alpha = 0.0;
-            for (c, bg_c) in bg.iter().enumerate() {
-                let g = cw * (0.8 * g_l1.grad[3 * p + c] - 0.2 * g_ssim.grad[3 * p + c]);
-                grad.rgb[3 * p + c] = g;
-                g_alpha -= g * bg_c;
-            }
-            grad.alpha[p] = g_alpha;
-            grad.depth[p] = config.depth_weight * g_depth.grad[p];
-            for c in 0..3 {
-                grad.normal[3 * p + c] = config.normal_weight * g_normal.grad[3 * p + c];
-            }
-        }
-        let g = rast.backward(&field, &state, &grad)?;
-        densifier.record(&g, view.camera.width, view.camera.height);
-        adam.step(&mut field, &g, step)?;
         let n = field.len();
         // Field + gradient + Adam (m, v, accumulator) + densifier + targets + render buffers.
         let bytes = field_bytes(&field) * 5
@@ -428,20 +590,15 @@ pub fn train_geometry(
             + view_bytes
             + 2 * 4 * (out.rgb.len() + out.depth.len() + out.normal.len() + out.alpha.len());
         peak = peak.max(bytes);
-        drop(g);
-        let refined = densifier.step(step + 1, &mut field, &mut adam)?;
-        field.check_finite().map_err(|e| GrasperError::NonFinite {
-            stage: "geometry".into(),
-            step,
-            detail: e.to_string(),
-        })?;
-        if refined != DensifyStats::default() {
+        if trainer.step(&mut field, &state, &grad, &view.camera, ("geometry", step))? {
             monitor.field_changed();
         }
         if stop_after(&mut monitor, loss, "geometry")? {
             break;
         }
     }
+    let residency = trainer.residency();
+    trainer.finish(&mut field)?;
     let stats = GeometryStats {
         seconds: started.elapsed().as_secs_f64(),
         iterations: monitor.iterations(),
@@ -450,6 +607,7 @@ pub fn train_geometry(
         gaussians: field.len(),
         final_loss,
         peak_memory_bytes: peak,
+        residency,
     };
     Ok(Geometry { field, stats })
 }

@@ -27,14 +27,15 @@ use parry3d::query::PointQuery;
 use parry3d::shape::ConvexPolyhedron;
 use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
-use splat::loss::{SsimConfig, depth_l1, l1, normal_loss, ssim};
-use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig, DensifyStats};
-use splat::{Backend, Camera, Channel, ChannelSet, GaussianField, Param, Rasterizer, RenderOutput};
+use splat::optim::{AdamConfig, DensifyConfig};
+use splat::{Backend, Camera, Channel, ChannelSet, GaussianField, Param, Rasterizer};
 
 use crate::error::{GrasperError, Result};
 use crate::features::FeatureField;
 use crate::frames::{TrainView, camera_downsampled};
-use crate::geometry::{GeometryConfig, field_bytes};
+use crate::geometry::{
+    GeometryConfig, Residency, Trainer, ViewLoss, composite, field_bytes, view_loss,
+};
 use crate::query::QueryEngine;
 
 /// Which pixels of the update views the fine-tuning loss covers.
@@ -211,6 +212,10 @@ pub struct UpdateStats {
     /// allocates, as [`crate::geometry::GeometryStats::peak_memory_bytes`]; the decoder and
     /// the rasterizer's per-call scratch are not included).
     pub peak_memory_bytes: usize,
+    /// Where the field and Adam state lived during the fine-tune (default host; not recorded
+    /// at its default).
+    #[serde(default, skip_serializing_if = "Residency::is_host")]
+    pub residency: Residency,
 }
 
 /// The object region: the convex hull of the clipped object points, grown by a margin.
@@ -421,16 +426,6 @@ pub fn region_mask(camera: &Camera, regions_world: &[&[Vec3]], margin_px: f32) -
     mask
 }
 
-fn composite(out: &RenderOutput, bg: [f32; 3]) -> Vec<f32> {
-    let mut c = Vec::with_capacity(out.pixel_count * 3);
-    for p in 0..out.pixel_count {
-        for (k, b) in bg.iter().enumerate() {
-            c.push(out.rgb[3 * p + k] + (1.0 - out.alpha[p]) * b);
-        }
-    }
-    c
-}
-
 /// Fine-tunes `field` on `frames` (the update views) with the geometry losses and weights of
 /// `geometry` (colour, depth, normal weights, normal form, depth range, background) and the
 /// schedule of `config`. With [`LossRegion::Affected`], the loss gradient is kept only on the
@@ -476,65 +471,22 @@ pub fn fine_tune(
         g.lr.lr_init *= config.lr_scale;
         g.lr.lr_final *= config.lr_scale;
     }
-    let mut adam = Adam::new(adam_cfg, field);
-    let mut densifier = Densifier::new(config.densify(), field.len());
-    let rast = backend;
-    let channels = ChannelSet::of(&[Channel::Rgb, Channel::Depth, Channel::Normal]);
-    let ssim_cfg = SsimConfig::default();
+    let channels = crate::geometry::GEOMETRY_CHANNELS;
+    let mut trainer = Trainer::new(backend, field, adam_cfg, config.densify(), channels)?;
     let view_bytes: usize = views
         .iter()
         .map(|v| 4 * (v.rgb.len() + v.depth_m.len() + v.normal_world.len()) + v.normal_valid.len())
         .sum();
-    let bg = geometry.background_rgb;
     let cw = geometry.colour_weight;
     let mut peak = 0usize;
     let mut final_loss = 0.0f32;
     for step in 0..monitor.max_iterations() {
         let vi = (step as usize * 3) % views.len();
         let view = &views[vi];
-        let (out, state) = rast.forward(field, &view.camera, channels)?;
-        let pred = composite(&out, bg);
-        let (w, h) = (view.camera.width as usize, view.camera.height as usize);
-        let g_l1 = l1(&pred, &view.rgb)?;
-        let g_ssim = ssim(&pred, &view.rgb, w, h, 3, &ssim_cfg)?;
-        let g_depth = depth_l1(&out.depth, &view.depth_m, 0.05)?;
-        let g_normal = normal_loss(
-            &out.normal,
-            &view.normal_world,
-            &view.normal_valid,
-            geometry.normal_form,
-        )?;
-        let loss = cw * (0.8 * g_l1.value + 0.2 * (1.0 - g_ssim.value))
-            + geometry.depth_weight * g_depth.value
-            + geometry.normal_weight * g_normal.value;
-        if !loss.is_finite() {
-            return Err(GrasperError::NonFinite {
-                stage: "update".into(),
-                step,
-                detail: format!("loss {loss}"),
-            });
-        }
+        let (out, state) = trainer.forward(field, &view.camera, channels)?;
+        let ViewLoss { loss, pred, grad } =
+            view_loss(&out, view, geometry, masks[vi].as_deref(), ("update", step))?;
         final_loss = loss;
-        let mut grad = RenderOutput::zeros(out.pixel_count, channels, 0);
-        for p in 0..out.pixel_count {
-            if masks[vi].as_ref().is_some_and(|m| !m[p]) {
-                continue;
-            }
-            let mut g_alpha = 0.0;
-            for (c, bg_c) in bg.iter().enumerate() {
-                let g = cw * (0.8 * g_l1.grad[3 * p + c] - 0.2 * g_ssim.grad[3 * p + c]);
-                grad.rgb[3 * p + c] = g;
-                g_alpha -= g * bg_c;
-            }
-            grad.alpha[p] = g_alpha;
-            grad.depth[p] = geometry.depth_weight * g_depth.grad[p];
-            for c in 0..3 {
-                grad.normal[3 * p + c] = geometry.normal_weight * g_normal.grad[3 * p + c];
-            }
-        }
-        let g = rast.backward(field, &state, &grad)?;
-        densifier.record(&g, view.camera.width, view.camera.height);
-        adam.step(field, &g, step)?;
         let n = field.len();
         let all = field_bytes(field);
         let optimised = all - 4 * field.latents.len();
@@ -549,14 +501,7 @@ pub fn fine_tune(
             + view_bytes
             + 2 * 4 * (out.rgb.len() + out.depth.len() + out.normal.len() + out.alpha.len());
         peak = peak.max(bytes);
-        drop(g);
-        let refined = densifier.step(step + 1, field, &mut adam)?;
-        field.check_finite().map_err(|e| GrasperError::NonFinite {
-            stage: "update".into(),
-            step,
-            detail: e.to_string(),
-        })?;
-        if refined != DensifyStats::default() {
+        if trainer.step(field, &state, &grad, &view.camera, ("update", step))? {
             monitor.field_changed();
         }
         // The rule watches the loss where the fine-tune trains: with an affected-region mask,
@@ -578,6 +523,8 @@ pub fn fine_tune(
             break;
         }
     }
+    let residency = trainer.residency();
+    trainer.finish(field)?;
     Ok(UpdateStats {
         seconds: started.elapsed().as_secs_f64(),
         fine_tune_seconds: started.elapsed().as_secs_f64(),
@@ -588,6 +535,7 @@ pub fn fine_tune(
         gaussians: field.len(),
         final_loss,
         peak_memory_bytes: peak,
+        residency,
     })
 }
 

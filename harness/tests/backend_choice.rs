@@ -63,3 +63,147 @@ fn bench_perf_times_every_backend_that_opens() {
         assert!(wgpu_refused, "{stdout}");
     }
 }
+
+/// Geometry and feature training with the wgpu backend keep the field, its gradient and Adam on
+/// the device (`Residency::Device`; the features on the full-rasterizer path) and follow the
+/// CPU: on the smoke scene at 80 x 60, 15 geometry iterations end at the same loss to 1 % with
+/// the means apart by under 1 % of how far they moved, and 10 `ours` feature iterations at the same distillation and
+/// contrastive losses to 1 %.
+#[cfg(feature = "wgpu")]
+#[test]
+fn fields_train_on_the_device_and_follow_the_cpu() {
+    use grasper::features::{FeatureConfig, FeatureVariant, ViewSupervision, train_features};
+    use grasper::geometry::{GeometryConfig, Residency, train_geometry};
+    use perception::{Models2dConfig, SceneContext, SimModels2d, Vocabulary};
+    let backend = match splat::Backend::select(splat::BackendChoice::Wgpu) {
+        Ok(b) => b,
+        Err(e) => {
+            println!("skipped: no wgpu adapter ({e})");
+            return;
+        }
+    };
+    println!("wgpu adapter: {}", backend.device_name());
+    let catalogue = scenes::catalogue::Catalogue::standard();
+    let (scene, frames) = grasper::fixtures::capture_preset_scene(
+        scenes::presets::Preset::Smoke,
+        0,
+        3,
+        (160, 120),
+        scenes::sensor::SensorConfig::ideal(),
+        &catalogue,
+    )
+    .expect("smoke scene");
+    let scans: Vec<&scenes::frame::Frame> = frames
+        .iter()
+        .filter(|f| f.camera.role == scenes::camera::ViewRole::Scan)
+        .collect();
+    let config = GeometryConfig {
+        iterations: Some(15),
+        train_downsample: 2,
+        ..GeometryConfig::default()
+    };
+    let cpu = train_geometry(&scans, &config, &splat::Backend::CPU).expect("cpu geometry");
+    let gpu = train_geometry(&scans, &config, &backend).expect("wgpu geometry");
+    assert_eq!(cpu.stats.residency, Residency::Host);
+    assert_eq!(
+        gpu.stats.residency,
+        Residency::Device,
+        "no densification: on the device"
+    );
+    assert_eq!(gpu.field.len(), cpu.field.len());
+    let gap = (gpu.stats.final_loss - cpu.stats.final_loss).abs() / cpu.stats.final_loss;
+    println!(
+        "geometry, {} Gaussians, 15 iterations: cpu loss {:.5}, device-resident {:.5} ({:.3} %)",
+        cpu.field.len(),
+        cpu.stats.final_loss,
+        gpu.stats.final_loss,
+        100.0 * gap
+    );
+    assert!(gap <= 0.01, "losses differ by {:.3} %", 100.0 * gap);
+    // Adam's early steps are nearly sign steps, so a coordinate whose gradient is at rounding
+    // level can step either way on either backend: judge the means as a whole, against how far
+    // training moved them.
+    let start = grasper::geometry::initial_field(&scans, &config).expect("initial field");
+    let mean_abs = |a: &[f32], b: &[f32]| -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| f64::from((x - y).abs()))
+            .sum::<f64>()
+            / a.len() as f64
+    };
+    let moved_m = mean_abs(&cpu.field.means, &start.means);
+    let apart_m = mean_abs(&gpu.field.means, &cpu.field.means);
+    let far = gpu
+        .field
+        .means
+        .iter()
+        .zip(&cpu.field.means)
+        .filter(|(a, b)| (*a - *b).abs() > 1e-4)
+        .count() as f64
+        / cpu.field.means.len() as f64;
+    println!(
+        "geometry: means moved {moved_m:.2e} m on average, backends {apart_m:.2e} m apart; \
+         {:.3} % of coordinates more than 0.1 mm apart",
+        100.0 * far
+    );
+    assert!(apart_m <= 0.01 * moved_m, "the means follow the CPU's");
+    assert!(
+        far <= 0.01,
+        "{:.3} % of coordinates more than 0.1 mm apart",
+        100.0 * far
+    );
+
+    // `ours` features on the CPU-trained geometry, full-rasterizer path.
+    let models = SimModels2d::new(
+        Vocabulary::from_catalogue(&catalogue),
+        &Models2dConfig::ideal(),
+        3,
+    )
+    .expect("models");
+    let ctx = SceneContext::from_scene(0, &scene, models.text.vocabulary()).expect("context");
+    let outs = grasper::eval::perceive(&scans, &ctx, &models).expect("2d models");
+    let sup: Vec<ViewSupervision<'_>> = scans
+        .iter()
+        .zip(&outs)
+        .map(|(frame, o)| ViewSupervision {
+            frame,
+            features: &o.features,
+            patches: None,
+            dense_clip: None,
+        })
+        .collect();
+    let features = FeatureConfig {
+        iterations: Some(10),
+        ..FeatureConfig::default()
+    };
+    let train = |b: &splat::Backend| {
+        train_features(&cpu.field, &sup, FeatureVariant::Ours, &features, b).expect("features")
+    };
+    let (_, cpu_f) = train(&splat::Backend::CPU);
+    let (_, gpu_f) = train(&backend);
+    assert_eq!(cpu_f.residency, Residency::Host);
+    assert_eq!(
+        gpu_f.residency,
+        Residency::Device,
+        "32-d latents stay on the device"
+    );
+    for (what, c, g) in [
+        (
+            "distillation",
+            cpu_f.final_distill_loss,
+            gpu_f.final_distill_loss,
+        ),
+        (
+            "contrastive",
+            cpu_f.final_contrastive_loss,
+            gpu_f.final_contrastive_loss,
+        ),
+    ] {
+        let gap = (g - c).abs() / c.abs().max(1e-6);
+        println!(
+            "features: {what} loss cpu {c:.5}, device-resident {g:.5} ({:.3} %)",
+            100.0 * gap
+        );
+        assert!(gap <= 0.01, "{what} losses differ by {:.3} %", 100.0 * gap);
+    }
+}

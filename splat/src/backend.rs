@@ -246,6 +246,122 @@ impl Backend {
     }
 }
 
+/// A field trained where the backend keeps it: its values, gradient and Adam state stay on the
+/// device between iterations ([`Backend::resident_training`]). Backends whose memory is the
+/// host's (the CPU) have none: their callers train the host field with
+/// [`crate::optim::Adam`] directly. Without a GPU backend built in, this type has no value.
+#[derive(Debug)]
+pub enum ResidentTraining {
+    /// The wgpu backend's device buffers.
+    #[cfg(feature = "wgpu")]
+    Wgpu(crate::gpu::DeviceTraining),
+}
+
+impl Backend {
+    /// A device-resident training of `field` with Adam `config`, for renders of `channels`:
+    /// `None` for the CPU backend, and for renders wider than the device composites (see
+    /// [`crate::gpu::MAX_DEVICE_FEATURES`]).
+    pub fn resident_training(
+        &self,
+        field: &GaussianField,
+        config: &crate::optim::AdamConfig,
+        channels: ChannelSet,
+    ) -> Result<Option<ResidentTraining>, SplatError> {
+        match self {
+            Self::Cpu(_) => {
+                let _ = (field, config, channels);
+                Ok(None)
+            }
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(r) => Ok(crate::gpu::DeviceTraining::new(r, field, config, channels)?
+                .map(ResidentTraining::Wgpu)),
+        }
+    }
+}
+
+impl ResidentTraining {
+    /// Renders every pixel of the resident field.
+    pub fn forward(
+        &self,
+        camera: &Camera,
+        channels: ChannelSet,
+    ) -> Result<(RenderOutput, BackendState), SplatError> {
+        match self {
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(t) => t
+                .forward(camera, channels)
+                .map(|(o, s)| (o, BackendState::Wgpu(s))),
+            #[cfg(not(feature = "wgpu"))]
+            _ => {
+                let _ = (camera, channels);
+                match *self {}
+            }
+        }
+    }
+
+    /// Renders only `pixels` of the resident field.
+    pub fn forward_sparse(
+        &self,
+        camera: &Camera,
+        channels: ChannelSet,
+        pixels: &[[u32; 2]],
+    ) -> Result<(RenderOutput, BackendState), SplatError> {
+        match self {
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(t) => t
+                .forward_sparse(camera, channels, pixels)
+                .map(|(o, s)| (o, BackendState::Wgpu(s))),
+            #[cfg(not(feature = "wgpu"))]
+            _ => {
+                let _ = (camera, channels, pixels);
+                match *self {}
+            }
+        }
+    }
+
+    /// d loss / d field of the render `state` saved, kept for the next [`Self::step`].
+    pub fn backward(
+        &mut self,
+        state: &BackendState,
+        grad: &RenderOutput,
+    ) -> Result<(), SplatError> {
+        match (self, state) {
+            #[cfg(feature = "wgpu")]
+            (Self::Wgpu(t), BackendState::Wgpu(s)) => t.backward(s, grad),
+            #[cfg(feature = "wgpu")]
+            _ => Err(state_mismatch()),
+            #[cfg(not(feature = "wgpu"))]
+            (this, _) => {
+                let _ = grad;
+                match *this {}
+            }
+        }
+    }
+
+    /// One Adam step at iteration `step` with the last backward's gradient.
+    pub fn step(&mut self, step: u32) -> Result<(), SplatError> {
+        match self {
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(t) => t.step(step),
+            #[cfg(not(feature = "wgpu"))]
+            _ => {
+                let _ = step;
+                match *self {}
+            }
+        }
+    }
+
+    /// The trained field, read back to the host.
+    pub fn field(&self) -> Result<GaussianField, SplatError> {
+        match self {
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(t) => t.field(),
+            #[cfg(not(feature = "wgpu"))]
+            _ => match *self {},
+        }
+    }
+}
+
 macro_rules! each_backend {
     ($self:ident, $r:ident => $body:expr) => {
         match $self {

@@ -27,7 +27,7 @@ impl ChannelSet {
     /// Every channel.
     pub const ALL: ChannelSet = ChannelSet(0b1111);
 
-    fn bit(channel: Channel) -> u8 {
+    const fn bit(channel: Channel) -> u8 {
         match channel {
             Channel::Rgb => 1,
             Channel::Depth => 2,
@@ -42,7 +42,7 @@ impl ChannelSet {
     }
 
     /// This set plus `channel`.
-    pub fn with(self, channel: Channel) -> Self {
+    pub const fn with(self, channel: Channel) -> Self {
         ChannelSet(self.0 | Self::bit(channel))
     }
 

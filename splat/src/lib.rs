@@ -37,7 +37,9 @@ pub mod reference;
 pub mod sh;
 pub mod sparse_adam;
 
-pub use backend::{Backend, BackendChoice, BackendState, CpuRasterizer, Rasterizer};
+pub use backend::{
+    Backend, BackendChoice, BackendState, CpuRasterizer, Rasterizer, ResidentTraining,
+};
 pub use camera::Camera;
 pub use channels::{Channel, ChannelSet, RenderOutput};
 pub use contrib::{Contributions, FrozenView, RowGrad};

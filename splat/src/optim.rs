@@ -324,6 +324,14 @@ impl Default for DensifyConfig {
     }
 }
 
+impl DensifyConfig {
+    /// Whether a refinement can ever run (`refine_every > 0` and a warm-up that ends; the
+    /// geometry default's `warmup_steps = u32::MAX` turns densification off).
+    pub fn refines(&self) -> bool {
+        self.refine_every > 0 && self.warmup_steps < u32::MAX
+    }
+}
+
 /// What one refinement did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct DensifyStats {

@@ -133,6 +133,16 @@ pub(crate) fn validate_inputs(
     config: &RasterConfig,
 ) -> Result<(), SplatError> {
     field.validate()?;
+    validate_view(camera, config)?;
+    if config.check == CheckMode::Finite {
+        field.check_finite()?;
+    }
+    Ok(())
+}
+
+/// The camera and rasterizer-settings part of [`validate_inputs`] (for a field already
+/// checked, such as one held on a device).
+pub(crate) fn validate_view(camera: &Camera, config: &RasterConfig) -> Result<(), SplatError> {
     camera.validate()?;
     if !(config.near_m.is_finite() && config.near_m > 0.0) {
         return Err(SplatError::InvalidConfig {
@@ -145,9 +155,6 @@ pub(crate) fn validate_inputs(
             name: "blur_px2",
             problem: format!("must be finite and non-negative, got {}", config.blur_px2),
         });
-    }
-    if config.check == CheckMode::Finite {
-        field.check_finite()?;
     }
     Ok(())
 }
@@ -441,17 +448,14 @@ pub(crate) fn scatter_pixel(
 /// Refuses a backward whose field or gradient does not belong to the forward that rendered
 /// `gaussian_count` Gaussians into `pixel_count` pixels (every backend's backward checks this).
 pub(crate) fn check_backward_inputs(
-    field: &GaussianField,
+    (field_len, latent_dim): (usize, usize),
     gaussian_count: usize,
     pixel_count: usize,
     grad: &RenderOutput,
 ) -> Result<(), SplatError> {
-    if field.len() != gaussian_count {
+    if field_len != gaussian_count {
         return Err(SplatError::StateMismatch {
-            problem: format!(
-                "field has {} Gaussians, forward had {gaussian_count}",
-                field.len()
-            ),
+            problem: format!("field has {field_len} Gaussians, forward had {gaussian_count}"),
         });
     }
     let p = pixel_count;
@@ -463,7 +467,7 @@ pub(crate) fn check_backward_inputs(
     check_grad_shape("grad.rgb", &grad.rgb, p, 3)?;
     check_grad_shape("grad.depth", &grad.depth, p, 1)?;
     check_grad_shape("grad.normal", &grad.normal, p, 3)?;
-    check_grad_shape("grad.latent", &grad.latent, p, field.latent_dim)?;
+    check_grad_shape("grad.latent", &grad.latent, p, latent_dim)?;
     check_grad_shape("grad.alpha", &grad.alpha, p, 1)?;
     Ok(())
 }
@@ -544,7 +548,12 @@ pub fn backward(
     state: &ForwardState,
     grad: &RenderOutput,
 ) -> Result<FieldGrad, SplatError> {
-    check_backward_inputs(field, state.gaussian_count, state.pixel_count, grad)?;
+    check_backward_inputs(
+        (field.len(), field.latent_dim),
+        state.gaussian_count,
+        state.pixel_count,
+        grad,
+    )?;
     let layout = &state.layout;
     let dim = layout.dim;
     let row = GEOM + dim;

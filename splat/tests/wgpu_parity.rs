@@ -321,3 +321,145 @@ fn wide_latents_are_composited_on_the_cpu() {
     compare(&gpu, "128-d latents", &widest, &cam, false);
     compare(&gpu, "128-d latents", &widest, &cam, true);
 }
+
+/// [`train`] with the field, its gradient and Adam on the device
+/// ([`splat::Backend::resident_training`]).
+fn train_resident(
+    gpu: &WgpuRasterizer,
+    start: &GaussianField,
+    adam: &AdamConfig,
+    cam: &Camera,
+    target: &RenderOutput,
+    steps: u32,
+) -> (GaussianField, f32) {
+    let channels = ChannelSet::NONE.with(Channel::Rgb).with(Channel::Depth);
+    let backend = splat::Backend::Wgpu(gpu.clone());
+    let mut resident = backend
+        .resident_training(start, adam, channels)
+        .expect("resident training")
+        .expect("colour and depth fit on the device");
+    let mut last = f32::NAN;
+    for step in 0..steps {
+        let (out, state) = resident.forward(cam, channels).expect("forward");
+        let rgb = splat::loss::l1(&out.rgb, &target.rgb).expect("rgb loss");
+        let depth = splat::loss::l1(&out.depth, &target.depth).expect("depth loss");
+        last = rgb.value + depth.value;
+        let mut grad = RenderOutput::zeros(out.pixel_count, channels, start.latent_dim);
+        grad.rgb = rgb.grad;
+        grad.depth = depth.grad;
+        resident.backward(&state, &grad).expect("backward");
+        resident.step(step).expect("adam");
+    }
+    (resident.field().expect("read back"), last)
+}
+
+#[test]
+fn a_device_resident_training_follows_the_host_training() {
+    let Some(gpu) = open() else { return };
+    let cpu = CpuRasterizer::default();
+    let cam = common::camera(64, 48);
+    let target_field = common::random_field(21, 200, 1, 4, &cam);
+    let (target, _) = cpu
+        .forward(&target_field, &cam, ChannelSet::ALL)
+        .expect("target");
+    let start = common::random_field(22, 200, 1, 4, &cam);
+    let (cpu_field, cpu_loss) = train(&cpu, &start, &cam, &target, 40);
+    let (gpu_field, gpu_loss) =
+        train_resident(&gpu, &start, &AdamConfig::default(), &cam, &target, 40);
+    let gap = (gpu_loss - cpu_loss).abs() / cpu_loss;
+    println!(
+        "resident training: cpu {cpu_loss:.5}, resident {gpu_loss:.5}, differ by {:.3} %",
+        100.0 * gap
+    );
+    assert!(gap <= 0.01, "final losses differ by {:.3} %", 100.0 * gap);
+    // Every parameter moved, and by what the host moved it (trajectories part by rounding).
+    for param in [
+        Param::Means,
+        Param::LogScales,
+        Param::Rotations,
+        Param::Opacity,
+        Param::Sh,
+        Param::Latent,
+    ] {
+        let moved = |f: &GaussianField| -> Vec<f32> {
+            f.param(param)
+                .iter()
+                .zip(start.param(param))
+                .map(|(a, b)| a - b)
+                .collect()
+        };
+        let (host, device) = (moved(&cpu_field), moved(&gpu_field));
+        let worst = relative(&device, &host);
+        println!("resident training: {param:?} moved {worst:.2e} relative off the host's");
+        if host.iter().any(|d| *d != 0.0) {
+            assert!(worst <= 1e-2, "{param:?}: {worst}");
+        }
+    }
+
+    // Gradient accumulation (the official schedule: means, SH and latents every 10 steps).
+    let accumulating = AdamConfig::official_with_accumulation(30_000);
+    let mut field = start.clone();
+    let mut adam = Adam::new(accumulating.clone(), &field);
+    let channels = ChannelSet::NONE.with(Channel::Rgb).with(Channel::Depth);
+    let mut host_loss = f32::NAN;
+    for step in 0..40 {
+        let (out, state) = cpu.forward(&field, &cam, channels).expect("forward");
+        let rgb = splat::loss::l1(&out.rgb, &target.rgb).expect("rgb loss");
+        let depth = splat::loss::l1(&out.depth, &target.depth).expect("depth loss");
+        host_loss = rgb.value + depth.value;
+        let mut grad = RenderOutput::zeros(out.pixel_count, channels, field.latent_dim);
+        grad.rgb = rgb.grad;
+        grad.depth = depth.grad;
+        let g = cpu.backward(&field, &state, &grad).expect("backward");
+        adam.step(&mut field, &g, step).expect("adam");
+    }
+    let (_, resident_loss) = train_resident(&gpu, &start, &accumulating, &cam, &target, 40);
+    let gap = (resident_loss - host_loss).abs() / host_loss;
+    println!(
+        "resident training with accumulation: cpu {host_loss:.5}, resident {resident_loss:.5}, \
+         differ by {:.3} %",
+        100.0 * gap
+    );
+    assert!(gap <= 0.01, "final losses differ by {:.3} %", 100.0 * gap);
+}
+
+#[test]
+fn a_resident_training_refuses_steps_out_of_order() {
+    let Some(gpu) = open() else { return };
+    let cam = common::camera(32, 32);
+    let field = common::random_field(3, 20, 0, 0, &cam);
+    let channels = ChannelSet::ALL;
+    let backend = splat::Backend::Wgpu(gpu.clone());
+    let mut resident = backend
+        .resident_training(&field, &AdamConfig::default(), channels)
+        .expect("resident")
+        .expect("on the device");
+    let err = resident.step(0).expect_err("no gradient yet");
+    assert!(err.to_string().contains("backward first"), "{err}");
+    let (out, state) = resident.forward(&cam, channels).expect("forward");
+    let grad = RenderOutput::zeros(out.pixel_count, channels, 0);
+    resident.backward(&state, &grad).expect("backward");
+    let err = resident.backward(&state, &grad).expect_err("not stepped");
+    assert!(err.to_string().contains("not been stepped"), "{err}");
+    resident.step(0).expect("step");
+    let wrong = RenderOutput::zeros(10, channels, 0);
+    let err = resident.backward(&state, &wrong).expect_err("wrong size");
+    assert!(err.to_string().contains("pixels"), "{err}");
+    // A state of the host path (another field) is refused.
+    let (_, other) = backend
+        .forward(&field, &cam, channels)
+        .expect("host forward");
+    let err = resident.backward(&other, &grad).expect_err("another field");
+    assert!(err.to_string().contains("another field"), "{err}");
+    // A field of zero gradient is unchanged by the step; the read back is the upload.
+    let back = resident.field().expect("read back");
+    assert_eq!(back, field, "a zero gradient moves nothing");
+    // 512-d latents are composited on the CPU: no resident training for them.
+    let wide = common::random_field(9, 20, 0, 512, &cam);
+    assert!(
+        backend
+            .resident_training(&wide, &AdamConfig::default(), channels)
+            .expect("checked")
+            .is_none()
+    );
+}

@@ -21,8 +21,12 @@
 //! sums are float atomics (compare-and-swap loops) whose order depends on scheduling, so the
 //! backward is not bit-reproducible from run to run either.
 //!
-//! What is not on the device yet: the field is uploaded at every forward and gradients come
-//! back to the host, where the optimiser (Adam) runs, as with the CPU backend.
+//! Through [`crate::Rasterizer`] the field is uploaded at every forward and the gradients come
+//! back to the host, where the optimiser (Adam) runs, as with the CPU backend. A training loop
+//! that wants neither uses [`DeviceTraining`] (via [`crate::Backend::resident_training`]): the
+//! packed field, its gradient and the Adam moments stay on the device across iterations, one
+//! more kernel (`adam`, adam.wgsl) steps it, and only the rendered images (for the host's
+//! losses), the image gradients and, at the end, the trained field cross the bus.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -35,6 +39,9 @@ use crate::error::SplatError;
 use crate::field::{FieldGrad, GaussianField};
 use crate::project::{CamPre, TILE_SIZE};
 use crate::raster::{self, CheckMode, ForwardState, Pixels, RasterConfig};
+
+mod resident;
+pub use resident::DeviceTraining;
 
 /// The environment variable that names a wgpu adapter (a case-insensitive substring of its
 /// name, e.g. `llvmpipe` for Mesa's software Vulkan); without it only hardware adapters are
@@ -285,7 +292,18 @@ impl GpuContext {
         buffers: &[&wgpu::Buffer],
         groups: u32,
     ) {
-        let pipeline = kernels.get(entry);
+        self.dispatch_pipeline(encoder, kernels.get(entry), entry, buffers, groups);
+    }
+
+    /// [`Self::dispatch`] of a pipeline outside the per-feature-length kernel sets.
+    fn dispatch_pipeline(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        pipeline: &wgpu::ComputePipeline,
+        entry: &str,
+        buffers: &[&wgpu::Buffer],
+        groups: u32,
+    ) {
         let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
             .iter()
             .enumerate()
@@ -380,6 +398,62 @@ impl GpuContext {
     }
 }
 
+/// The sizes of a field, all a render needs of it besides its values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct FieldShape {
+    len: usize,
+    sh_degree: u32,
+    sh_coeffs: usize,
+    latent_dim: usize,
+}
+
+impl FieldShape {
+    fn of(field: &GaussianField) -> Self {
+        Self {
+            len: field.len(),
+            sh_degree: field.sh_degree,
+            sh_coeffs: field.sh_coeffs(),
+            latent_dim: field.latent_dim,
+        }
+    }
+
+    /// Floats of the packed field ([`pack_field`]).
+    fn packed_len(self) -> usize {
+        self.len * (3 + 3 + 4 + 1 + 3 * self.sh_coeffs + self.latent_dim)
+    }
+
+    /// Floats of the packed gradient: the packed field's layout, then the per-Gaussian
+    /// densification statistics (screen-space gradient norm, radius).
+    fn grad_len(self) -> usize {
+        self.packed_len() + 2 * self.len
+    }
+}
+
+/// The field as the kernels read it: `means 3N | log_scales 3N | rotations 4N | opacity N |
+/// sh 3KN | latents DN` (`off_*` in common.wgsl).
+fn pack_field(field: &GaussianField) -> Vec<f32> {
+    let mut packed = Vec::with_capacity(FieldShape::of(field).packed_len());
+    for a in [
+        &field.means,
+        &field.log_scales,
+        &field.rotations,
+        &field.opacity_logits,
+        &field.sh,
+        &field.latents,
+    ] {
+        packed.extend_from_slice(a);
+    }
+    packed
+}
+
+/// Where a forward reads the field from.
+enum FieldSource<'a> {
+    /// A host field, packed and uploaded for this render.
+    Host(&'a GaussianField),
+    /// A packed field already on the device ([`resident::DeviceTraining`]).
+    Device(&'a wgpu::Buffer, FieldShape),
+}
+
 /// The per-render constants (`Params` in common.wgsl).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
@@ -403,7 +477,7 @@ impl Params {
     fn new(
         cam: &CamPre,
         camera: &Camera,
-        field: &GaussianField,
+        field: FieldShape,
         layout: &FeatureLayout,
         pixel_count: usize,
     ) -> Self {
@@ -422,7 +496,7 @@ impl Params {
             centre: [cam.centre.x, cam.centre.y, cam.centre.z, cam.blur_px2],
             image: [camera.width, camera.height, cam.tiles_x, cam.tiles_y],
             sizes: [
-                field.len() as u32,
+                field.len as u32,
                 field.sh_degree,
                 field.latent_dim as u32,
                 pixel_count as u32,
@@ -433,7 +507,7 @@ impl Params {
                 off(layout.normal),
                 off(layout.latent),
             ],
-            misc: [field.sh_coeffs() as u32, 0, cam.tiles_x * cam.tiles_y, 0],
+            misc: [field.sh_coeffs as u32, 0, cam.tiles_x * cam.tiles_y, 0],
         }
     }
 }
@@ -459,6 +533,7 @@ enum StateKind {
 
 struct DeviceState {
     layout: FeatureLayout,
+    shape: FieldShape,
     gaussian_count: usize,
     pixel_count: usize,
     sparse: bool,
@@ -540,26 +615,40 @@ impl WgpuRasterizer {
 
     fn forward_impl(
         &self,
-        field: &GaussianField,
+        source: FieldSource<'_>,
         camera: &Camera,
         channels: ChannelSet,
         pixels: Pixels<'_>,
     ) -> Result<(RenderOutput, GpuState), SplatError> {
-        let layout = FeatureLayout::new(channels, field.latent_dim);
+        let shape = match &source {
+            FieldSource::Host(field) => FieldShape::of(field),
+            FieldSource::Device(_, shape) => *shape,
+        };
+        let layout = FeatureLayout::new(channels, shape.latent_dim);
         let dim = layout.dim;
-        if dim > MAX_DEVICE_FEATURES {
-            let (output, state) = raster::forward(field, camera, channels, pixels, &self.config)?;
-            return Ok((
-                output,
-                GpuState {
-                    inner: StateKind::Host(state),
-                },
-            ));
+        match &source {
+            FieldSource::Host(field) if dim > MAX_DEVICE_FEATURES => {
+                let (output, state) =
+                    raster::forward(field, camera, channels, pixels, &self.config)?;
+                return Ok((
+                    output,
+                    GpuState {
+                        inner: StateKind::Host(state),
+                    },
+                ));
+            }
+            FieldSource::Host(field) => raster::validate_inputs(field, camera, &self.config)?,
+            FieldSource::Device(..) if dim > MAX_DEVICE_FEATURES => {
+                return Err(gpu_error(format!(
+                    "a device-resident field renders at most {MAX_DEVICE_FEATURES} packed \
+                     values, not {dim}"
+                )));
+            }
+            FieldSource::Device(..) => raster::validate_view(camera, &self.config)?,
         }
-        raster::validate_inputs(field, camera, &self.config)?;
         let ctx = &*self.context;
         let cam = CamPre::new(camera, self.config.near_m, self.config.blur_px2);
-        let n = field.len();
+        let n = shape.len;
         let tiles = (cam.tiles_x * cam.tiles_y) as usize;
         let (sparse, list, pixel_count, needed) = match pixels {
             Pixels::Full => (false, Vec::new(), camera.pixel_count(), vec![1u32; tiles]),
@@ -586,7 +675,7 @@ impl WgpuRasterizer {
         }
         let kernels = ctx.kernels(dim)?;
         ctx.guarded("wgpu forward", || {
-            let params = Params::new(&cam, camera, field, &layout, pixel_count);
+            let params = Params::new(&cam, camera, shape, &layout, pixel_count);
             let params_buf = ctx
                 .device
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -594,25 +683,12 @@ impl WgpuRasterizer {
                     contents: bytemuck::bytes_of(&params),
                     usage: wgpu::BufferUsages::UNIFORM,
                 });
-            let mut packed = Vec::with_capacity(
-                field.means.len()
-                    + field.log_scales.len()
-                    + field.rotations.len()
-                    + field.opacity_logits.len()
-                    + field.sh.len()
-                    + field.latents.len(),
-            );
-            for a in [
-                &field.means,
-                &field.log_scales,
-                &field.rotations,
-                &field.opacity_logits,
-                &field.sh,
-                &field.latents,
-            ] {
-                packed.extend_from_slice(a);
-            }
-            let field_buf = ctx.storage("field", bytemuck::cast_slice(&packed));
+            let field_buf = match &source {
+                FieldSource::Host(field) => {
+                    ctx.storage("field", bytemuck::cast_slice(&pack_field(field)))
+                }
+                FieldSource::Device(buffer, _) => (*buffer).clone(),
+            };
             let needed_buf = ctx.storage("needed", bytemuck::cast_slice(&needed));
             let pixels_buf = ctx.storage("pixels", bytemuck::cast_slice(&list));
             let proj = ctx.zeroed("proj", n * PROJ * 4);
@@ -700,13 +776,14 @@ impl WgpuRasterizer {
             )?;
             let composited = floats(&read[0]);
             let states: Vec<u32> = bytemuck::pod_collect_to_vec(&read[1]);
-            let mut output = RenderOutput::zeros(pixel_count, channels, field.latent_dim);
+            let mut output = RenderOutput::zeros(pixel_count, channels, shape.latent_dim);
             for o in 0..pixel_count {
                 raster::scatter_pixel(&mut output, &layout, o, &composited[o * dim..(o + 1) * dim]);
                 output.alpha[o] = 1.0 - f32::from_bits(states[2 * o]);
             }
             let state = DeviceState {
                 layout,
+                shape,
                 gaussian_count: n,
                 pixel_count,
                 sparse,
@@ -742,57 +819,20 @@ impl WgpuRasterizer {
             StateKind::Host(h) => return raster::backward(field, h, grad),
             StateKind::Device(d) => d,
         };
-        raster::check_backward_inputs(field, state.gaussian_count, state.pixel_count, grad)?;
-        let p = state.pixel_count;
+        raster::check_backward_inputs(
+            (field.len(), field.latent_dim),
+            state.gaussian_count,
+            state.pixel_count,
+            grad,
+        )?;
         let ctx = &*self.context;
-        let dim = state.layout.dim;
         let n = state.gaussian_count;
-        // Per pixel: d features (F), d alpha, and F zeros the kernels use as scratch.
-        let mut packed = vec![0.0f32; p * (2 * dim + 1)];
-        let mut row = vec![0.0f32; dim];
-        for (o, dst) in packed.chunks_exact_mut(2 * dim + 1).enumerate() {
-            let g_alpha = raster::gather_grad(grad, &state.layout, o, &mut row);
-            dst[..dim].copy_from_slice(&row);
-            dst[dim] = g_alpha;
-        }
-        let k = field.sh_coeffs();
-        let d = field.latent_dim;
-        let grad_len = n * (3 + 3 + 4 + 1 + 3 * k + d + 2);
-        let kernels = &state.kernels;
+        let k = state.shape.sh_coeffs;
+        let d = state.shape.latent_dim;
+        let grad_len = state.shape.grad_len();
         let out = ctx.guarded("wgpu backward", || {
-            let grad_out = ctx.storage("grad out", bytemuck::cast_slice(&packed));
-            let rows = ctx.zeroed("rows", n * (GEOM + dim) * 4);
             let grad_buf = ctx.zeroed("grad", grad_len * 4);
-            let mut encoder = ctx
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("backward"),
-                });
-            // The sparse kernel binds the same buffers plus the pixel list.
-            let mut composite = vec![
-                &state.params,
-                &state.proj,
-                &state.feats,
-                &state.tile_offsets,
-                &state.entries,
-                &grad_out,
-                &state.pixel_state,
-                &rows,
-            ];
-            let entry = if state.sparse {
-                composite.push(&state.pixels);
-                "backward_pixels"
-            } else {
-                "backward_tile"
-            };
-            ctx.dispatch(&mut encoder, kernels, entry, &composite, state.groups);
-            ctx.dispatch(
-                &mut encoder,
-                kernels,
-                "backward_gaussians",
-                &[&state.params, &state.field, &state.proj, &rows, &grad_buf],
-                (n as u32).div_ceil(WORKGROUP),
-            );
+            let encoder = self.encode_backward(state, grad, &grad_buf);
             let read = ctx.submit_and_read(encoder, &[(&grad_buf, grad_len * 4)])?;
             let all = floats(&read[0]);
             let mut rest = &all[..];
@@ -817,6 +857,63 @@ impl WgpuRasterizer {
         }
         Ok(out)
     }
+
+    /// Records the backward of the render `state` saved, for d loss / d outputs `grad`, into
+    /// `grad_buf` (the packed gradient, [`FieldShape::grad_len`] floats, zeroed first).
+    fn encode_backward(
+        &self,
+        state: &DeviceState,
+        grad: &RenderOutput,
+        grad_buf: &wgpu::Buffer,
+    ) -> wgpu::CommandEncoder {
+        let ctx = &*self.context;
+        let p = state.pixel_count;
+        let dim = state.layout.dim;
+        let n = state.gaussian_count;
+        // Per pixel: d features (F), d alpha, and F zeros the kernels use as scratch.
+        let mut packed = vec![0.0f32; p * (2 * dim + 1)];
+        let mut row = vec![0.0f32; dim];
+        for (o, dst) in packed.chunks_exact_mut(2 * dim + 1).enumerate() {
+            let g_alpha = raster::gather_grad(grad, &state.layout, o, &mut row);
+            dst[..dim].copy_from_slice(&row);
+            dst[dim] = g_alpha;
+        }
+        let kernels = &state.kernels;
+        let grad_out = ctx.storage("grad out", bytemuck::cast_slice(&packed));
+        let rows = ctx.zeroed("rows", n * (GEOM + dim) * 4);
+        let mut encoder = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("backward"),
+            });
+        encoder.clear_buffer(grad_buf, 0, None);
+        // The sparse kernel binds the same buffers plus the pixel list.
+        let mut composite = vec![
+            &state.params,
+            &state.proj,
+            &state.feats,
+            &state.tile_offsets,
+            &state.entries,
+            &grad_out,
+            &state.pixel_state,
+            &rows,
+        ];
+        let entry = if state.sparse {
+            composite.push(&state.pixels);
+            "backward_pixels"
+        } else {
+            "backward_tile"
+        };
+        ctx.dispatch(&mut encoder, kernels, entry, &composite, state.groups);
+        ctx.dispatch(
+            &mut encoder,
+            kernels,
+            "backward_gaussians",
+            &[&state.params, &state.field, &state.proj, &rows, grad_buf],
+            (n as u32).div_ceil(WORKGROUP),
+        );
+        encoder
+    }
 }
 
 impl crate::backend::Rasterizer for WgpuRasterizer {
@@ -828,7 +925,7 @@ impl crate::backend::Rasterizer for WgpuRasterizer {
         camera: &Camera,
         channels: ChannelSet,
     ) -> Result<(RenderOutput, GpuState), SplatError> {
-        self.forward_impl(field, camera, channels, Pixels::Full)
+        self.forward_impl(FieldSource::Host(field), camera, channels, Pixels::Full)
     }
 
     fn forward_sparse(
@@ -838,7 +935,12 @@ impl crate::backend::Rasterizer for WgpuRasterizer {
         channels: ChannelSet,
         pixels: &[[u32; 2]],
     ) -> Result<(RenderOutput, GpuState), SplatError> {
-        self.forward_impl(field, camera, channels, Pixels::Sparse(pixels))
+        self.forward_impl(
+            FieldSource::Host(field),
+            camera,
+            channels,
+            Pixels::Sparse(pixels),
+        )
     }
 
     fn backward(

@@ -1,0 +1,320 @@
+//! Training with the field on the device: the packed field, its gradient and the Adam state
+//! (moments and gradient accumulators) live in device buffers for the whole training, and the
+//! `adam` kernel (adam.wgsl) steps them. What crosses the bus per iteration is what the host's
+//! losses need: the rendered images down, d loss / d images up. The trained field comes back
+//! once, at the end ([`DeviceTraining::field`]).
+//!
+//! The optimiser is [`crate::optim::Adam`]'s arithmetic per element (the same update, the same
+//! per-group schedules, bias corrections and gradient accumulation, all computed on the host in
+//! the same `f32` functions), so a device-resident training follows the host one to float
+//! rounding. What it does not do: densification (it needs the gradients and the field on the
+//! host; callers that densify train through [`crate::Rasterizer`] instead), and the per-step
+//! finite check of the field (a NaN in the field reaches the rendered images, so the caller's
+//! loss check sees it one iteration later).
+
+use wgpu::util::DeviceExt as _;
+
+use super::{
+    FieldShape, FieldSource, GpuState, MAX_DEVICE_FEATURES, StateKind, WORKGROUP, WgpuRasterizer,
+    floats, pack_field,
+};
+use crate::camera::Camera;
+use crate::channels::{ChannelSet, FeatureLayout, RenderOutput};
+use crate::error::SplatError;
+use crate::field::{GaussianField, Param};
+use crate::optim::AdamConfig;
+use crate::raster::{self, Pixels};
+
+const ADAM: &str = include_str!("adam.wgsl");
+
+/// The per-group constants of one `adam` dispatch (`AdamParams` in adam.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+struct AdamParams {
+    range: [u32; 4],
+    coeffs: [f32; 4],
+    bias: [f32; 4],
+}
+
+/// Where a parameter array sits in the packed field: first float and length.
+fn packed_range(shape: FieldShape, param: Param) -> (usize, usize) {
+    let n = shape.len;
+    let k = shape.sh_coeffs;
+    match param {
+        Param::Means => (0, 3 * n),
+        Param::LogScales => (3 * n, 3 * n),
+        Param::Rotations => (6 * n, 4 * n),
+        Param::Opacity => (10 * n, n),
+        Param::Sh => (11 * n, 3 * k * n),
+        Param::Latent => ((11 + 3 * k) * n, shape.latent_dim * n),
+    }
+}
+
+/// Host-side counters of one Adam group (the moments are on the device).
+#[derive(Clone, Copy, Debug, Default)]
+struct GroupCounters {
+    accumulated: u32,
+    updates: u32,
+}
+
+/// A field, its gradient and its Adam state held on the device for a training loop:
+/// `forward` renders the resident field, `backward` leaves d loss / d field on the device, and
+/// `step` applies Adam there. Built by [`crate::Backend::resident_training`].
+pub struct DeviceTraining {
+    rasterizer: WgpuRasterizer,
+    shape: FieldShape,
+    config: AdamConfig,
+    counters: Vec<GroupCounters>,
+    field: wgpu::Buffer,
+    grad: wgpu::Buffer,
+    m: wgpu::Buffer,
+    v: wgpu::Buffer,
+    acc: wgpu::Buffer,
+    adam: wgpu::ComputePipeline,
+    /// A backward wrote `grad` and no step has used it yet.
+    gradient_pending: bool,
+}
+
+impl std::fmt::Debug for DeviceTraining {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DeviceTraining")
+            .field("gaussians", &self.shape.len)
+            .field("adapter", &self.rasterizer.context().adapter_name())
+            .finish()
+    }
+}
+
+impl DeviceTraining {
+    /// Uploads `field` and zero Adam state for `config`. `None` when renders with `channels`
+    /// are wider than [`MAX_DEVICE_FEATURES`] (such fields train through the host).
+    pub fn new(
+        rasterizer: &WgpuRasterizer,
+        field: &GaussianField,
+        config: &AdamConfig,
+        channels: ChannelSet,
+    ) -> Result<Option<Self>, SplatError> {
+        if FeatureLayout::new(channels, field.latent_dim).dim > MAX_DEVICE_FEATURES {
+            return Ok(None);
+        }
+        field.validate()?;
+        field.check_finite()?;
+        let shape = FieldShape::of(field);
+        for g in &config.groups {
+            let (start, len) = packed_range(shape, g.param);
+            if len != field.param(g.param).len() || start + len > shape.packed_len() {
+                return Err(SplatError::Shape {
+                    name: g.param.grad_name(),
+                    expected: field.param(g.param).len(),
+                    actual: len,
+                });
+            }
+        }
+        let ctx = rasterizer.context();
+        ctx.guarded("uploading the field for device training", || {
+            let bytes = shape.packed_len() * 4;
+            let module = ctx
+                .device
+                .create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some("adam"),
+                    source: wgpu::ShaderSource::Wgsl(ADAM.into()),
+                });
+            let adam = ctx
+                .device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some("adam"),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some("adam"),
+                    compilation_options: Default::default(),
+                    cache: None,
+                });
+            Ok(Self {
+                rasterizer: rasterizer.clone(),
+                shape,
+                config: config.clone(),
+                counters: vec![GroupCounters::default(); config.groups.len()],
+                field: ctx.storage("resident field", bytemuck::cast_slice(&pack_field(field))),
+                grad: ctx.zeroed("resident grad", shape.grad_len() * 4),
+                m: ctx.zeroed("adam m", bytes),
+                v: ctx.zeroed("adam v", bytes),
+                acc: ctx.zeroed("adam accumulator", bytes),
+                adam,
+                gradient_pending: false,
+            })
+        })
+        .map(Some)
+    }
+
+    /// Number of Gaussians.
+    pub fn len(&self) -> usize {
+        self.shape.len
+    }
+
+    /// Whether the field has no Gaussian.
+    pub fn is_empty(&self) -> bool {
+        self.shape.len == 0
+    }
+
+    /// Renders every pixel of the resident field.
+    pub fn forward(
+        &self,
+        camera: &Camera,
+        channels: ChannelSet,
+    ) -> Result<(RenderOutput, GpuState), SplatError> {
+        self.rasterizer.forward_impl(
+            FieldSource::Device(&self.field, self.shape),
+            camera,
+            channels,
+            Pixels::Full,
+        )
+    }
+
+    /// Renders only `pixels` of the resident field.
+    pub fn forward_sparse(
+        &self,
+        camera: &Camera,
+        channels: ChannelSet,
+        pixels: &[[u32; 2]],
+    ) -> Result<(RenderOutput, GpuState), SplatError> {
+        self.rasterizer.forward_impl(
+            FieldSource::Device(&self.field, self.shape),
+            camera,
+            channels,
+            Pixels::Sparse(pixels),
+        )
+    }
+
+    /// d loss / d field of the render `state` saved, left in the device's gradient buffer for
+    /// the next [`Self::step`]. Refused when the state comes from another field, or when the
+    /// previous gradient has not been stepped yet.
+    pub fn backward(&mut self, state: &GpuState, grad: &RenderOutput) -> Result<(), SplatError> {
+        let StateKind::Device(state) = &state.inner else {
+            return Err(SplatError::StateMismatch {
+                problem: "the forward state was rendered on the host, not from the resident field"
+                    .into(),
+            });
+        };
+        if state.field != self.field {
+            return Err(SplatError::StateMismatch {
+                problem: "the forward state comes from another field".into(),
+            });
+        }
+        if self.gradient_pending {
+            return Err(SplatError::StateMismatch {
+                problem: "the previous gradient has not been stepped yet".into(),
+            });
+        }
+        raster::check_backward_inputs(
+            (self.shape.len, self.shape.latent_dim),
+            state.gaussian_count,
+            state.pixel_count,
+            grad,
+        )?;
+        let ctx = self.rasterizer.context();
+        ctx.guarded("wgpu resident backward", || {
+            let encoder = self.rasterizer.encode_backward(state, grad, &self.grad);
+            ctx.queue.submit([encoder.finish()]);
+            Ok(())
+        })?;
+        self.gradient_pending = true;
+        Ok(())
+    }
+
+    /// One Adam step at iteration `step` (which sets the learning rates) with the gradient of
+    /// the last [`Self::backward`]; as [`crate::optim::Adam::step`], a group that accumulates
+    /// over several steps only adds the gradient until its step count is reached.
+    pub fn step(&mut self, step: u32) -> Result<(), SplatError> {
+        if !self.gradient_pending {
+            return Err(SplatError::StateMismatch {
+                problem: "an Adam step needs a backward first".into(),
+            });
+        }
+        let (b1, b2, eps) = (self.config.beta1, self.config.beta2, self.config.eps);
+        let ctx = self.rasterizer.context();
+        ctx.guarded("wgpu Adam step", || {
+            let mut encoder = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("adam"),
+                });
+            for (g, c) in self.config.groups.iter().zip(&mut self.counters) {
+                let (start, len) = packed_range(self.shape, g.param);
+                c.accumulated += 1;
+                let update = c.accumulated >= g.accumulate_steps.max(1);
+                let (lr, bc1, bc2) = if update {
+                    c.accumulated = 0;
+                    c.updates += 1;
+                    (
+                        g.lr.at(step),
+                        1.0 - b1.powi(c.updates as i32),
+                        1.0 - b2.powi(c.updates as i32),
+                    )
+                } else {
+                    (0.0, 1.0, 1.0)
+                };
+                let params = AdamParams {
+                    range: [start as u32, len as u32, u32::from(update), 0],
+                    coeffs: [b1, b2, eps, lr],
+                    bias: [bc1, bc2, 0.0, 0.0],
+                };
+                let uniform = ctx
+                    .device
+                    .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some("adam params"),
+                        contents: bytemuck::bytes_of(&params),
+                        usage: wgpu::BufferUsages::UNIFORM,
+                    });
+                ctx.dispatch_pipeline(
+                    &mut encoder,
+                    &self.adam,
+                    "adam",
+                    &[
+                        &uniform,
+                        &self.field,
+                        &self.grad,
+                        &self.m,
+                        &self.v,
+                        &self.acc,
+                    ],
+                    (len as u32).div_ceil(WORKGROUP),
+                );
+            }
+            ctx.queue.submit([encoder.finish()]);
+            Ok(())
+        })?;
+        self.gradient_pending = false;
+        Ok(())
+    }
+
+    /// The trained field, read back from the device.
+    pub fn field(&self) -> Result<GaussianField, SplatError> {
+        let ctx = self.rasterizer.context();
+        let shape = self.shape;
+        let values = ctx.guarded("reading the resident field back", || {
+            let encoder = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("field readback"),
+                });
+            let read = ctx.submit_and_read(encoder, &[(&self.field, shape.packed_len() * 4)])?;
+            Ok(floats(&read[0]))
+        })?;
+        let mut field = GaussianField::new(shape.len, shape.sh_degree, shape.latent_dim)?;
+        let mut rest = &values[..];
+        for param in [
+            Param::Means,
+            Param::LogScales,
+            Param::Rotations,
+            Param::Opacity,
+            Param::Sh,
+            Param::Latent,
+        ] {
+            let (_, len) = packed_range(shape, param);
+            let (head, tail) = rest.split_at(len);
+            field.param_mut(param).copy_from_slice(head);
+            rest = tail;
+        }
+        field.check_finite()?;
+        Ok(field)
+    }
+}
