@@ -36,6 +36,15 @@ const SEED: u64 = 11;
 /// mask, so per pixel it is sampled tens of times less often than a small object, and the
 /// table Gaussians that reach into an object's often-sampled boundary pixels are pulled
 /// towards the object and rarely pulled back.
+///
+/// It is the decoder's training that spills (measured at 9de8234, default samples, each one
+/// run): the weighted-average start alone (1 iteration) gives mIoU 0.929, with 0 refinement
+/// passes 0.920; trained to the plateau 0.827 (800 fixed iterations 0.833, accuracy 0.818);
+/// with the decoder frozen at its start (learning rate 1e-9) and the latents trained 0.933;
+/// with the latents frozen and the decoder trained 0.824; without the contrastive term 0.839.
+/// The paper trains the decoder jointly (`FeatureConfig::decoder_lr` is the official code's),
+/// so the default keeps it; a nonlinear decoder fitted mostly on object pixels learns to map
+/// the object-table blends of boundary pixels to the object.
 const DISTILL_PIXELS: usize = 16_000;
 /// Contrastive pairs n per view of the mIoU test (area-proportional, as the default).
 const CONTRASTIVE_PAIRS: usize = 12_800;

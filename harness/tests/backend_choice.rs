@@ -207,3 +207,65 @@ fn fields_train_on_the_device_and_follow_the_cpu() {
         assert!(gap <= 0.01, "{what} losses differ by {:.3} %", 100.0 * gap);
     }
 }
+
+/// Table I of the smoke scene with `--backend wgpu` against `--backend cpu` (the table-level
+/// parity check), at a 160 x 120 capture (80 x 60 training), so that a software adapter runs it
+/// in minutes (the full smoke preset takes about half an hour on llvmpipe): every method's
+/// mIoU and localisation accuracy on wgpu lie inside the CPU's 95 % bootstrap CI, widened by
+/// one record's weight (the backends agree to float rounding, which can flip one record).
+#[cfg(feature = "wgpu")]
+#[test]
+fn smoke_table1_on_wgpu_lies_inside_the_cpu_intervals() {
+    if let Err(e) = splat::Backend::select(splat::BackendChoice::Wgpu) {
+        println!("skipped: no wgpu adapter ({e})");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |backend: &str| -> serde_json::Value {
+        let out = tmp.path().join(backend);
+        let o = bench()
+            .args([
+                "run",
+                "--preset",
+                "smoke",
+                "--tables",
+                "1",
+                "--resolution",
+                "160x120",
+            ])
+            .args(["--backend", backend, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{backend}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    let cpu = run("cpu");
+    let gpu = run("wgpu");
+    let rows = |r: &serde_json::Value| r["table1"].as_array().unwrap().clone();
+    let (cpu_rows, gpu_rows) = (rows(&cpu), rows(&gpu));
+    assert_eq!(cpu_rows.len(), gpu_rows.len(), "the same methods");
+    assert!(!cpu_rows.is_empty());
+    for (c, g) in cpu_rows.iter().zip(&gpu_rows) {
+        let method = c["method"].as_str().unwrap();
+        assert_eq!(g["method"], c["method"]);
+        let slack = 1.0 / c["records"].as_f64().unwrap().max(1.0);
+        for (value, ci) in [("miou", "miou_ci"), ("accuracy", "accuracy_ci")] {
+            let v = g[value].as_f64().unwrap();
+            let (lo, hi) = (c[ci]["lo"].as_f64().unwrap(), c[ci]["hi"].as_f64().unwrap());
+            println!(
+                "{method:24} {value:8} cpu {:.3} [{lo:.3}, {hi:.3}], wgpu {v:.3}",
+                c[value].as_f64().unwrap()
+            );
+            assert!(
+                v >= lo - slack && v <= hi + slack,
+                "{method} {value}: wgpu {v:.3} outside the CPU's [{lo:.3}, {hi:.3}]"
+            );
+        }
+    }
+}
