@@ -11,9 +11,8 @@
 //!    batches) or `forward` (sparse lists: per pixel): front-to-back compositing of every
 //!    requested channel;
 //!
-//! and the backward two more: `backward_tile` (full images) or `backward_pixels` (sparse lists)
-//! (per pixel, back to front, adding to per-Gaussian gradient rows; one pass per block of at
-//! most 128 features) and `backward_gaussians` (per Gaussian, projection backward).
+//! and the backward two more: `backward_pixels` (per pixel, back to front, adding to
+//! per-Gaussian gradient rows) and `backward_gaussians` (per Gaussian, projection backward).
 //!
 //! Conventions are the CPU backend's: the same culling, Jacobian clamp, low-pass, alpha clamp
 //! (0.99), skip below 1/255, exclusive early stop at transmittance 1e-4, depth-then-index order.
