@@ -300,21 +300,26 @@ fn a_backward_with_a_mismatched_gradient_is_refused() {
 }
 
 #[test]
-fn clip_width_latents_are_composited_on_the_device() {
-    // Methods without the distillation module composite CLIP-width latents (3 + 1 + 3 + 512
-    // packed values with every channel): on the device, the backward in feature blocks.
+fn wide_latents_are_composited_on_the_cpu() {
+    // Methods without the distillation module composite CLIP-width latents; renders wider than
+    // MAX_DEVICE_FEATURES run on the CPU rasterizer inside the wgpu backend, so they match.
     let Some(gpu) = open() else { return };
     let cam = common::camera(64, 48);
     let wide = common::random_field(9, 120, 0, 512, &cam);
     let (_, state) = gpu.forward(&wide, &cam, ChannelSet::ALL).expect("forward");
-    assert!(state.on_device(), "519 values are composited on the device");
+    assert!(
+        !state.on_device(),
+        "3 + 1 + 3 + 512 values exceed the device limit"
+    );
     compare(&gpu, "512-d latents", &wide, &cam, false);
-    compare(&gpu, "512-d latents", &wide, &cam, true);
-    // Wider than MAX_DEVICE_FEATURES: the CPU rasterizer inside the backend, the same images.
-    let wider = common::random_field(9, 60, 0, 600, &cam);
-    let (_, state) = gpu.forward(&wider, &cam, ChannelSet::ALL).expect("forward");
-    assert!(!state.on_device(), "607 values exceed the device limit");
-    compare(&gpu, "600-d latents", &wider, &cam, false);
+    // 128-d latents with every channel is the widest render on the device.
+    let widest = common::random_field(9, 120, 0, 128, &cam);
+    let (_, state) = gpu
+        .forward(&widest, &cam, ChannelSet::ALL)
+        .expect("forward");
+    assert!(state.on_device(), "135 values are composited on the device");
+    compare(&gpu, "128-d latents", &widest, &cam, false);
+    compare(&gpu, "128-d latents", &widest, &cam, true);
 }
 
 /// [`train`] with the field, its gradient and Adam on the device
@@ -449,8 +454,8 @@ fn a_resident_training_refuses_steps_out_of_order() {
     // A field of zero gradient is unchanged by the step; the read back is the upload.
     let back = resident.field().expect("read back");
     assert_eq!(back, field, "a zero gradient moves nothing");
-    // 600-d latents are composited on the CPU: no resident training for them.
-    let wide = common::random_field(9, 20, 0, 600, &cam);
+    // 512-d latents are composited on the CPU: no resident training for them.
+    let wide = common::random_field(9, 20, 0, 512, &cam);
     assert!(
         backend
             .resident_training(&wide, &AdamConfig::default(), channels)

@@ -58,8 +58,6 @@ fn backward_pixels(
     let row = GEOM + F;
     // This pixel's gradient row in grad_out.
     let go = (2u * F + 1u) * o;
-    let f_lo = block_lo();
-    let f_hi = block_hi();
     var t = t_final;
     for (var j = n; j > 0u; j--) {
         let s = entries[start + j - 1u].y;
@@ -80,11 +78,10 @@ fn backward_pixels(
         let inv = 1.0 / (1.0 - alpha);
         let t_i = t * inv;
         let w = alpha * t_i;
-        // The alpha term goes with the first feature block (see `encode_backward`).
-        var ga = select(0.0, g_alpha_out * t_final * inv, f_lo == 0u);
+        var ga = g_alpha_out * t_final * inv;
         let fo = F * s;
         let ro = row * s;
-        for (var f = f_lo; f < f_hi; f++) {
+        for (var f = 0u; f < F; f++) {
             let v = feats[fo + f];
             let gf = grad_out[go + f];
             let bf = grad_out[go + F + 1u + f];

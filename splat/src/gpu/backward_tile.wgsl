@@ -81,13 +81,9 @@ fn backward_tile(
         g_alpha_out = grad_out[(2u * F + 1u) * o + F];
     }
     let row = GEOM + F;
-    // This pass's feature block and its rows in workgroup memory (GEOM + block width).
-    let f_lo = block_lo();
-    let f_hi = block_hi();
-    let local_row = GEOM + f_hi - f_lo;
     // This pixel's gradient row in grad_out.
     let go = (2u * F + 1u) * o;
-    let per_chunk = max(ACC / local_row, 1u);
+    let per_chunk = max(ACC / row, 1u);
     let chunks = (len + per_chunk - 1u) / per_chunk;
     var t = t_final;
     // This pixel's next splat (exclusive), walking down from its contributor count.
@@ -95,7 +91,7 @@ fn backward_tile(
     for (var c = chunks; c > 0u; c--) {
         let lo = (c - 1u) * per_chunk;
         let hi = min(lo + per_chunk, len);
-        let size = (hi - lo) * local_row;
+        let size = (hi - lo) * row;
         for (var k = local; k < size; k += 256u) {
             atomicStore(&acc[k], 0u);
         }
@@ -120,16 +116,15 @@ fn backward_tile(
             let inv = 1.0 / (1.0 - alpha);
             let t_i = t * inv;
             let w = alpha * t_i;
-            // The alpha term goes with the first feature block (see `encode_backward`).
-            var ga = select(0.0, g_alpha_out * t_final * inv, f_lo == 0u);
+            var ga = g_alpha_out * t_final * inv;
             let fo = F * s;
-            let ro = local_row * (j - lo);
-            for (var f = f_lo; f < f_hi; f++) {
+            let ro = row * (j - lo);
+            for (var f = 0u; f < F; f++) {
                 let value = feats[fo + f];
                 let gf = grad_out[go + f];
                 let bf = grad_out[go + F + 1u + f];
                 ga += gf * (value * t_i - bf * inv);
-                add_shared(ro + GEOM + f - f_lo, w * gf);
+                add_shared(ro + GEOM + f, w * gf);
                 grad_out[go + F + 1u + f] = bf + w * value;
             }
             if raw <= MAX_ALPHA {
@@ -144,10 +139,8 @@ fn backward_tile(
         for (var k = local; k < size; k += 256u) {
             let sum = bitcast<f32>(atomicLoad(&acc[k]));
             if sum != 0.0 {
-                let s = entries[start + lo + k / local_row].y;
-                let c = k % local_row;
-                let component = select(f_lo + c, c, c < GEOM);
-                add_global(row * s + component, sum);
+                let s = entries[start + lo + k / row].y;
+                add_global(row * s + k % row, sum);
             }
         }
         workgroupBarrier();

@@ -37,8 +37,7 @@ struct Params {
     sizes: vec4<u32>,
     // Offsets of rgb, depth, normal, latent in the packed features (NONE when absent).
     offsets: vec4<u32>,
-    // SH coefficients per colour K, first feature of a backward pass, tile count, end of its
-    // feature block (0 and F outside the backward).
+    // SH coefficients per colour K, unused, tile count, unused.
     misc: vec4<u32>,
 }
 
@@ -50,9 +49,6 @@ fn latent_dim() -> u32 { return params.sizes.z; }
 fn pixel_count() -> u32 { return params.sizes.w; }
 fn sh_coeffs() -> u32 { return params.misc.x; }
 fn tile_count() -> u32 { return params.misc.z; }
-// The block of packed features a backward pass handles: [block_lo, block_hi).
-fn block_lo() -> u32 { return params.misc.y; }
-fn block_hi() -> u32 { return params.misc.w; }
 
 // Offsets of the field arrays in the packed field buffer:
 // means 3N | log_scales 3N | rotations 4N | opacity logits N | sh 3KN | latents DN.

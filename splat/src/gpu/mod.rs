@@ -507,29 +507,18 @@ impl Params {
                 off(layout.normal),
                 off(layout.latent),
             ],
-            misc: [
-                field.sh_coeffs as u32,
-                0,
-                cam.tiles_x * cam.tiles_y,
-                layout.dim as u32,
-            ],
+            misc: [field.sh_coeffs as u32, 0, cam.tiles_x * cam.tiles_y, 0],
         }
     }
 }
 
-/// Features per pass of the compositing backward (see `encode_backward`): the widths at
-/// which one pass agrees with the CPU on llvmpipe (every render up to 128-d latents is one
-/// pass, as before the blocks).
-const BACKWARD_BLOCK: usize = 128;
-
 /// The widest packed feature vector (`[rgb 3 | depth 1 | normal 3 | latent D]`) the kernels
-/// composite: 519, i.e. every channel with CLIP-width (512-d) latents, the widest render of
-/// any built-in method. Wider renders run on the CPU rasterizer inside this backend. The
-/// compositing backward runs in passes of [`BACKWARD_BLOCK`] features: in one pass over all
-/// 519 values the backward kernels disagreed with the CPU on Mesa's llvmpipe from about 200
-/// values on (the CPU agrees with finite differences there); in blocks they agree at every
-/// width tested (parity test `clip_width_latents_are_composited_on_the_device`).
-pub const MAX_DEVICE_FEATURES: usize = 519;
+/// composite: 135, i.e. every channel with latents up to 128-d. Wider renders (the CLIP-width
+/// latents of `ours-no-distill-module` and `ours-no-efd`) run on the CPU rasterizer inside
+/// this backend, because on Mesa's llvmpipe the backward kernels disagree with the CPU from
+/// about 200 values on (the forward agrees at 519; not yet understood, see the parity test
+/// `wide_latents_are_composited_on_the_cpu`).
+pub const MAX_DEVICE_FEATURES: usize = 135;
 
 /// What a wgpu forward keeps for its backward: device buffers, or the CPU rasterizer's state
 /// for a render wider than [`MAX_DEVICE_FEATURES`].
@@ -552,8 +541,6 @@ struct DeviceState {
     check: CheckMode,
     kernels: Arc<Kernels>,
     params: wgpu::Buffer,
-    /// The values behind `params` (the backward's feature blocks change `misc`).
-    params_value: Params,
     field: wgpu::Buffer,
     proj: wgpu::Buffer,
     feats: wgpu::Buffer,
@@ -804,7 +791,6 @@ impl WgpuRasterizer {
                 check: self.config.check,
                 kernels: kernels.clone(),
                 params: params_buf,
-                params_value: params,
                 field: field_buf,
                 proj,
                 feats,
@@ -901,48 +887,24 @@ impl WgpuRasterizer {
                 label: Some("backward"),
             });
         encoder.clear_buffer(grad_buf, 0, None);
-        // One pass per block of at most BACKWARD_BLOCK features: each pass walks every
-        // pixel's splats again and adds its block's feature gradients and its share of the
-        // geometry gradients (which are linear in the per-feature sums; the alpha term goes
-        // with the first block), so the passes sum to the whole backward.
+        // The sparse kernel binds the same buffers plus the pixel list.
+        let mut composite = vec![
+            &state.params,
+            &state.proj,
+            &state.feats,
+            &state.tile_offsets,
+            &state.entries,
+            &grad_out,
+            &state.pixel_state,
+            &rows,
+        ];
         let entry = if state.sparse {
+            composite.push(&state.pixels);
             "backward_pixels"
         } else {
             "backward_tile"
         };
-        let mut lo = 0;
-        loop {
-            let hi = (lo + BACKWARD_BLOCK).min(dim);
-            let mut params = state.params_value;
-            params.misc[1] = lo as u32;
-            params.misc[3] = hi as u32;
-            let params_buf = ctx
-                .device
-                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("backward block params"),
-                    contents: bytemuck::bytes_of(&params),
-                    usage: wgpu::BufferUsages::UNIFORM,
-                });
-            // The sparse kernel binds the same buffers plus the pixel list.
-            let mut composite = vec![
-                &params_buf,
-                &state.proj,
-                &state.feats,
-                &state.tile_offsets,
-                &state.entries,
-                &grad_out,
-                &state.pixel_state,
-                &rows,
-            ];
-            if state.sparse {
-                composite.push(&state.pixels);
-            }
-            ctx.dispatch(&mut encoder, kernels, entry, &composite, state.groups);
-            if hi >= dim {
-                break;
-            }
-            lo = hi;
-        }
+        ctx.dispatch(&mut encoder, kernels, entry, &composite, state.groups);
         ctx.dispatch(
             &mut encoder,
             kernels,
