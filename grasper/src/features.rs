@@ -1214,7 +1214,8 @@ pub fn train_features(
     // The full-rasterizer path on a backend that keeps fields on its device (wgpu): the
     // latents and their Adam state stay there, each iteration sends the sampled pixels and
     // d loss / d latent and gets the rendered latents back; the field comes back at the end.
-    let mut resident = if contrib_path || lazy_adam.is_some() {
+    // (The row-sparse optimiser is refused off the contributions path, in `validate`.)
+    let mut resident = if contrib_path {
         None
     } else {
         rast.resident_training(&field, &adam.config, channels)?

@@ -227,27 +227,37 @@ fn dense_fields_that_saturate_render_like_the_cpu() {
     compare(&gpu, "dense", &field, &cam, true);
 }
 
-/// Trains a field on `rast` for `steps` Adam steps towards `target` (L1 on colour and depth);
-/// returns the field and the last loss.
+/// The channels of the test fits.
+const FIT: ChannelSet = ChannelSet::NONE.with(Channel::Rgb).with(Channel::Depth);
+
+/// The test fits' loss (L1 on colour and depth) of `out` against `target`, and d loss / d
+/// render.
+fn fit_loss(out: &RenderOutput, target: &RenderOutput, latent_dim: usize) -> (f32, RenderOutput) {
+    let rgb = splat::loss::l1(&out.rgb, &target.rgb).expect("rgb loss");
+    let depth = splat::loss::l1(&out.depth, &target.depth).expect("depth loss");
+    let mut grad = RenderOutput::zeros(out.pixel_count, FIT, latent_dim);
+    grad.rgb = rgb.grad;
+    grad.depth = depth.grad;
+    (rgb.value + depth.value, grad)
+}
+
+/// Trains a field on `rast` for `steps` steps of host Adam `adam` towards `target` (L1 on
+/// colour and depth); returns the field and the last loss.
 fn train<R: Rasterizer>(
     rast: &R,
     start: &GaussianField,
+    adam: &AdamConfig,
     cam: &Camera,
     target: &RenderOutput,
     steps: u32,
 ) -> (GaussianField, f32) {
-    let channels = ChannelSet::NONE.with(Channel::Rgb).with(Channel::Depth);
     let mut field = start.clone();
-    let mut adam = Adam::new(AdamConfig::default(), &field);
+    let mut adam = Adam::new(adam.clone(), &field);
     let mut last = f32::NAN;
     for step in 0..steps {
-        let (out, state) = rast.forward(&field, cam, channels).expect("forward");
-        let rgb = splat::loss::l1(&out.rgb, &target.rgb).expect("rgb loss");
-        let depth = splat::loss::l1(&out.depth, &target.depth).expect("depth loss");
-        last = rgb.value + depth.value;
-        let mut grad = RenderOutput::zeros(out.pixel_count, channels, field.latent_dim);
-        grad.rgb = rgb.grad;
-        grad.depth = depth.grad;
+        let (out, state) = rast.forward(&field, cam, FIT).expect("forward");
+        let (loss, grad) = fit_loss(&out, target, field.latent_dim);
+        last = loss;
         let g = rast.backward(&field, &state, &grad).expect("backward");
         adam.step(&mut field, &g, step).expect("adam");
     }
@@ -264,8 +274,9 @@ fn training_reaches_the_cpu_loss_and_the_trained_field_renders_alike() {
         .forward(&target_field, &cam, ChannelSet::ALL)
         .expect("target");
     let start = common::random_field(22, 200, 1, 4, &cam);
-    let (cpu_field, cpu_loss) = train(&cpu, &start, &cam, &target, 40);
-    let (gpu_field, gpu_loss) = train(&gpu, &start, &cam, &target, 40);
+    let adam = AdamConfig::default();
+    let (cpu_field, cpu_loss) = train(&cpu, &start, &adam, &cam, &target, 40);
+    let (gpu_field, gpu_loss) = train(&gpu, &start, &adam, &cam, &target, 40);
     let (start_out, _) = cpu.forward(&start, &cam, ChannelSet::ALL).expect("start");
     let start_loss = splat::loss::l1(&start_out.rgb, &target.rgb)
         .expect("l1")
@@ -332,21 +343,16 @@ fn train_resident(
     target: &RenderOutput,
     steps: u32,
 ) -> (GaussianField, f32) {
-    let channels = ChannelSet::NONE.with(Channel::Rgb).with(Channel::Depth);
     let backend = splat::Backend::Wgpu(gpu.clone());
     let mut resident = backend
-        .resident_training(start, adam, channels)
+        .resident_training(start, adam, FIT)
         .expect("resident training")
         .expect("colour and depth fit on the device");
     let mut last = f32::NAN;
     for step in 0..steps {
-        let (out, state) = resident.forward(cam, channels).expect("forward");
-        let rgb = splat::loss::l1(&out.rgb, &target.rgb).expect("rgb loss");
-        let depth = splat::loss::l1(&out.depth, &target.depth).expect("depth loss");
-        last = rgb.value + depth.value;
-        let mut grad = RenderOutput::zeros(out.pixel_count, channels, start.latent_dim);
-        grad.rgb = rgb.grad;
-        grad.depth = depth.grad;
+        let (out, state) = resident.forward(cam, FIT).expect("forward");
+        let (loss, grad) = fit_loss(&out, target, start.latent_dim);
+        last = loss;
         resident.backward(&state, &grad).expect("backward");
         resident.step(step).expect("adam");
     }
@@ -363,9 +369,9 @@ fn a_device_resident_training_follows_the_host_training() {
         .forward(&target_field, &cam, ChannelSet::ALL)
         .expect("target");
     let start = common::random_field(22, 200, 1, 4, &cam);
-    let (cpu_field, cpu_loss) = train(&cpu, &start, &cam, &target, 40);
-    let (gpu_field, gpu_loss) =
-        train_resident(&gpu, &start, &AdamConfig::default(), &cam, &target, 40);
+    let adam = AdamConfig::default();
+    let (cpu_field, cpu_loss) = train(&cpu, &start, &adam, &cam, &target, 40);
+    let (gpu_field, gpu_loss) = train_resident(&gpu, &start, &adam, &cam, &target, 40);
     let gap = (gpu_loss - cpu_loss).abs() / cpu_loss;
     println!(
         "resident training: cpu {cpu_loss:.5}, resident {gpu_loss:.5}, differ by {:.3} %",
@@ -373,14 +379,7 @@ fn a_device_resident_training_follows_the_host_training() {
     );
     assert!(gap <= 0.01, "final losses differ by {:.3} %", 100.0 * gap);
     // Every parameter moved, and by what the host moved it (trajectories part by rounding).
-    for param in [
-        Param::Means,
-        Param::LogScales,
-        Param::Rotations,
-        Param::Opacity,
-        Param::Sh,
-        Param::Latent,
-    ] {
+    for param in Param::ALL {
         let moved = |f: &GaussianField| -> Vec<f32> {
             f.param(param)
                 .iter()
@@ -398,21 +397,7 @@ fn a_device_resident_training_follows_the_host_training() {
 
     // Gradient accumulation (the official schedule: means, SH and latents every 10 steps).
     let accumulating = AdamConfig::official_with_accumulation(30_000);
-    let mut field = start.clone();
-    let mut adam = Adam::new(accumulating.clone(), &field);
-    let channels = ChannelSet::NONE.with(Channel::Rgb).with(Channel::Depth);
-    let mut host_loss = f32::NAN;
-    for step in 0..40 {
-        let (out, state) = cpu.forward(&field, &cam, channels).expect("forward");
-        let rgb = splat::loss::l1(&out.rgb, &target.rgb).expect("rgb loss");
-        let depth = splat::loss::l1(&out.depth, &target.depth).expect("depth loss");
-        host_loss = rgb.value + depth.value;
-        let mut grad = RenderOutput::zeros(out.pixel_count, channels, field.latent_dim);
-        grad.rgb = rgb.grad;
-        grad.depth = depth.grad;
-        let g = cpu.backward(&field, &state, &grad).expect("backward");
-        adam.step(&mut field, &g, step).expect("adam");
-    }
+    let (_, host_loss) = train(&cpu, &start, &accumulating, &cam, &target, 40);
     let (_, resident_loss) = train_resident(&gpu, &start, &accumulating, &cam, &target, 40);
     let gap = (resident_loss - host_loss).abs() / host_loss;
     println!(

@@ -36,7 +36,7 @@ use wgpu::util::DeviceExt as _;
 use crate::camera::Camera;
 use crate::channels::{ChannelSet, FeatureLayout, RenderOutput};
 use crate::error::SplatError;
-use crate::field::{FieldGrad, GaussianField};
+use crate::field::{FieldGrad, GaussianField, Param};
 use crate::project::{CamPre, TILE_SIZE};
 use crate::raster::{self, CheckMode, ForwardState, Pixels, RasterConfig};
 
@@ -49,6 +49,8 @@ pub use resident::DeviceTraining;
 pub const ADAPTER_ENV: &str = "GGBENCH_WGPU_ADAPTER";
 
 const COMMON: &str = include_str!("common.wgsl");
+/// The Adam step of device-resident training ([`DeviceTraining`]).
+const ADAM: &str = include_str!("adam.wgsl");
 /// The field binding and projection terms `project` and `backward_gaussians` share.
 const GEOMETRY: &str = include_str!("geometry.wgsl");
 /// Each kernel: entry point, whether it takes [`GEOMETRY`], source.
@@ -117,6 +119,8 @@ pub struct GpuContext {
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     kernels: Mutex<HashMap<usize, Arc<Kernels>>>,
+    /// The `adam` kernel of device-resident training, compiled on first use.
+    adam: Mutex<Option<wgpu::ComputePipeline>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -194,6 +198,7 @@ impl GpuContext {
             queue,
             info,
             kernels: Mutex::new(HashMap::new()),
+            adam: Mutex::new(None),
         })
     }
 
@@ -248,6 +253,39 @@ impl GpuContext {
         let kernels = Arc::new(Kernels { pipelines });
         cache.insert(dim, kernels.clone());
         Ok(kernels)
+    }
+
+    /// The `adam` kernel (adam.wgsl), compiled once per device.
+    fn adam_pipeline(&self) -> Result<wgpu::ComputePipeline, SplatError> {
+        let mut slot = self
+            .adam
+            .lock()
+            .map_err(|_| gpu_error("kernel cache poisoned by an earlier panic"))?;
+        if let Some(p) = &*slot {
+            return Ok(p.clone());
+        }
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("adam"),
+                source: wgpu::ShaderSource::Wgsl(ADAM.into()),
+            });
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("adam"),
+                layout: None,
+                module: &module,
+                entry_point: Some("adam"),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(gpu_error(format!("compiling the adam kernel: {e}")));
+        }
+        *slot = Some(pipeline.clone());
+        Ok(pipeline)
     }
 
     fn storage(&self, label: &str, bytes: &[u8]) -> wgpu::Buffer {
@@ -398,13 +436,18 @@ impl GpuContext {
     }
 }
 
-/// The sizes of a field, all a render needs of it besides its values.
+/// The sizes of a field, all a render needs of it besides its values, and the packed layout
+/// the kernels read: the arrays of [`Param::ALL`] one after the other, `means 3N | log_scales
+/// 3N | rotations 4N | opacity N | sh 3KN | latents DN` (`off_*` in common.wgsl).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct FieldShape {
     len: usize,
     sh_degree: u32,
     sh_coeffs: usize,
     latent_dim: usize,
+    /// Floats per Gaussian of each array, in [`Param::ALL`] order
+    /// ([`GaussianField::row_len`]).
+    rows: [usize; 6],
 }
 
 impl FieldShape {
@@ -414,12 +457,23 @@ impl FieldShape {
             sh_degree: field.sh_degree,
             sh_coeffs: field.sh_coeffs(),
             latent_dim: field.latent_dim,
+            rows: Param::ALL.map(|p| field.row_len(p)),
         }
+    }
+
+    /// First float and length of `param`'s array in the packed field (and gradient).
+    fn range(self, param: Param) -> std::ops::Range<usize> {
+        let index = Param::ALL
+            .iter()
+            .position(|p| *p == param)
+            .expect("every parameter is in Param::ALL");
+        let start = self.len * self.rows[..index].iter().sum::<usize>();
+        start..start + self.len * self.rows[index]
     }
 
     /// Floats of the packed field ([`pack_field`]).
     fn packed_len(self) -> usize {
-        self.len * (3 + 3 + 4 + 1 + 3 * self.sh_coeffs + self.latent_dim)
+        self.len * self.rows.iter().sum::<usize>()
     }
 
     /// Floats of the packed gradient: the packed field's layout, then the per-Gaussian
@@ -429,19 +483,11 @@ impl FieldShape {
     }
 }
 
-/// The field as the kernels read it: `means 3N | log_scales 3N | rotations 4N | opacity N |
-/// sh 3KN | latents DN` (`off_*` in common.wgsl).
+/// The field as the kernels read it ([`FieldShape`]'s layout).
 fn pack_field(field: &GaussianField) -> Vec<f32> {
     let mut packed = Vec::with_capacity(FieldShape::of(field).packed_len());
-    for a in [
-        &field.means,
-        &field.log_scales,
-        &field.rotations,
-        &field.opacity_logits,
-        &field.sh,
-        &field.latents,
-    ] {
-        packed.extend_from_slice(a);
+    for param in Param::ALL {
+        packed.extend_from_slice(field.param(param));
     }
     packed
 }
@@ -534,7 +580,6 @@ enum StateKind {
 struct DeviceState {
     layout: FeatureLayout,
     shape: FieldShape,
-    gaussian_count: usize,
     pixel_count: usize,
     sparse: bool,
     groups: u32,
@@ -563,7 +608,7 @@ impl std::fmt::Debug for GpuState {
 impl std::fmt::Debug for DeviceState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("GpuState")
-            .field("gaussian_count", &self.gaussian_count)
+            .field("gaussian_count", &self.shape.len)
             .field("pixel_count", &self.pixel_count)
             .field("intersections", &self.intersections)
             .finish()
@@ -784,7 +829,6 @@ impl WgpuRasterizer {
             let state = DeviceState {
                 layout,
                 shape,
-                gaussian_count: n,
                 pixel_count,
                 sparse,
                 groups,
@@ -821,36 +865,27 @@ impl WgpuRasterizer {
         };
         raster::check_backward_inputs(
             (field.len(), field.latent_dim),
-            state.gaussian_count,
+            state.shape.len,
             state.pixel_count,
             grad,
         )?;
         let ctx = &*self.context;
-        let n = state.gaussian_count;
-        let k = state.shape.sh_coeffs;
-        let d = state.shape.latent_dim;
-        let grad_len = state.shape.grad_len();
+        let shape = state.shape;
+        let n = shape.len;
+        let grad_len = shape.grad_len();
         let out = ctx.guarded("wgpu backward", || {
             let grad_buf = ctx.zeroed("grad", grad_len * 4);
             let encoder = self.encode_backward(state, grad, &grad_buf);
             let read = ctx.submit_and_read(encoder, &[(&grad_buf, grad_len * 4)])?;
             let all = floats(&read[0]);
-            let mut rest = &all[..];
-            let mut take = |len: usize| {
-                let (head, tail) = rest.split_at(len);
-                rest = tail;
-                head.to_vec()
-            };
-            Ok(FieldGrad {
-                means: take(3 * n),
-                log_scales: take(3 * n),
-                rotations: take(4 * n),
-                opacity_logits: take(n),
-                sh: take(3 * k * n),
-                latents: take(d * n),
-                mean2d_norm: take(n),
-                radius_px: take(n),
-            })
+            let mut out = FieldGrad::default();
+            for param in Param::ALL {
+                *out.param_mut(param) = all[shape.range(param)].to_vec();
+            }
+            let stats = shape.packed_len();
+            out.mean2d_norm = all[stats..stats + n].to_vec();
+            out.radius_px = all[stats + n..stats + 2 * n].to_vec();
+            Ok(out)
         })?;
         if state.check == CheckMode::Finite {
             out.check_finite(field)?;
@@ -869,7 +904,7 @@ impl WgpuRasterizer {
         let ctx = &*self.context;
         let p = state.pixel_count;
         let dim = state.layout.dim;
-        let n = state.gaussian_count;
+        let n = state.shape.len;
         // Per pixel: d features (F), d alpha, and F zeros the kernels use as scratch.
         let mut packed = vec![0.0f32; p * (2 * dim + 1)];
         let mut row = vec![0.0f32; dim];

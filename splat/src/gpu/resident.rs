@@ -12,8 +12,6 @@
 //! finite check of the field (a NaN in the field reaches the rendered images, so the caller's
 //! loss check sees it one iteration later).
 
-use wgpu::util::DeviceExt as _;
-
 use super::{
     FieldShape, FieldSource, GpuState, MAX_DEVICE_FEATURES, StateKind, WORKGROUP, WgpuRasterizer,
     floats, pack_field,
@@ -25,8 +23,6 @@ use crate::field::{GaussianField, Param};
 use crate::optim::AdamConfig;
 use crate::raster::{self, Pixels};
 
-const ADAM: &str = include_str!("adam.wgsl");
-
 /// The per-group constants of one `adam` dispatch (`AdamParams` in adam.wgsl).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
@@ -34,20 +30,6 @@ struct AdamParams {
     range: [u32; 4],
     coeffs: [f32; 4],
     bias: [f32; 4],
-}
-
-/// Where a parameter array sits in the packed field: first float and length.
-fn packed_range(shape: FieldShape, param: Param) -> (usize, usize) {
-    let n = shape.len;
-    let k = shape.sh_coeffs;
-    match param {
-        Param::Means => (0, 3 * n),
-        Param::LogScales => (3 * n, 3 * n),
-        Param::Rotations => (6 * n, 4 * n),
-        Param::Opacity => (10 * n, n),
-        Param::Sh => (11 * n, 3 * k * n),
-        Param::Latent => ((11 + 3 * k) * n, shape.latent_dim * n),
-    }
 }
 
 /// Host-side counters of one Adam group (the moments are on the device).
@@ -71,6 +53,8 @@ pub struct DeviceTraining {
     v: wgpu::Buffer,
     acc: wgpu::Buffer,
     adam: wgpu::ComputePipeline,
+    /// Per Adam group, its `AdamParams` uniform.
+    group_params: Vec<wgpu::Buffer>,
     /// A backward wrote `grad` and no step has used it yet.
     gradient_pending: bool,
 }
@@ -99,35 +83,23 @@ impl DeviceTraining {
         field.validate()?;
         field.check_finite()?;
         let shape = FieldShape::of(field);
-        for g in &config.groups {
-            let (start, len) = packed_range(shape, g.param);
-            if len != field.param(g.param).len() || start + len > shape.packed_len() {
-                return Err(SplatError::Shape {
-                    name: g.param.grad_name(),
-                    expected: field.param(g.param).len(),
-                    actual: len,
-                });
-            }
-        }
         let ctx = rasterizer.context();
+        let adam = ctx.adam_pipeline()?;
         ctx.guarded("uploading the field for device training", || {
             let bytes = shape.packed_len() * 4;
-            let module = ctx
-                .device
-                .create_shader_module(wgpu::ShaderModuleDescriptor {
-                    label: Some("adam"),
-                    source: wgpu::ShaderSource::Wgsl(ADAM.into()),
-                });
-            let adam = ctx
-                .device
-                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some("adam"),
-                    layout: None,
-                    module: &module,
-                    entry_point: Some("adam"),
-                    compilation_options: Default::default(),
-                    cache: None,
-                });
+            // One uniform per group, rewritten before each step.
+            let group_params = config
+                .groups
+                .iter()
+                .map(|_| {
+                    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some("adam params"),
+                        size: size_of::<AdamParams>() as u64,
+                        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                        mapped_at_creation: false,
+                    })
+                })
+                .collect();
             Ok(Self {
                 rasterizer: rasterizer.clone(),
                 shape,
@@ -139,6 +111,7 @@ impl DeviceTraining {
                 v: ctx.zeroed("adam v", bytes),
                 acc: ctx.zeroed("adam accumulator", bytes),
                 adam,
+                group_params,
                 gradient_pending: false,
             })
         })
@@ -206,7 +179,7 @@ impl DeviceTraining {
         }
         raster::check_backward_inputs(
             (self.shape.len, self.shape.latent_dim),
-            state.gaussian_count,
+            state.shape.len,
             state.pixel_count,
             grad,
         )?;
@@ -237,8 +210,14 @@ impl DeviceTraining {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("adam"),
                 });
-            for (g, c) in self.config.groups.iter().zip(&mut self.counters) {
-                let (start, len) = packed_range(self.shape, g.param);
+            for ((g, c), uniform) in self
+                .config
+                .groups
+                .iter()
+                .zip(&mut self.counters)
+                .zip(&self.group_params)
+            {
+                let range = self.shape.range(g.param);
                 c.accumulated += 1;
                 let update = c.accumulated >= g.accumulate_steps.max(1);
                 let (lr, bc1, bc2) = if update {
@@ -253,30 +232,26 @@ impl DeviceTraining {
                     (0.0, 1.0, 1.0)
                 };
                 let params = AdamParams {
-                    range: [start as u32, len as u32, u32::from(update), 0],
+                    range: [range.start as u32, range.len() as u32, u32::from(update), 0],
                     coeffs: [b1, b2, eps, lr],
                     bias: [bc1, bc2, 0.0, 0.0],
                 };
-                let uniform = ctx
-                    .device
-                    .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                        label: Some("adam params"),
-                        contents: bytemuck::bytes_of(&params),
-                        usage: wgpu::BufferUsages::UNIFORM,
-                    });
+                // Queued writes land before the submission below.
+                ctx.queue
+                    .write_buffer(uniform, 0, bytemuck::bytes_of(&params));
                 ctx.dispatch_pipeline(
                     &mut encoder,
                     &self.adam,
                     "adam",
                     &[
-                        &uniform,
+                        uniform,
                         &self.field,
                         &self.grad,
                         &self.m,
                         &self.v,
                         &self.acc,
                     ],
-                    (len as u32).div_ceil(WORKGROUP),
+                    (range.len() as u32).div_ceil(WORKGROUP),
                 );
             }
             ctx.queue.submit([encoder.finish()]);
@@ -300,19 +275,10 @@ impl DeviceTraining {
             Ok(floats(&read[0]))
         })?;
         let mut field = GaussianField::new(shape.len, shape.sh_degree, shape.latent_dim)?;
-        let mut rest = &values[..];
-        for param in [
-            Param::Means,
-            Param::LogScales,
-            Param::Rotations,
-            Param::Opacity,
-            Param::Sh,
-            Param::Latent,
-        ] {
-            let (_, len) = packed_range(shape, param);
-            let (head, tail) = rest.split_at(len);
-            field.param_mut(param).copy_from_slice(head);
-            rest = tail;
+        for param in Param::ALL {
+            field
+                .param_mut(param)
+                .copy_from_slice(&values[shape.range(param)]);
         }
         field.check_finite()?;
         Ok(field)
