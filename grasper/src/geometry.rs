@@ -299,6 +299,36 @@ pub(crate) struct ViewLoss {
     pub grad: RenderOutput,
 }
 
+/// How far (px, in both axes) the gradient [`view_loss`] gives one pixel reaches for
+/// predictions: the SSIM term's gradient at a pixel sums the windows around it, each of which
+/// reads the window around its centre, so two window radii. Every other term is per pixel.
+pub(crate) fn view_loss_reach_px() -> usize {
+    2 * (SsimConfig::default().window / 2)
+}
+
+/// `mask` (`[height * width]`) grown by `reach` pixels in both axes (a square neighbourhood):
+/// the pixels whose predictions [`view_loss`]'s gradient on `mask` reads when `reach` is
+/// [`view_loss_reach_px`].
+pub(crate) fn grow_mask(mask: &[bool], width: usize, height: usize, reach: usize) -> Vec<bool> {
+    // Rows, then columns: a square grows separably.
+    let mut rows = vec![false; mask.len()];
+    for y in 0..height {
+        for x in (0..width).filter(|&x| mask[y * width + x]) {
+            let (x0, x1) = (x.saturating_sub(reach), (x + reach + 1).min(width));
+            rows[y * width + x0..y * width + x1].fill(true);
+        }
+    }
+    let mut out = vec![false; mask.len()];
+    for y in 0..height {
+        for x in (0..width).filter(|&x| rows[y * width + x]) {
+            for yy in y.saturating_sub(reach)..(y + reach + 1).min(height) {
+                out[yy * width + x] = true;
+            }
+        }
+    }
+    out
+}
+
 /// [`ViewLoss`] of the full render `out` of `view`; pixels outside `mask` (when given) take no
 /// gradient. A non-finite loss is a [`GrasperError::NonFinite`] of `stage` at `step`.
 pub(crate) fn view_loss(
@@ -400,6 +430,25 @@ impl<'b> Trainer<'b> {
         Ok(match self {
             Self::Host(host) => host.backend.forward(field, camera, channels)?,
             Self::Device(resident) => resident.forward(camera, channels)?,
+        })
+    }
+
+    /// Renders the field being trained for a loss that reads only the pixels `active` marks
+    /// (every pixel for `None`): exact there, unspecified elsewhere
+    /// ([`Rasterizer::forward_masked`]); the gradient given to [`Self::step`] must be zero
+    /// outside `active`.
+    pub(crate) fn forward_masked(
+        &self,
+        field: &GaussianField,
+        camera: &Camera,
+        channels: ChannelSet,
+        active: Option<&[bool]>,
+    ) -> Result<(RenderOutput, BackendState)> {
+        Ok(match (self, active) {
+            (Self::Host(host), Some(active)) => host
+                .backend
+                .forward_masked(field, camera, channels, active)?,
+            _ => self.forward(field, camera, channels)?,
         })
     }
 

@@ -204,7 +204,10 @@ pub struct UpdateStats {
     pub views: usize,
     /// Gaussians after fine-tuning.
     pub gaussians: usize,
-    /// Total loss of the last iteration (0 with no iteration).
+    /// The loss the convergence rule watched at the last iteration (0 with no iteration):
+    /// with an affected-region mask, the colour and depth L1 terms over the mask (the render
+    /// outside what the mask's gradient reads is not made, so a whole-image loss is not
+    /// known); without one, the total loss.
     pub final_loss: f32,
     /// Bytes of the update's state at its largest: field, gradient, Adam moments and
     /// accumulators (latents excluded, they are not optimised), densifier statistics, the
@@ -461,6 +464,23 @@ pub fn fine_tune(
                 .then(|| region_mask(&v.camera, regions_world, config.region_margin_px))
         })
         .collect();
+    // What each view renders: the pixels whose predictions the masked loss's gradient reads
+    // (the rest of the image is neither composited nor differentiated; the gradient is the
+    // same bit for bit, see `Rasterizer::forward_masked`).
+    let reads: Vec<Option<Vec<bool>>> = views
+        .iter()
+        .zip(&masks)
+        .map(|(v, m)| {
+            m.as_ref().map(|m| {
+                crate::geometry::grow_mask(
+                    m,
+                    v.camera.width as usize,
+                    v.camera.height as usize,
+                    crate::geometry::view_loss_reach_px(),
+                )
+            })
+        })
+        .collect();
     let mut monitor = config
         .convergence
         .monitor_for(config.iterations)
@@ -483,16 +503,16 @@ pub fn fine_tune(
     for step in 0..monitor.max_iterations() {
         let vi = (step as usize * 3) % views.len();
         let view = &views[vi];
-        let (out, state) = trainer.forward(field, &view.camera, channels)?;
+        let (out, state) =
+            trainer.forward_masked(field, &view.camera, channels, reads[vi].as_deref())?;
         let ViewLoss { loss, pred, grad } =
             view_loss(&out, view, geometry, masks[vi].as_deref(), ("update", step))?;
-        final_loss = loss;
         let n = field.len();
         let all = field_bytes(field);
         let optimised = all - 4 * field.latents.len();
         // Field + gradient (+ radii) + Adam (m, v, accumulator over the optimised arrays) +
         // densifier (3 per Gaussian) + targets + render output and its gradient.
-        let mask_bytes: usize = masks.iter().flatten().map(Vec::len).sum();
+        let mask_bytes: usize = masks.iter().chain(&reads).flatten().map(Vec::len).sum();
         let bytes = 2 * all
             + mask_bytes
             + 4 * n
@@ -519,6 +539,7 @@ pub fn fine_tune(
             ),
             None => loss,
         };
+        final_loss = watched;
         if crate::geometry::stop_after(&mut monitor, watched, "update")? {
             break;
         }

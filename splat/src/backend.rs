@@ -34,6 +34,28 @@ pub trait Rasterizer {
         pixels: &[[u32; 2]],
     ) -> Result<(RenderOutput, Self::State), SplatError>;
 
+    /// A full render (outputs row-major) that must be exact only at the pixels `active`
+    /// (`[H * W]`) marks; the others are unspecified. The CPU composites only the 4 x 2 pixel
+    /// blocks that hold an active pixel (bit for bit a full render's values there) and leaves
+    /// the rest at zero; the default renders every pixel. Its gradient is [`Self::backward`],
+    /// which needs d loss / d outputs to be zero outside `active`.
+    fn forward_masked(
+        &self,
+        field: &GaussianField,
+        camera: &Camera,
+        channels: ChannelSet,
+        active: &[bool],
+    ) -> Result<(RenderOutput, Self::State), SplatError> {
+        if active.len() != camera.pixel_count() {
+            return Err(SplatError::Shape {
+                name: "active",
+                expected: camera.pixel_count(),
+                actual: active.len(),
+            });
+        }
+        self.forward(field, camera, channels)
+    }
+
     /// Gradient of a full render.
     fn backward(
         &self,
@@ -75,6 +97,16 @@ impl Rasterizer for CpuRasterizer {
         channels: ChannelSet,
     ) -> Result<(RenderOutput, ForwardState), SplatError> {
         raster::forward(field, camera, channels, Pixels::Full, &self.config)
+    }
+
+    fn forward_masked(
+        &self,
+        field: &GaussianField,
+        camera: &Camera,
+        channels: ChannelSet,
+        active: &[bool],
+    ) -> Result<(RenderOutput, ForwardState), SplatError> {
+        raster::forward_masked(field, camera, channels, active, &self.config)
     }
 
     fn forward_sparse(
@@ -389,6 +421,16 @@ impl Rasterizer for Backend {
         channels: ChannelSet,
     ) -> Result<(RenderOutput, BackendState), SplatError> {
         each_backend!(self, r => r.forward(field, camera, channels))
+    }
+
+    fn forward_masked(
+        &self,
+        field: &GaussianField,
+        camera: &Camera,
+        channels: ChannelSet,
+        active: &[bool],
+    ) -> Result<(RenderOutput, BackendState), SplatError> {
+        each_backend!(self, r => r.forward_masked(field, camera, channels, active))
     }
 
     fn forward_sparse(

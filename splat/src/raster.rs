@@ -341,6 +341,41 @@ pub fn forward(
     pixels: Pixels<'_>,
     config: &RasterConfig,
 ) -> Result<(RenderOutput, ForwardState), SplatError> {
+    forward_impl(field, camera, channels, pixels, None, config)
+}
+
+/// A full render (outputs row-major, as [`forward`] with [`Pixels::Full`]) that composites only
+/// the pixels a loss reads: `active` (`[H * W]`) marks them, and every 4 x 2 pixel block with
+/// an active pixel is composited with exactly the arithmetic of a full render, so those pixels
+/// get a full render's values bit for bit; blocks without one are left at zero (alpha 0) and
+/// cost nothing. The state is a full render's (every tile binned), so [`backward`] of it, given
+/// a gradient that is zero outside `active`, returns a full render's gradient bit for bit (zero
+/// gradients are skipped there too).
+pub fn forward_masked(
+    field: &GaussianField,
+    camera: &Camera,
+    channels: ChannelSet,
+    active: &[bool],
+    config: &RasterConfig,
+) -> Result<(RenderOutput, ForwardState), SplatError> {
+    if active.len() != camera.pixel_count() {
+        return Err(SplatError::Shape {
+            name: "active",
+            expected: camera.pixel_count(),
+            actual: active.len(),
+        });
+    }
+    forward_impl(field, camera, channels, Pixels::Full, Some(active), config)
+}
+
+fn forward_impl(
+    field: &GaussianField,
+    camera: &Camera,
+    channels: ChannelSet,
+    pixels: Pixels<'_>,
+    active: Option<&[bool]>,
+    config: &RasterConfig,
+) -> Result<(RenderOutput, ForwardState), SplatError> {
     validate_inputs(field, camera, config)?;
     let cam = CamPre::new(camera, config.near_m, config.blur_px2);
     let layout = FeatureLayout::new(channels, field.latent_dim);
@@ -377,13 +412,23 @@ pub fn forward(
             });
     }
 
+    // Per pixel in job order: whether it is composited (every pixel unless masked).
+    let live: Vec<bool> = match active {
+        Some(a) => pix.iter().map(|p| a[p[2] as usize]).collect(),
+        None => vec![true; pix.len()],
+    };
     let results: Vec<(Vec<f32>, Vec<f32>, Vec<u32>)> = jobs
         .par_iter()
         .map(|job| {
+            let range = job.start as usize..job.end as usize;
+            if !live[range.clone()].iter().any(|&l| l) {
+                let n = range.len();
+                return (vec![0.0; n * dim], vec![1.0; n], vec![0; n]);
+            }
             let list = &tile_splats[tile_offsets[job.tile as usize] as usize
                 ..tile_offsets[job.tile as usize + 1] as usize];
             let tile = TileSplats::gather(list, &proj, &feats, dim);
-            forward_job(&tile, &pix[job.start as usize..job.end as usize], dim)
+            forward_job(&tile, &pix[range.clone()], &live[range], dim)
         })
         .collect();
 
@@ -538,6 +583,19 @@ pub(crate) fn gather_grad(
     grad.alpha.get(o).copied().unwrap_or(0.0)
 }
 
+/// Whether output pixel `o` has a non-zero d loss / d output in any channel `layout` renders
+/// (or in alpha).
+fn pixel_has_grad(grad: &RenderOutput, layout: &FeatureLayout, o: usize) -> bool {
+    let any = |v: &[f32], per: usize| {
+        !v.is_empty() && v[per * o..per * (o + 1)].iter().any(|&x| x != 0.0)
+    };
+    (layout.rgb.is_some() && any(&grad.rgb, 3))
+        || (layout.depth.is_some() && any(&grad.depth, 1))
+        || (layout.normal.is_some() && any(&grad.normal, 3))
+        || (layout.latent.is_some() && any(&grad.latent, layout.latent_dim))
+        || any(&grad.alpha, 1)
+}
+
 /// Per-splat gradient row: `[x, y, conic a, b, c, opacity, features F]`.
 const GEOM: usize = 6;
 
@@ -559,20 +617,39 @@ pub fn backward(
     let row = GEOM + dim;
     let proj = &state.proj;
 
+    // A pixel whose gradient is zero in every channel adds exactly zero to every splat's row
+    // (each term is a product with it), so tiles and lane groups without a non-zero gradient
+    // are skipped: the result is the same bit for bit, at a cost that follows the pixels a
+    // loss reads (a masked loss, a masked render).
+    let has_grad: Vec<bool> = state
+        .pix
+        .iter()
+        .map(|p| pixel_has_grad(grad, layout, p[2] as usize))
+        .collect();
     let partials: Vec<Vec<f32>> = state
         .jobs
         .par_iter()
         .map(|job| {
+            if !has_grad[job.start as usize..job.end as usize]
+                .iter()
+                .any(|&h| h)
+            {
+                return Vec::new();
+            }
             let list = &state.tile_splats[state.tile_offsets[job.tile as usize] as usize
                 ..state.tile_offsets[job.tile as usize + 1] as usize];
             let tile = TileSplats::gather(list, proj, &state.feats, dim);
-            backward_job(&tile, state, job, grad, dim)
+            backward_job(&tile, state, job, grad, &has_grad, dim)
         })
         .collect();
 
-    // Fixed-order reduction: tiles in job order, splats in tile order.
+    // Fixed-order reduction: tiles in job order, splats in tile order (a skipped tile adds
+    // nothing).
     let mut vis_grad = vec![0.0f32; proj.len() * row];
     for (job, local) in state.jobs.iter().zip(&partials) {
+        if local.is_empty() {
+            continue;
+        }
         let list = &state.tile_splats[state.tile_offsets[job.tile as usize] as usize
             ..state.tile_offsets[job.tile as usize + 1] as usize];
         for (l, &s) in list.iter().enumerate() {
@@ -584,11 +661,18 @@ pub fn backward(
     }
 
     let cam = CamPre::new(&state.camera, state.config.near_m, state.config.blur_px2);
-    let geom: Vec<project::GeomGrad> = state
+    // The projection backward is linear in a splat's row, so a row of zeros (a splat no
+    // differentiated pixel reached) gives zeros and is skipped (those Gaussians' gradients
+    // stay at zero).
+    let geom: Vec<Option<project::GeomGrad>> = state
         .vis_ids
         .par_iter()
         .zip(vis_grad.par_chunks(row))
-        .map(|(&i, gr)| project::backward_one(field, i as usize, &cam, layout, gr))
+        .map(|(&i, gr)| {
+            gr.iter()
+                .any(|&v| v != 0.0)
+                .then(|| project::backward_one(field, i as usize, &cam, layout, gr))
+        })
         .collect();
 
     let mut out = FieldGrad::zeros_like(field);
@@ -600,15 +684,17 @@ pub fn backward(
         }
         let i = i as usize;
         let gr = &vis_grad[s * row..(s + 1) * row];
-        out.means[3 * i..3 * i + 3].copy_from_slice(&gg.mean);
-        out.log_scales[3 * i..3 * i + 3].copy_from_slice(&gg.log_scale);
-        out.rotations[4 * i..4 * i + 4].copy_from_slice(&gg.rotation);
-        out.opacity_logits[i] = gg.opacity_logit;
-        if layout.rgb.is_some() {
-            let dst = &mut out.sh[3 * k * i..3 * k * (i + 1)];
-            for (c, basis) in gg.basis.iter().take(k).enumerate() {
-                for ch in 0..3 {
-                    dst[3 * c + ch] = basis * gg.rgb_grad[ch];
+        if let Some(gg) = gg {
+            out.means[3 * i..3 * i + 3].copy_from_slice(&gg.mean);
+            out.log_scales[3 * i..3 * i + 3].copy_from_slice(&gg.log_scale);
+            out.rotations[4 * i..4 * i + 4].copy_from_slice(&gg.rotation);
+            out.opacity_logits[i] = gg.opacity_logit;
+            if layout.rgb.is_some() {
+                let dst = &mut out.sh[3 * k * i..3 * k * (i + 1)];
+                for (c, basis) in gg.basis.iter().take(k).enumerate() {
+                    for ch in 0..3 {
+                        dst[3 * c + ch] = basis * gg.rgb_grad[ch];
+                    }
                 }
             }
         }
@@ -659,7 +745,12 @@ pub(crate) fn lane_bounds(px: &[f32], py: &[f32]) -> [f32; 4] {
     "x86_64+avx2+fma",
     "x86_64+avx"
 ))]
-fn forward_job(tile: &TileSplats, pix: &[[u32; 3]], dim: usize) -> (Vec<f32>, Vec<f32>, Vec<u32>) {
+fn forward_job(
+    tile: &TileSplats,
+    pix: &[[u32; 3]],
+    composited: &[bool],
+    dim: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<u32>) {
     let npix = pix.len();
     let mut out = vec![0.0f32; npix * dim];
     let mut t_out = vec![1.0f32; npix];
@@ -667,6 +758,14 @@ fn forward_job(tile: &TileSplats, pix: &[[u32; 3]], dim: usize) -> (Vec<f32>, Ve
     let mut acc = vec![[0.0f32; LANES]; dim];
     let len = tile.x.len();
     for (g, group) in pix.chunks(LANES).enumerate() {
+        // A group no loss reads stays at zero, transmittance 1 (lanes are independent, so
+        // skipping it changes no other pixel).
+        if !composited[g * LANES..g * LANES + group.len()]
+            .iter()
+            .any(|&c| c)
+        {
+            continue;
+        }
         let mut px = [0.0f32; LANES];
         let mut py = [0.0f32; LANES];
         let mut live = [false; LANES];
@@ -733,6 +832,7 @@ fn backward_job(
     state: &ForwardState,
     job: &Job,
     grad: &RenderOutput,
+    has_grad: &[bool],
     dim: usize,
 ) -> Vec<f32> {
     let row = GEOM + dim;
@@ -746,6 +846,10 @@ fn backward_job(
     let mut k0 = start;
     while k0 < end {
         let k1 = (k0 + LANES).min(end);
+        if !has_grad[k0..k1].iter().any(|&h| h) {
+            k0 = k1;
+            continue;
+        }
         let mut px = [0.0f32; LANES];
         let mut py = [0.0f32; LANES];
         let mut g_alpha_out = [0.0f32; LANES];

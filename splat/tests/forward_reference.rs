@@ -111,3 +111,75 @@ fn sparse_mode_bins_only_the_sampled_tiles() {
         full.intersection_count()
     );
 }
+
+#[test]
+fn masked_equals_full_where_active_and_gives_the_full_gradient_bit_for_bit() {
+    let cam = common::camera(64, 48);
+    let field = common::random_field(21, 40, 3, 8, &cam);
+    let config = RasterConfig::default();
+    let (full, full_state) =
+        raster::forward(&field, &cam, ChannelSet::ALL, Pixels::Full, &config).expect("forward");
+    // A disc of active pixels, and the loss reading an inner disc.
+    let dist = |o: usize| {
+        let (u, v) = ((o % 64) as f32, (o / 64) as f32);
+        (u - 20.0).hypot(v - 22.0)
+    };
+    let active: Vec<bool> = (0..cam.pixel_count()).map(|o| dist(o) < 14.0).collect();
+    let (masked, masked_state) =
+        raster::forward_masked(&field, &cam, ChannelSet::ALL, &active, &config)
+            .expect("masked forward");
+    let d = field.latent_dim;
+    for (o, &a) in active.iter().enumerate() {
+        if !a {
+            continue;
+        }
+        assert_eq!(masked.alpha[o], full.alpha[o], "alpha at {o}");
+        assert_eq!(masked.depth[o], full.depth[o], "depth at {o}");
+        assert_eq!(masked.rgb[3 * o..3 * o + 3], full.rgb[3 * o..3 * o + 3]);
+        assert_eq!(
+            masked.normal[3 * o..3 * o + 3],
+            full.normal[3 * o..3 * o + 3]
+        );
+        assert_eq!(
+            masked.latent[d * o..d * (o + 1)],
+            full.latent[d * o..d * (o + 1)]
+        );
+    }
+    // Far from the disc nothing is composited.
+    let far: Vec<usize> = (0..cam.pixel_count()).filter(|&o| dist(o) > 20.0).collect();
+    assert!(far.iter().all(|&o| masked.alpha[o] == 0.0));
+    assert!(
+        far.iter().any(|&o| full.alpha[o] > 0.1),
+        "the full render covers pixels the masked one leaves out"
+    );
+
+    let mut grad = RenderOutput::zeros(cam.pixel_count(), ChannelSet::ALL, d);
+    let w = common::weights(3, cam.pixel_count() * 16);
+    for o in (0..cam.pixel_count()).filter(|&o| dist(o) < 9.0) {
+        grad.rgb[3 * o..3 * o + 3].copy_from_slice(&w[16 * o..16 * o + 3]);
+        grad.depth[o] = w[16 * o + 3];
+        grad.normal[3 * o..3 * o + 3].copy_from_slice(&w[16 * o + 4..16 * o + 7]);
+        grad.latent[d * o..d * (o + 1)].copy_from_slice(&w[16 * o + 7..16 * o + 7 + d]);
+        grad.alpha[o] = w[16 * o + 15];
+    }
+    let from_full = raster::backward(&field, &full_state, &grad).expect("backward");
+    let from_masked = raster::backward(&field, &masked_state, &grad).expect("masked backward");
+    for param in splat::Param::ALL {
+        assert_eq!(
+            from_full.param(param),
+            from_masked.param(param),
+            "{param:?} gradient"
+        );
+        assert!(
+            from_full.param(param).iter().any(|&g| g != 0.0),
+            "{param:?}: the read pixels move the field"
+        );
+    }
+    assert_eq!(from_full.mean2d_norm, from_masked.mean2d_norm);
+    assert_eq!(from_full.radius_px, from_masked.radius_px);
+    let wrong = vec![true; 10];
+    assert!(
+        raster::forward_masked(&field, &cam, ChannelSet::ALL, &wrong, &config).is_err(),
+        "a mask of the wrong size is refused"
+    );
+}

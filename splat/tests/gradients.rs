@@ -1,5 +1,6 @@
 //! Finite-difference checks of the backward pass, for every parameter group through every
-//! channel, in full and sparse modes.
+//! channel, in full and sparse modes, and for a masked render (`raster::forward_masked`) whose
+//! loss reads only part of the image (the backward skips the pixels with zero gradient).
 //!
 //! # Tolerance policy
 //!
@@ -26,6 +27,18 @@ use splat::raster::{self, Pixels};
 use splat::reference::{NaiveOutput, render_naive};
 use splat::{Camera, Channel, ChannelSet, GaussianField, Param, RasterConfig, RenderOutput};
 
+/// Which pixels are rendered and read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Mode {
+    /// Every pixel, every pixel read.
+    Full,
+    /// 150 random pixels.
+    Sparse,
+    /// A masked render of the top-left block of the image, the loss reading the block minus
+    /// every third pixel (zero gradient elsewhere).
+    Masked,
+}
+
 /// Which channel the loss reads.
 #[derive(Clone, Copy, Debug)]
 enum Target {
@@ -38,17 +51,19 @@ struct Setup {
     field: GaussianField,
     pixels: Vec<[u32; 2]>,
     mode_sparse: Option<Vec<[u32; 2]>>,
+    /// The pixels a masked render composites (`Mode::Masked`).
+    active: Option<Vec<bool>>,
     channels: ChannelSet,
     grad: RenderOutput,
 }
 
-fn setup(target: Target, sparse: bool, seed: u64) -> Setup {
+fn setup(target: Target, mode: Mode, seed: u64) -> Setup {
     let cam = common::camera(48, 40);
     let field = common::random_field(seed, 12, 3, 8, &cam);
     let all: Vec<[u32; 2]> = (0..cam.height)
         .flat_map(|v| (0..cam.width).map(move |u| [u, v]))
         .collect();
-    let mode_sparse = sparse.then(|| common::random_pixels(seed + 100, 150, &cam));
+    let mode_sparse = (mode == Mode::Sparse).then(|| common::random_pixels(seed + 100, 150, &cam));
     let pixels = mode_sparse.clone().unwrap_or(all);
     let channels = match target {
         Target::Channel(c) => ChannelSet::NONE.with(c),
@@ -68,11 +83,33 @@ fn setup(target: Target, sparse: bool, seed: u64) -> Setup {
         Target::Alpha => grad.alpha.copy_from_slice(&w[..p]),
         Target::Channel(_) => grad.alpha.fill(0.0),
     }
+    let active = (mode == Mode::Masked).then(|| {
+        let active: Vec<bool> = pixels.iter().map(|&[u, v]| u < 30 && v < 26).collect();
+        let dim = field.latent_dim;
+        for (o, &a) in active.iter().enumerate() {
+            if a && o % 3 != 0 {
+                continue;
+            }
+            for (v, per) in [
+                (&mut grad.rgb, 3),
+                (&mut grad.normal, 3),
+                (&mut grad.latent, dim),
+                (&mut grad.depth, 1),
+                (&mut grad.alpha, 1),
+            ] {
+                if !v.is_empty() {
+                    v[per * o..per * (o + 1)].fill(0.0);
+                }
+            }
+        }
+        active
+    });
     Setup {
         cam,
         field,
         pixels,
         mode_sparse,
+        active,
         channels,
         grad,
     }
@@ -99,17 +136,25 @@ fn loss(out: &NaiveOutput, grad: &RenderOutput) -> f64 {
     l
 }
 
-fn check(target: Target, sparse: bool, seed: u64) {
-    let s = setup(target, sparse, seed);
+fn check(target: Target, mode: Mode, seed: u64) {
+    let s = setup(target, mode, seed);
     let config = RasterConfig::default();
-    let pixels = match &s.mode_sparse {
-        Some(samples) => Pixels::Sparse(samples),
-        None => Pixels::Full,
-    };
-    let (_, state) =
-        raster::forward(&s.field, &s.cam, s.channels, pixels, &config).expect("forward");
+    let (_, state) = match (&s.mode_sparse, &s.active) {
+        (Some(samples), _) => raster::forward(
+            &s.field,
+            &s.cam,
+            s.channels,
+            Pixels::Sparse(samples),
+            &config,
+        ),
+        (None, Some(active)) => {
+            raster::forward_masked(&s.field, &s.cam, s.channels, active, &config)
+        }
+        (None, None) => raster::forward(&s.field, &s.cam, s.channels, Pixels::Full, &config),
+    }
+    .expect("forward");
     let analytic = raster::backward(&s.field, &state, &s.grad).expect("backward");
-    if !sparse {
+    if mode == Mode::Full {
         // The off-screen edge cases (0: partly off the left edge, 5: beyond the Jacobian clamp)
         // and the occluded one (3) must take part, or their branches go unchecked.
         for i in [0usize, 3, 5] {
@@ -164,7 +209,7 @@ fn check(target: Target, sparse: bool, seed: u64) {
             if denom == 0.0 {
                 assert!(
                     a.abs() < 1e-9,
-                    "{target:?} sparse={sparse} {param:?}[{k}]: analytic {a}, fd 0"
+                    "{target:?} {mode:?} {param:?}[{k}]: analytic {a}, fd 0"
                 );
                 continue;
             }
@@ -172,17 +217,17 @@ fn check(target: Target, sparse: bool, seed: u64) {
             worst = worst.max(rel);
             assert!(
                 rel < 1e-3,
-                "{target:?} sparse={sparse} {param:?}[{k}] (Gaussian {}): analytic {a:.8e} fd {fd:.8e} rel {rel:.2e}",
+                "{target:?} {mode:?} {param:?}[{k}] (Gaussian {}): analytic {a:.8e} fd {fd:.8e} rel {rel:.2e}",
                 k / s.field.row_len(param)
             );
         }
         assert!(
             skipped * 100 <= 3 * fds.len().max(1),
-            "{target:?} sparse={sparse} {param:?}: {skipped} of {} components ill-conditioned",
+            "{target:?} {mode:?} {param:?}: {skipped} of {} components ill-conditioned",
             fds.len()
         );
         println!(
-            "{target:?} sparse={sparse} {param:?}: {} comps, scale {scale:.3e}, worst rel {worst:.2e}, skipped {skipped}",
+            "{target:?} {mode:?} {param:?}: {} comps, scale {scale:.3e}, worst rel {worst:.2e}, skipped {skipped}",
             fds.len()
         );
     }
@@ -190,50 +235,65 @@ fn check(target: Target, sparse: bool, seed: u64) {
 
 #[test]
 fn rgb_full() {
-    check(Target::Channel(Channel::Rgb), false, 1);
+    check(Target::Channel(Channel::Rgb), Mode::Full, 1);
 }
 
 #[test]
 fn rgb_sparse() {
-    check(Target::Channel(Channel::Rgb), true, 2);
+    check(Target::Channel(Channel::Rgb), Mode::Sparse, 2);
 }
 
 #[test]
 fn depth_full() {
-    check(Target::Channel(Channel::Depth), false, 3);
+    check(Target::Channel(Channel::Depth), Mode::Full, 3);
 }
 
 #[test]
 fn depth_sparse() {
-    check(Target::Channel(Channel::Depth), true, 4);
+    check(Target::Channel(Channel::Depth), Mode::Sparse, 4);
 }
 
 #[test]
 fn normal_full() {
-    check(Target::Channel(Channel::Normal), false, 5);
+    check(Target::Channel(Channel::Normal), Mode::Full, 5);
 }
 
 #[test]
 fn normal_sparse() {
-    check(Target::Channel(Channel::Normal), true, 6);
+    check(Target::Channel(Channel::Normal), Mode::Sparse, 6);
 }
 
 #[test]
 fn latent_full() {
-    check(Target::Channel(Channel::Latent), false, 7);
+    check(Target::Channel(Channel::Latent), Mode::Full, 7);
 }
 
 #[test]
 fn latent_sparse() {
-    check(Target::Channel(Channel::Latent), true, 8);
+    check(Target::Channel(Channel::Latent), Mode::Sparse, 8);
 }
 
 #[test]
 fn alpha_full() {
-    check(Target::Alpha, false, 9);
+    check(Target::Alpha, Mode::Full, 9);
 }
 
 #[test]
 fn alpha_sparse() {
-    check(Target::Alpha, true, 10);
+    check(Target::Alpha, Mode::Sparse, 10);
+}
+
+#[test]
+fn rgb_masked() {
+    check(Target::Channel(Channel::Rgb), Mode::Masked, 11);
+}
+
+#[test]
+fn depth_masked() {
+    check(Target::Channel(Channel::Depth), Mode::Masked, 12);
+}
+
+#[test]
+fn alpha_masked() {
+    check(Target::Alpha, Mode::Masked, 13);
 }
