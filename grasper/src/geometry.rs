@@ -490,6 +490,15 @@ impl<'b> Trainer<'b> {
         }
     }
 
+    /// The layout of the latest refinement (`None` before one, and on the device, which never
+    /// refines).
+    pub(crate) fn last_relayout(&self) -> Option<&splat::optim::Relayout> {
+        match self {
+            Self::Host(host) => host.densifier.last_relayout(),
+            Self::Device(_) => None,
+        }
+    }
+
     /// Where the field and optimiser live.
     pub(crate) fn residency(&self) -> Residency {
         match self {

@@ -53,6 +53,27 @@ pub enum LossRegion {
     Whole,
 }
 
+/// Which Gaussians the fine-tune renders and steps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainedGaussians {
+    /// Those the affected-region loss can reach (whose screen box holds a pixel its gradient
+    /// reads, in some update view), when refinement only clones and splits (default): the same
+    /// field as [`Self::All`] bit for bit, at a cost that follows the moved object's
+    /// footprint. With the whole-image loss, or a refinement that culls or resets opacities,
+    /// every Gaussian.
+    #[default]
+    Reached,
+    /// Every Gaussian of the field (the reference the default is checked against).
+    All,
+}
+
+impl TrainedGaussians {
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// Scene-update settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -103,6 +124,10 @@ pub struct UpdateConfig {
     /// The affected regions are grown by this many pixels at the training resolution
     /// (default: 3).
     pub region_margin_px: f32,
+    /// Which Gaussians the fine-tune renders and steps (default: those the loss reaches; the
+    /// result is the same either way). Not recorded at its default.
+    #[serde(skip_serializing_if = "TrainedGaussians::is_default")]
+    pub trained_gaussians: TrainedGaussians,
 }
 
 impl Default for UpdateConfig {
@@ -123,6 +148,7 @@ impl Default for UpdateConfig {
             eval_downsample: 2,
             loss_region: LossRegion::Affected,
             region_margin_px: 3.0,
+            trained_gaussians: TrainedGaussians::Reached,
         }
     }
 }
@@ -204,6 +230,9 @@ pub struct UpdateStats {
     pub views: usize,
     /// Gaussians after fine-tuning.
     pub gaussians: usize,
+    /// Gaussians the fine-tune rendered and stepped at its start (see [`TrainedGaussians`]).
+    #[serde(default)]
+    pub trained: usize,
     /// The loss the convergence rule watched at the last iteration (0 with no iteration):
     /// with an affected-region mask, the colour and depth L1 terms over the mask (the render
     /// outside what the mask's gradient reads is not made, so a whole-image loss is not
@@ -485,6 +514,45 @@ pub fn fine_tune(
         .convergence
         .monitor_for(config.iterations)
         .labelled("update");
+    let densify = config.densify();
+    // The Gaussians the masked loss's gradient can reach: those whose screen box holds a
+    // pixel it reads, in some view. The fine-tune trains them alone, in their order; every other
+    // Gaussian has a zero gradient throughout, so Adam leaves it as it is, and so does
+    // refinement when it only clones and splits. The result is the whole field's training bit
+    // for bit, at a cost that follows the moved object's footprint.
+    let part_rows: Option<Vec<usize>> = if config.trained_gaussians == TrainedGaussians::Reached
+        && !views.is_empty()
+        && reads.iter().all(Option::is_some)
+        && densify.only_densifies(monitor.max_iterations())
+    {
+        let raster = backend.cpu_config().copied().unwrap_or_default();
+        let mut reached = vec![false; field.len()];
+        for (view, read) in views.iter().zip(reads.iter().flatten()) {
+            let hit = splat::raster::reaches_active_pixels(field, &view.camera, read, &raster)?;
+            for (r, h) in reached.iter_mut().zip(hit) {
+                *r |= h;
+            }
+        }
+        Some((0..field.len()).filter(|&i| reached[i]).collect::<Vec<_>>())
+            .filter(|rows| !rows.is_empty())
+    } else {
+        None
+    };
+    let mut layout = part_rows
+        .as_ref()
+        .map(|rows| PartLayout::new(field.len(), rows));
+    let fixed_bytes = if part_rows.is_some() {
+        field_bytes(field)
+    } else {
+        0
+    };
+    let trained = part_rows.as_ref().map_or(field.len(), Vec::len);
+    let mut part = part_rows.as_ref().map(|rows| field.select(rows));
+    let whole: &mut GaussianField = field;
+    let field: &mut GaussianField = match part.as_mut() {
+        Some(p) => p,
+        None => &mut *whole,
+    };
     let mut adam_cfg = AdamConfig::official(config.schedule_iterations.max(1));
     adam_cfg.groups.retain(|g| g.param != Param::Latent);
     for g in &mut adam_cfg.groups {
@@ -492,7 +560,7 @@ pub fn fine_tune(
         g.lr.lr_final *= config.lr_scale;
     }
     let channels = crate::geometry::GEOMETRY_CHANNELS;
-    let mut trainer = Trainer::new(backend, field, adam_cfg, config.densify(), channels)?;
+    let mut trainer = Trainer::new(backend, field, adam_cfg, densify, channels)?;
     let view_bytes: usize = views
         .iter()
         .map(|v| 4 * (v.rgb.len() + v.depth_m.len() + v.normal_world.len()) + v.normal_valid.len())
@@ -514,6 +582,7 @@ pub fn fine_tune(
         // densifier (3 per Gaussian) + targets + render output and its gradient.
         let mask_bytes: usize = masks.iter().chain(&reads).flatten().map(Vec::len).sum();
         let bytes = 2 * all
+            + fixed_bytes
             + mask_bytes
             + 4 * n
             + 3 * optimised
@@ -521,8 +590,12 @@ pub fn fine_tune(
             + view_bytes
             + 2 * 4 * (out.rgb.len() + out.depth.len() + out.normal.len() + out.alpha.len());
         peak = peak.max(bytes);
-        if trainer.step(field, &state, &grad, &view.camera, ("update", step))? {
+        let stepped = trainer.step(field, &state, &grad, &view.camera, ("update", step))?;
+        if stepped {
             monitor.field_changed();
+            if let (Some(layout), Some(relayout)) = (layout.as_mut(), trainer.last_relayout()) {
+                layout.follow(relayout);
+            }
         }
         // The rule watches the loss where the fine-tune trains: with an affected-region mask,
         // the per-pixel colour L1 and depth L1 terms over the mask (the whole-image loss
@@ -546,6 +619,13 @@ pub fn fine_tune(
     }
     let residency = trainer.residency();
     trainer.finish(field)?;
+    if let (Some(layout), Some(trained)) = (layout, part) {
+        // The untouched Gaussians and the trained ones, in the whole training's order.
+        let n = whole.len();
+        whole.append(&trained)?;
+        *whole = whole.select(&layout.order(n));
+    }
+    let field = whole;
     Ok(UpdateStats {
         seconds: started.elapsed().as_secs_f64(),
         fine_tune_seconds: started.elapsed().as_secs_f64(),
@@ -554,10 +634,70 @@ pub fn fine_tune(
         fit: monitor.record(),
         views: views.len(),
         gaussians: field.len(),
+        trained,
         final_loss,
         peak_memory_bytes: peak,
         residency,
     })
+}
+
+/// Where each Gaussian of the whole field is while part of it trains alone: a row of the
+/// untouched field, or a row of the trained part. Follows the part's refinements as the whole
+/// field's own training would lay it out (kept Gaussians in their order, then the new ones).
+struct PartLayout {
+    rows: Vec<PartRow>,
+}
+
+#[derive(Clone, Copy)]
+enum PartRow {
+    Untouched(usize),
+    Trained(usize),
+}
+
+impl PartLayout {
+    /// The whole field of `n` Gaussians, the part being its rows `part` (ascending).
+    fn new(n: usize, part: &[usize]) -> Self {
+        let mut position = vec![None; n];
+        for (k, &i) in part.iter().enumerate() {
+            position[i] = Some(k);
+        }
+        Self {
+            rows: (0..n)
+                .map(|i| position[i].map_or(PartRow::Untouched(i), PartRow::Trained))
+                .collect(),
+        }
+    }
+
+    /// A refinement of the part: its kept rows move to their new places, split ones go, and
+    /// the new Gaussians follow everything else.
+    fn follow(&mut self, relayout: &splat::optim::Relayout) {
+        let old_len = relayout.rows.iter().copied().max().map_or(0, |m| m + 1);
+        let mut new_of_old = vec![None; old_len];
+        for (r, &old) in relayout.rows[..relayout.kept].iter().enumerate() {
+            new_of_old[old] = Some(r);
+        }
+        let mut rows: Vec<PartRow> = self
+            .rows
+            .iter()
+            .filter_map(|row| match *row {
+                PartRow::Untouched(i) => Some(PartRow::Untouched(i)),
+                PartRow::Trained(j) => new_of_old.get(j).copied().flatten().map(PartRow::Trained),
+            })
+            .collect();
+        rows.extend((relayout.kept..relayout.rows.len()).map(PartRow::Trained));
+        self.rows = rows;
+    }
+
+    /// Indices into the untouched field with the trained part appended after its `n` rows.
+    fn order(&self, n: usize) -> Vec<usize> {
+        self.rows
+            .iter()
+            .map(|row| match *row {
+                PartRow::Untouched(i) => i,
+                PartRow::Trained(j) => n + j,
+            })
+            .collect()
+    }
 }
 
 /// The mean of `cw * 0.8 |colour error|` (over channels) plus `dw |depth error|` (valid target

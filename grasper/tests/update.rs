@@ -12,8 +12,8 @@
 use glam::{Mat4, Quat, Vec3};
 use grasper::geometry::{GeometryConfig, train_geometry};
 use grasper::update::{
-    LossRegion, UpdateConfig, fine_tune, ground_truth_agreement, ground_truth_object_points,
-    held_object_motion, move_gaussians, object_hull, select_in_hull,
+    LossRegion, TrainedGaussians, UpdateConfig, fine_tune, ground_truth_agreement,
+    ground_truth_object_points, held_object_motion, move_gaussians, object_hull, select_in_hull,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -184,6 +184,7 @@ fn the_updated_field_renders_the_new_scene_better_than_the_old_field() {
     let moved_only = field.clone();
     let pts_after: Vec<Vec3> = pts.iter().map(|p| motion.transform_point3(*p)).collect();
     let mut whole = field.clone();
+    let mut reference = field.clone();
     let stats = fine_tune(
         &mut field,
         &update_refs,
@@ -211,6 +212,40 @@ fn the_updated_field_renders_the_new_scene_better_than_the_old_field() {
         "the fine-tune stops at its plateau: {:?}",
         stats.fit
     );
+    // Training only the Gaussians the masked loss reaches is training the whole field.
+    let all_config = UpdateConfig {
+        trained_gaussians: TrainedGaussians::All,
+        ..config.clone()
+    };
+    let all_stats = fine_tune(
+        &mut reference,
+        &update_refs,
+        &[&pts, &pts_after],
+        &all_config,
+        &geometry,
+        &splat::Backend::CPU,
+    )
+    .unwrap();
+    assert!(
+        stats.trained * 2 < moved_only.len() && all_stats.trained == moved_only.len(),
+        "the reached part is a small part of the field: {} of {}",
+        stats.trained,
+        moved_only.len()
+    );
+    assert_eq!(stats.iterations, all_stats.iterations);
+    assert_eq!(stats.fit.loss_curve, all_stats.fit.loss_curve);
+    assert!(
+        field.len() > moved_only.len(),
+        "refinement added Gaussians ({} -> {}), so the layouts are compared too",
+        moved_only.len(),
+        field.len()
+    );
+    for param in splat::Param::ALL {
+        assert!(
+            field.param(param) == reference.param(param),
+            "{param:?} differs between the reached and the whole-field fine-tune"
+        );
+    }
     assert_eq!(stats.views, 5);
     assert!(stats.peak_memory_bytes > 0);
 

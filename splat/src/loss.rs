@@ -2,6 +2,7 @@
 //! pixels and the paper's normal loss (eq. 9). Each returns the loss value and d loss / d
 //! prediction with the prediction's shape.
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::SplatError;
@@ -183,16 +184,31 @@ fn blur(
     tmp.resize(width * height, 0.0);
     out.clear();
     out.resize(width * height, 0.0);
+    // Each output sums its taps left to right from 0.0 (edge pixels over the taps inside the
+    // image); the interior runs tap by tap over the whole row, which vectorises and adds in
+    // the same order.
+    let interior = r..width.saturating_sub(r).max(r);
     for y in 0..height {
         let row = &plane[y * width..(y + 1) * width];
-        for x in 0..width {
+        let dst = &mut tmp[y * width..(y + 1) * width];
+        for x in (0..width).filter(|x| !interior.contains(x)) {
             let lo = x.saturating_sub(r);
             let hi = (x + r).min(width - 1);
             let mut s = 0.0;
             for (xx, value) in row.iter().enumerate().take(hi + 1).skip(lo) {
                 s += kernel[xx + r - x] * value;
             }
-            tmp[y * width + x] = s;
+            dst[x] = s;
+        }
+        if interior.is_empty() {
+            continue;
+        }
+        let out_row = &mut dst[interior.clone()];
+        for (t, &k) in kernel.iter().enumerate() {
+            let src = &row[interior.start - r + t..interior.end - r + t];
+            for (d, v) in out_row.iter_mut().zip(src) {
+                *d += k * v;
+            }
         }
     }
     for y in 0..height {
@@ -238,49 +254,62 @@ pub fn ssim(
     kernel.iter_mut().for_each(|k| *k /= total);
     let hw = width * height;
     let m = (hw * channels).max(1) as f32;
+    // Channels are independent: each is computed on its own thread; the value is then summed
+    // pixel by pixel in channel order, as one loop would.
+    let per_channel: Vec<(Vec<f32>, Vec<f32>)> = (0..channels)
+        .into_par_iter()
+        .map(|ch| {
+            let (mut tmp, mut buf) = (Vec::new(), Vec::new());
+            let mut blurred = |plane: &[f32]| {
+                blur(plane, width, height, &kernel, &mut tmp, &mut buf);
+                buf.clone()
+            };
+            let x: Vec<f32> = (0..hw).map(|p| pred[p * channels + ch]).collect();
+            let y: Vec<f32> = (0..hw).map(|p| target[p * channels + ch]).collect();
+            let xx: Vec<f32> = x.iter().map(|v| v * v).collect();
+            let yy: Vec<f32> = y.iter().map(|v| v * v).collect();
+            let xy: Vec<f32> = x.iter().zip(&y).map(|(a, b)| a * b).collect();
+            let mu_x = blurred(&x);
+            let mu_y = blurred(&y);
+            let e_xx = blurred(&xx);
+            let e_yy = blurred(&yy);
+            let e_xy = blurred(&xy);
+            let mut ssim_map = vec![0.0f32; hw];
+            let mut d_mu = vec![0.0f32; hw];
+            let mut d_exx = vec![0.0f32; hw];
+            let mut d_exy = vec![0.0f32; hw];
+            for p in 0..hw {
+                let (mx, my) = (mu_x[p], mu_y[p]);
+                let a1 = 2.0 * mx * my + config.c1;
+                let a2 = 2.0 * (e_xy[p] - mx * my) + config.c2;
+                let b1 = mx * mx + my * my + config.c1;
+                let b2 = (e_xx[p] - mx * mx) + (e_yy[p] - my * my) + config.c2;
+                let s = a1 * a2 / (b1 * b2);
+                ssim_map[p] = s;
+                let ds_a1 = a2 / (b1 * b2);
+                let ds_a2 = a1 / (b1 * b2);
+                let ds_b1 = -s / b1;
+                let ds_b2 = -s / b2;
+                d_mu[p] =
+                    (ds_a1 * 2.0 * my - ds_a2 * 2.0 * my + ds_b1 * 2.0 * mx - ds_b2 * 2.0 * mx) / m;
+                d_exx[p] = ds_b2 / m;
+                d_exy[p] = 2.0 * ds_a2 / m;
+            }
+            let g_mu = blurred(&d_mu);
+            let g_exx = blurred(&d_exx);
+            let g_exy = blurred(&d_exy);
+            let g: Vec<f32> = (0..hw)
+                .map(|p| g_mu[p] + 2.0 * x[p] * g_exx[p] + y[p] * g_exy[p])
+                .collect();
+            (ssim_map, g)
+        })
+        .collect();
     let mut grad = vec![0.0f32; pred.len()];
     let mut value = 0.0f64;
-    let (mut tmp, mut buf) = (Vec::new(), Vec::new());
-    let mut blurred = |plane: &[f32]| {
-        blur(plane, width, height, &kernel, &mut tmp, &mut buf);
-        buf.clone()
-    };
-    for ch in 0..channels {
-        let x: Vec<f32> = (0..hw).map(|p| pred[p * channels + ch]).collect();
-        let y: Vec<f32> = (0..hw).map(|p| target[p * channels + ch]).collect();
-        let xx: Vec<f32> = x.iter().map(|v| v * v).collect();
-        let yy: Vec<f32> = y.iter().map(|v| v * v).collect();
-        let xy: Vec<f32> = x.iter().zip(&y).map(|(a, b)| a * b).collect();
-        let mu_x = blurred(&x);
-        let mu_y = blurred(&y);
-        let e_xx = blurred(&xx);
-        let e_yy = blurred(&yy);
-        let e_xy = blurred(&xy);
-        let mut d_mu = vec![0.0f32; hw];
-        let mut d_exx = vec![0.0f32; hw];
-        let mut d_exy = vec![0.0f32; hw];
+    for (ch, (ssim_map, g)) in per_channel.iter().enumerate() {
         for p in 0..hw {
-            let (mx, my) = (mu_x[p], mu_y[p]);
-            let a1 = 2.0 * mx * my + config.c1;
-            let a2 = 2.0 * (e_xy[p] - mx * my) + config.c2;
-            let b1 = mx * mx + my * my + config.c1;
-            let b2 = (e_xx[p] - mx * mx) + (e_yy[p] - my * my) + config.c2;
-            let s = a1 * a2 / (b1 * b2);
-            value += f64::from(s);
-            let ds_a1 = a2 / (b1 * b2);
-            let ds_a2 = a1 / (b1 * b2);
-            let ds_b1 = -s / b1;
-            let ds_b2 = -s / b2;
-            d_mu[p] =
-                (ds_a1 * 2.0 * my - ds_a2 * 2.0 * my + ds_b1 * 2.0 * mx - ds_b2 * 2.0 * mx) / m;
-            d_exx[p] = ds_b2 / m;
-            d_exy[p] = 2.0 * ds_a2 / m;
-        }
-        let g_mu = blurred(&d_mu);
-        let g_exx = blurred(&d_exx);
-        let g_exy = blurred(&d_exy);
-        for p in 0..hw {
-            grad[p * channels + ch] = g_mu[p] + 2.0 * x[p] * g_exx[p] + y[p] * g_exy[p];
+            value += f64::from(ssim_map[p]);
+            grad[p * channels + ch] = g[p];
         }
     }
     Ok(LossGrad {

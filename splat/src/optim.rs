@@ -330,6 +330,32 @@ impl DensifyConfig {
     pub fn refines(&self) -> bool {
         self.refine_every > 0 && self.warmup_steps < u32::MAX
     }
+
+    /// Whether the refinements of steps up to `steps` only clone and split Gaussians (whose
+    /// mean screen-space gradient passes the threshold): no opacity or screen-size cull, no
+    /// opacity reset, and so no scale cull (which starts after the first reset). A training
+    /// whose gradient reaches only some Gaussians then leaves every other one exactly as it
+    /// was (Adam moves nothing that never had a gradient).
+    pub fn only_densifies(&self, steps: u32) -> bool {
+        let refinements = steps.checked_div(self.refine_every).unwrap_or(0);
+        let screen_cull = self.cull_screen_size.is_finite()
+            && self.stop_screen_size_at > self.warmup_steps.saturating_add(1);
+        !self.refines()
+            || (self.cull_alpha_thresh <= 0.0
+                && !screen_cull
+                && self.reset_alpha_every > refinements)
+    }
+}
+
+/// The layout a refinement gave the field: new row `r` holds old row `rows[r]`; rows below
+/// `kept` are the old Gaussians themselves (in their old order), the rest new ones (clones,
+/// then split samples) made from `rows[r]`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Relayout {
+    /// Old row of each new row (the source of a new Gaussian).
+    pub rows: Vec<usize>,
+    /// How many leading rows are kept old Gaussians.
+    pub kept: usize,
 }
 
 /// What one refinement did.
@@ -354,6 +380,7 @@ pub struct Densifier {
     vis_count: Vec<u32>,
     max_screen: Vec<f32>,
     max_side_px: u32,
+    last: Option<Relayout>,
 }
 
 impl Densifier {
@@ -365,7 +392,13 @@ impl Densifier {
             vis_count: vec![0; n],
             max_screen: vec![0.0; n],
             max_side_px: 1,
+            last: None,
         }
+    }
+
+    /// The layout of the latest refinement that ran (`None` before the first).
+    pub fn last_relayout(&self) -> Option<&Relayout> {
+        self.last.as_ref()
     }
 
     /// Records one view's backward pass (image `width` x `height`).
@@ -460,6 +493,7 @@ impl Densifier {
             sources.push(None);
             rows.push(i);
         }
+        let kept = rows.len() - clone_ids.len();
         let split_start = rows.len();
         for &i in &split_ids {
             for _ in 0..c.n_split_samples {
@@ -494,6 +528,7 @@ impl Densifier {
         stats.split = split_ids.len();
         *field = new_field;
         adam.remap(field, &sources);
+        self.last = Some(Relayout { rows, kept });
         if c.reset_alpha_every > 0 && refinements.is_multiple_of(c.reset_alpha_every) {
             let reset = c.reset_alpha_factor * c.cull_alpha_thresh;
             let logit = (reset / (1.0 - reset)).ln();

@@ -368,6 +368,60 @@ pub fn forward_masked(
     forward_impl(field, camera, channels, Pixels::Full, Some(active), config)
 }
 
+/// Per Gaussian of `field`: whether, rendered from `camera`, it can add to a pixel `active`
+/// (`[H * W]`) marks: its screen box (the half-extents outside which its alpha is below
+/// 1/255, as the compositing skips by) grown by one pixel holds an active pixel's centre. A
+/// Gaussian outside the set adds exactly nothing to those pixels, and the gradient of a loss
+/// that reads only them (through [`forward_masked`]) is zero for it.
+pub fn reaches_active_pixels(
+    field: &GaussianField,
+    camera: &Camera,
+    active: &[bool],
+    config: &RasterConfig,
+) -> Result<Vec<bool>, SplatError> {
+    validate_inputs(field, camera, config)?;
+    if active.len() != camera.pixel_count() {
+        return Err(SplatError::Shape {
+            name: "active",
+            expected: camera.pixel_count(),
+            actual: active.len(),
+        });
+    }
+    let cam = CamPre::new(camera, config.near_m, config.blur_px2);
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    // Summed-area table of the active pixels: `sat[(y) (w + 1) + x]` counts those above and to
+    // the left of (x, y).
+    let mut sat = vec![0u32; (w + 1) * (h + 1)];
+    for y in 0..h {
+        let mut row = 0u32;
+        for x in 0..w {
+            row += u32::from(active[y * w + x]);
+            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+        }
+    }
+    // Pixel index range [lo, hi) whose centres (i + 0.5) lie within `r` of `c`.
+    let span = |c: f32, r: f32, n: usize| {
+        let lo = (c - r - 0.5).ceil().max(0.0);
+        let hi = ((c + r - 0.5).floor() + 1.0).min(n as f32);
+        (lo as usize, (hi.max(lo)) as usize)
+    };
+    Ok((0..field.len())
+        .into_par_iter()
+        .map(|i| {
+            project::project_one(field, i, &cam).is_some_and(|p| {
+                let rx = p.radius[0] * (1.0 + 1e-3) + 1e-2 + 1.0;
+                let ry = p.radius[1] * (1.0 + 1e-3) + 1e-2 + 1.0;
+                let (x0, x1) = span(p.xy[0], rx, w);
+                let (y0, y1) = span(p.xy[1], ry, h);
+                x1 > x0
+                    && y1 > y0
+                    && sat[y1 * (w + 1) + x1] + sat[y0 * (w + 1) + x0]
+                        > sat[y0 * (w + 1) + x1] + sat[y1 * (w + 1) + x0]
+            })
+        })
+        .collect())
+}
+
 fn forward_impl(
     field: &GaussianField,
     camera: &Camera,

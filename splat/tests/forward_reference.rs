@@ -175,6 +175,26 @@ fn masked_equals_full_where_active_and_gives_the_full_gradient_bit_for_bit() {
             "{param:?}: the read pixels move the field"
         );
     }
+    // Gaussians that cannot reach an active pixel take no gradient from a loss read there.
+    let reach = raster::reaches_active_pixels(&field, &cam, &active, &config).expect("reach");
+    let unreached: Vec<usize> = (0..field.len()).filter(|&i| !reach[i]).collect();
+    assert!(
+        !unreached.is_empty() && unreached.len() < field.len(),
+        "the disc reaches some Gaussians, not all: {} unreached of {}",
+        unreached.len(),
+        field.len()
+    );
+    for param in splat::Param::ALL {
+        let row = field.row_len(param);
+        for &i in &unreached {
+            assert!(
+                from_full.param(param)[i * row..(i + 1) * row]
+                    .iter()
+                    .all(|&g| g == 0.0),
+                "{param:?} gradient of unreached Gaussian {i}"
+            );
+        }
+    }
     assert_eq!(from_full.mean2d_norm, from_masked.mean2d_norm);
     assert_eq!(from_full.radius_px, from_masked.radius_px);
     let wrong = vec![true; 10];
