@@ -19,7 +19,7 @@ use std::time::Instant;
 use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
 use splat::init::{InitConfig, InitShape, RgbdView, VoxelSize, from_rgbd};
-use splat::loss::{NormalLossForm, SsimConfig, depth_l1, l1, normal_loss, ssim};
+use splat::loss::{NormalLossForm, SsimConfig, depth_l1, l1, normal_loss, ssim_within};
 use splat::optim::{Adam, AdamConfig, Densifier, DensifyConfig, DensifyStats};
 use splat::{
     Backend, BackendState, Camera, Channel, ChannelSet, Convergence, FitRecord, GaussianField,
@@ -291,12 +291,33 @@ pub(crate) const GEOMETRY_CHANNELS: ChannelSet = ChannelSet::NONE
 /// One training render's loss against its view (colour `0.8 L1 + 0.2 (1 - SSIM)` over the
 /// composited image, depth L1, the normal loss, weighted by `config`) and d loss / d render.
 pub(crate) struct ViewLoss {
-    /// The weighted loss.
+    /// The weighted loss (with a mask, its SSIM term is the part of the mean from around the
+    /// mask: [`splat::loss::ssim_within`]; the gradient on the mask is the whole loss's).
     pub loss: f32,
     /// The render composited over the background, `[P, 3]`.
     pub pred: Vec<f32>,
     /// d loss / d render (zero outside `mask`).
     pub grad: RenderOutput,
+}
+
+/// The bounding box `[x0, y0, x1, y1]` of `mask`'s pixels grown by `grow` and clipped to the
+/// `width` x `height` image (empty for an empty mask).
+fn mask_box(mask: &[bool], width: usize, height: usize, grow: usize) -> [usize; 4] {
+    let (mut lo, mut hi) = ([usize::MAX; 2], [0usize; 2]);
+    for (p, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
+        let (x, y) = (p % width, p / width);
+        lo = [lo[0].min(x), lo[1].min(y)];
+        hi = [hi[0].max(x + 1), hi[1].max(y + 1)];
+    }
+    if lo[0] == usize::MAX {
+        return [0, 0, 0, 0];
+    }
+    [
+        lo[0].saturating_sub(grow),
+        lo[1].saturating_sub(grow),
+        (hi[0] + grow).min(width),
+        (hi[1] + grow).min(height),
+    ]
 }
 
 /// How far (px, in both axes) the gradient [`view_loss`] gives one pixel reaches for
@@ -342,7 +363,13 @@ pub(crate) fn view_loss(
     let pred = composite(out, bg);
     let (w, h) = (view.camera.width as usize, view.camera.height as usize);
     let g_l1 = l1(&pred, &view.rgb)?;
-    let g_ssim = ssim(&pred, &view.rgb, w, h, 3, &SsimConfig::default())?;
+    // With a mask, the SSIM term is computed on the mask's bounding box grown by the reach of
+    // its gradient: the same gradient on the mask, bit for bit, at the cost of the region.
+    let rect = match mask {
+        Some(m) => mask_box(m, w, h, view_loss_reach_px()),
+        None => [0, 0, w, h],
+    };
+    let g_ssim = ssim_within(&pred, &view.rgb, w, h, 3, &SsimConfig::default(), rect)?;
     let g_depth = depth_l1(&out.depth, &view.depth_m, 0.05)?;
     let g_normal = normal_loss(
         &out.normal,

@@ -235,12 +235,46 @@ pub fn ssim(
     channels: usize,
     config: &SsimConfig,
 ) -> Result<LossGrad, SplatError> {
+    ssim_within(
+        pred,
+        target,
+        width,
+        height,
+        channels,
+        config,
+        [0, 0, width, height],
+    )
+}
+
+/// [`ssim`]'s part from the rectangle `[x0, y0, x1, y1]` (pixels `x0 <= x < x1`,
+/// `y0 <= y < y1`) of the `width` x `height` image: the SSIM map is computed on the rectangle
+/// alone (zero padding at its edges), the value is its sum over the rectangle divided by the
+/// whole image's `width * height * channels`, and the gradient (whole-image shape, zero
+/// outside the rectangle) equals [`ssim`]'s bit for bit at every pixel whose two-window-radius
+/// neighbourhood lies inside the rectangle or beyond an image edge. A loss that reads a small
+/// region pays for that region only.
+pub fn ssim_within(
+    pred: &[f32],
+    target: &[f32],
+    width: usize,
+    height: usize,
+    channels: usize,
+    config: &SsimConfig,
+    rect: [usize; 4],
+) -> Result<LossGrad, SplatError> {
     check_len("pred", width * height * channels, pred.len())?;
     check_len("target", pred.len(), target.len())?;
     if config.window.is_multiple_of(2) {
         return Err(SplatError::InvalidConfig {
             name: "window",
             problem: format!("must be odd, got {}", config.window),
+        });
+    }
+    let [x0, y0, x1, y1] = rect;
+    if !(x0 <= x1 && x1 <= width && y0 <= y1 && y1 <= height) {
+        return Err(SplatError::InvalidConfig {
+            name: "rect",
+            problem: format!("{rect:?} is not inside the {width} x {height} image"),
         });
     }
     let r = config.window / 2;
@@ -252,8 +286,12 @@ pub fn ssim(
         .collect();
     let total: f32 = kernel.iter().sum();
     kernel.iter_mut().for_each(|k| *k /= total);
-    let hw = width * height;
-    let m = (hw * channels).max(1) as f32;
+    let m = (width * height * channels).max(1) as f32;
+    let (rw, rh) = (x1 - x0, y1 - y0);
+    let hw = rw * rh;
+    // Whole-image element index of rectangle pixel `p`, channel `ch`.
+    let at =
+        |p: usize, ch: usize| ((y0 + p / rw.max(1)) * width + x0 + p % rw.max(1)) * channels + ch;
     // Channels are independent: each is computed on its own thread; the value is then summed
     // pixel by pixel in channel order, as one loop would.
     let per_channel: Vec<(Vec<f32>, Vec<f32>)> = (0..channels)
@@ -261,11 +299,11 @@ pub fn ssim(
         .map(|ch| {
             let (mut tmp, mut buf) = (Vec::new(), Vec::new());
             let mut blurred = |plane: &[f32]| {
-                blur(plane, width, height, &kernel, &mut tmp, &mut buf);
+                blur(plane, rw, rh, &kernel, &mut tmp, &mut buf);
                 buf.clone()
             };
-            let x: Vec<f32> = (0..hw).map(|p| pred[p * channels + ch]).collect();
-            let y: Vec<f32> = (0..hw).map(|p| target[p * channels + ch]).collect();
+            let x: Vec<f32> = (0..hw).map(|p| pred[at(p, ch)]).collect();
+            let y: Vec<f32> = (0..hw).map(|p| target[at(p, ch)]).collect();
             let xx: Vec<f32> = x.iter().map(|v| v * v).collect();
             let yy: Vec<f32> = y.iter().map(|v| v * v).collect();
             let xy: Vec<f32> = x.iter().zip(&y).map(|(a, b)| a * b).collect();
@@ -309,7 +347,7 @@ pub fn ssim(
     for (ch, (ssim_map, g)) in per_channel.iter().enumerate() {
         for p in 0..hw {
             value += f64::from(ssim_map[p]);
-            grad[p * channels + ch] = g[p];
+            grad[at(p, ch)] = g[p];
         }
     }
     Ok(LossGrad {
@@ -399,5 +437,42 @@ mod tests {
             l1(&[1.0], &[1.0, 2.0]).is_err(),
             "length mismatch is an error"
         );
+    }
+
+    #[test]
+    fn ssim_within_a_rectangle_is_the_whole_image_gradient_well_inside_it() {
+        let (w, h, c) = (40usize, 30usize, 3usize);
+        let a = pseudo(w * h * c, 11);
+        let b = pseudo(w * h * c, 12);
+        let config = SsimConfig::default();
+        let whole = ssim(&a, &b, w, h, c, &config).expect("ssim");
+        let rect = [3, 12, 36, 30];
+        let part = ssim_within(&a, &b, w, h, c, &config, rect).expect("ssim within");
+        let reach = 2 * (config.window / 2);
+        let mut compared = 0;
+        for y in 0..h {
+            for x in 0..w {
+                let inside = |v: usize, lo: usize, hi: usize, n: usize| {
+                    (v >= lo + reach || lo == 0) && (v + reach < hi || hi == n)
+                };
+                for ch in 0..c {
+                    let k = (y * w + x) * c + ch;
+                    if !(x >= rect[0] && x < rect[2] && y >= rect[1] && y < rect[3]) {
+                        assert_eq!(part.grad[k], 0.0, "outside the rectangle at ({x}, {y})");
+                    } else if inside(x, rect[0], rect[2], w) && inside(y, rect[1], rect[3], h) {
+                        assert_eq!(
+                            part.grad[k].to_bits(),
+                            whole.grad[k].to_bits(),
+                            "({x}, {y})"
+                        );
+                        compared += 1;
+                    }
+                }
+            }
+        }
+        assert!(compared > 100, "{compared} elements compared");
+        let same = ssim_within(&a, &b, w, h, c, &config, [0, 0, w, h]).expect("whole rect");
+        assert_eq!(same.value.to_bits(), whole.value.to_bits());
+        assert!(ssim_within(&a, &b, w, h, c, &config, [0, 0, w + 1, h]).is_err());
     }
 }
