@@ -843,3 +843,31 @@ pub fn evaluate_geometry(
 pub fn frame_rgb(frame: &Frame) -> Vec<f32> {
     rgb_f32(frame)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_mask_grows_by_a_square_and_its_box_by_the_same_reach() {
+        let (w, h) = (12, 9);
+        let mut mask = vec![false; w * h];
+        mask[4 * w + 5] = true;
+        mask[8 * w + 11] = true;
+        let grown = grow_mask(&mask, w, h, 2);
+        for y in 0..h {
+            for x in 0..w {
+                let near = |cx: usize, cy: usize| x.abs_diff(cx) <= 2 && y.abs_diff(cy) <= 2;
+                assert_eq!(grown[y * w + x], near(5, 4) || near(11, 8), "({x}, {y})");
+            }
+        }
+        assert_eq!(mask_box(&mask, w, h, 2), [3, 2, 12, 9]);
+        assert_eq!(mask_box(&mask, w, h, 0), [5, 4, 12, 9]);
+        assert_eq!(mask_box(&vec![false; w * h], w, h, 2), [0, 0, 0, 0]);
+        assert_eq!(
+            view_loss_reach_px(),
+            10,
+            "two radii of the 11 px SSIM window"
+        );
+    }
+}

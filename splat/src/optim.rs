@@ -568,6 +568,49 @@ mod tests {
     }
 
     #[test]
+    fn only_densifies_while_no_cull_or_reset_can_run() {
+        // The scene update's schedule: warm-up 31, every 21, no opacity or screen cull.
+        let update = DensifyConfig {
+            warmup_steps: 31,
+            refine_every: 21,
+            cull_alpha_thresh: 0.0,
+            cull_screen_size: f32::INFINITY,
+            ..DensifyConfig::default()
+        };
+        assert!(
+            update.only_densifies(600),
+            "28 refinements, the reset is at 30"
+        );
+        assert!(
+            !update.only_densifies(630),
+            "the 30th refinement resets opacities"
+        );
+        let culls = DensifyConfig {
+            cull_alpha_thresh: 0.1,
+            ..update
+        };
+        assert!(!culls.only_densifies(600));
+        let screen = DensifyConfig {
+            cull_screen_size: 0.15,
+            ..update
+        };
+        assert!(!screen.only_densifies(600));
+        let never_resets = DensifyConfig {
+            reset_alpha_every: 0,
+            ..update
+        };
+        assert!(
+            !never_resets.only_densifies(600),
+            "with no reset the scale cull runs from the first refinement"
+        );
+        let off = DensifyConfig {
+            warmup_steps: u32::MAX,
+            ..culls
+        };
+        assert!(off.only_densifies(600), "no refinement at all");
+    }
+
+    #[test]
     fn adam_minimises_a_quadratic() {
         let mut field = GaussianField::new(4, 0, 2).expect("field");
         let target = [
