@@ -46,13 +46,7 @@ pub trait Rasterizer {
         channels: ChannelSet,
         active: &[bool],
     ) -> Result<(RenderOutput, Self::State), SplatError> {
-        if active.len() != camera.pixel_count() {
-            return Err(SplatError::Shape {
-                name: "active",
-                expected: camera.pixel_count(),
-                actual: active.len(),
-            });
-        }
+        raster::check_active(camera, active)?;
         self.forward(field, camera, channels)
     }
 

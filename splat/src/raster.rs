@@ -323,8 +323,9 @@ impl TileSplats {
             t.o.push(p.opacity);
             t.ha.push(0.5 * p.conic[0]);
             t.hc.push(0.5 * p.conic[2]);
-            t.rx.push(p.radius[0] * (1.0 + 1e-3) + 1e-2);
-            t.ry.push(p.radius[1] * (1.0 + 1e-3) + 1e-2);
+            let [rx, ry] = skip_extent(p);
+            t.rx.push(rx);
+            t.ry.push(ry);
             t.feat
                 .extend_from_slice(&feats[s as usize * dim..(s as usize + 1) * dim]);
         }
@@ -358,6 +359,13 @@ pub fn forward_masked(
     active: &[bool],
     config: &RasterConfig,
 ) -> Result<(RenderOutput, ForwardState), SplatError> {
+    check_active(camera, active)?;
+    forward_impl(field, camera, channels, Pixels::Full, Some(active), config)
+}
+
+/// Refuses an active-pixel mask that is not `[H * W]` for `camera` (every backend's masked
+/// render checks this).
+pub(crate) fn check_active(camera: &Camera, active: &[bool]) -> Result<(), SplatError> {
     if active.len() != camera.pixel_count() {
         return Err(SplatError::Shape {
             name: "active",
@@ -365,7 +373,13 @@ pub fn forward_masked(
             actual: active.len(),
         });
     }
-    forward_impl(field, camera, channels, Pixels::Full, Some(active), config)
+    Ok(())
+}
+
+/// Half-extents (px) of the box outside which a projected splat's alpha is below 1/255,
+/// slightly padded: the compositing skips a splat whose box misses a lane group's pixels.
+pub(crate) fn skip_extent(p: &Projected) -> [f32; 2] {
+    p.radius.map(|r| r * (1.0 + 1e-3) + 1e-2)
 }
 
 /// Per Gaussian of `field`: whether, rendered from `camera`, it can add to a pixel `active`
@@ -380,13 +394,7 @@ pub fn reaches_active_pixels(
     config: &RasterConfig,
 ) -> Result<Vec<bool>, SplatError> {
     validate_inputs(field, camera, config)?;
-    if active.len() != camera.pixel_count() {
-        return Err(SplatError::Shape {
-            name: "active",
-            expected: camera.pixel_count(),
-            actual: active.len(),
-        });
-    }
+    check_active(camera, active)?;
     let cam = CamPre::new(camera, config.near_m, config.blur_px2);
     let (w, h) = (camera.width as usize, camera.height as usize);
     // Summed-area table of the active pixels: `sat[(y) (w + 1) + x]` counts those above and to
@@ -409,8 +417,7 @@ pub fn reaches_active_pixels(
         .into_par_iter()
         .map(|i| {
             project::project_one(field, i, &cam).is_some_and(|p| {
-                let rx = p.radius[0] * (1.0 + 1e-3) + 1e-2 + 1.0;
-                let ry = p.radius[1] * (1.0 + 1e-3) + 1e-2 + 1.0;
+                let [rx, ry] = skip_extent(&p).map(|r| r + 1.0);
                 let (x0, x1) = span(p.xy[0], rx, w);
                 let (y0, y1) = span(p.xy[1], ry, h);
                 x1 > x0
@@ -466,23 +473,21 @@ fn forward_impl(
             });
     }
 
-    // Per pixel in job order: whether it is composited (every pixel unless masked).
-    let live: Vec<bool> = match active {
-        Some(a) => pix.iter().map(|p| a[p[2] as usize]).collect(),
-        None => vec![true; pix.len()],
-    };
+    // Per pixel in job order, for a masked render: whether it is composited.
+    let live: Option<Vec<bool>> = active.map(|a| pix.iter().map(|p| a[p[2] as usize]).collect());
     let results: Vec<(Vec<f32>, Vec<f32>, Vec<u32>)> = jobs
         .par_iter()
         .map(|job| {
             let range = job.start as usize..job.end as usize;
-            if !live[range.clone()].iter().any(|&l| l) {
+            let composited = live.as_deref().map(|l| &l[range.clone()]);
+            if composited.is_some_and(|c| !c.contains(&true)) {
                 let n = range.len();
                 return (vec![0.0; n * dim], vec![1.0; n], vec![0; n]);
             }
             let list = &tile_splats[tile_offsets[job.tile as usize] as usize
                 ..tile_offsets[job.tile as usize + 1] as usize];
             let tile = TileSplats::gather(list, &proj, &feats, dim);
-            forward_job(&tile, &pix[range.clone()], &live[range], dim)
+            forward_job(&tile, &pix[range], composited, dim)
         })
         .collect();
 
@@ -802,7 +807,7 @@ pub(crate) fn lane_bounds(px: &[f32], py: &[f32]) -> [f32; 4] {
 fn forward_job(
     tile: &TileSplats,
     pix: &[[u32; 3]],
-    composited: &[bool],
+    composited: Option<&[bool]>,
     dim: usize,
 ) -> (Vec<f32>, Vec<f32>, Vec<u32>) {
     let npix = pix.len();
@@ -814,10 +819,7 @@ fn forward_job(
     for (g, group) in pix.chunks(LANES).enumerate() {
         // A group no loss reads stays at zero, transmittance 1 (lanes are independent, so
         // skipping it changes no other pixel).
-        if !composited[g * LANES..g * LANES + group.len()]
-            .iter()
-            .any(|&c| c)
-        {
+        if composited.is_some_and(|c| !c[g * LANES..g * LANES + group.len()].contains(&true)) {
             continue;
         }
         let mut px = [0.0f32; LANES];
