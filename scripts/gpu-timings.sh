@@ -5,7 +5,7 @@
 # `bench compare`:
 #
 #   OUT/adapters.txt          the adapters wgpu sees (vulkaninfo --summary when installed)
-#   OUT/perf.txt, perf.json   bench perf --backend all
+#   OUT/perf/perf.json, perf.md   bench perf --backend all (paper preset)
 #   OUT/paper/                bench run --preset paper --backend wgpu (results, report)
 #   OUT/paper.time            wall-clock seconds of that run
 #
@@ -25,7 +25,7 @@ bench=target/release/bench
   > "$out/adapters.txt"
 nvidia-smi >> "$out/adapters.txt" 2>/dev/null || true
 
-"$bench" perf --backend all --json "$out/perf.json" | tee "$out/perf.txt"
+"$bench" perf --backend all --out "$out/perf"
 
 start=$(date +%s)
 "$bench" run --preset paper --backend wgpu --out "$out/paper" "$@" | tee "$out/paper.stdout"

@@ -91,11 +91,24 @@ pub enum Command {
     /// schema, preset, seed, config_hash, views, resolution and methods first; exits 0 with
     /// no regression, 1 on a regression, 2 when the inputs are refused.
     Compare(crate::compare_cmd::CompareArgs),
-    /// Time the rasterizer per backend: forward and backward of a 640 x 480 frame with 100k
-    /// Gaussians (ms and G splat-pixel evaluations per second) and one geometry view of the
-    /// paper preset. `--backend all` times the CPU and, where built in and an adapter opens,
-    /// wgpu (a software adapter only when GGBENCH_WGPU_ADAPTER names it).
+    /// Measure what the protocol's parts cost on this machine (medians over repeats, CPU time
+    /// beside wall time): rasterizer throughput per backend and channel set, one geometry and
+    /// one feature iteration at the preset's settings, one scene reconstructed, the query and
+    /// its per-camera cache, a Table II trial per engine, the 5-view update, and every Table I
+    /// method's training arrays and process peak memory; writes OUT/perf.json and OUT/perf.md
+    /// with --out (`bench compare` compares two perf.json files).
     Perf(crate::perf::PerfArgs),
+    /// `bench run` with the run flags, then this process's peak resident set and CPU time
+    /// written to `--usage FILE` (the child processes of `bench perf`).
+    #[command(hide = true)]
+    PerfChild {
+        /// Where the usage goes (JSON).
+        #[arg(long, value_name = "FILE")]
+        usage: PathBuf,
+        /// The run.
+        #[command(flatten)]
+        run: RunArgs,
+    },
     /// Combine the folders of `bench run --shard I/N` runs (same configuration) into one
     /// results folder and aggregate it.
     Merge {
@@ -517,6 +530,7 @@ pub fn run_with(cli: &Cli, registry: &MethodRegistry) -> anyhow::Result<()> {
         }) => reconstruct_command(dataset, out, features, *seed, backend),
         Some(Command::Compare(args)) => crate::compare_cmd::compare_command(args),
         Some(Command::Perf(args)) => crate::perf::perf_command(args),
+        Some(Command::PerfChild { usage, run }) => crate::perf::child_command(usage, run, registry),
         Some(Command::Merge { out, shards }) => {
             let r = merge(out, shards)?;
             eprintln!(

@@ -310,6 +310,22 @@ fn report_markdown(title: &str, head: &[String], c: &metrics::compare::Compariso
 /// `bench compare`: prints the report; a [`Refused`] error for bad or incomparable input, an
 /// error naming the regressions otherwise.
 pub fn compare_command(args: &CompareArgs) -> anyhow::Result<()> {
+    let perf = (
+        crate::perf::read_perf(&args.baseline)?,
+        crate::perf::read_perf(&args.results)?,
+    );
+    match perf {
+        (Some(base), Some(now)) => return compare_perf_command(args, &base, &now),
+        (Some(_), None) | (None, Some(_)) => {
+            return Err(Refused(format!(
+                "one of {} and {} is a bench perf file and the other is not; refusing to compare",
+                args.baseline.display(),
+                args.results.display()
+            ))
+            .into());
+        }
+        (None, None) => {}
+    }
     let base = read_run(&args.baseline)?;
     let now = read_run(&args.results)?;
     let (differ, notes) = mismatches(&base, &now);
@@ -358,6 +374,42 @@ pub fn compare_command(args: &CompareArgs) -> anyhow::Result<()> {
             if r.len() == 1 { "" } else { "s" },
             base.path.display(),
             r.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// `bench compare` of two `perf.json` files: the time and memory tolerances of
+/// [`metrics::compare::Tolerances`] ([`crate::perf::compare_perf`]); `--exact` does not apply
+/// (times are never compared exactly).
+fn compare_perf_command(
+    args: &CompareArgs,
+    base: &crate::perf::PerfReport,
+    now: &crate::perf::PerfReport,
+) -> anyhow::Result<()> {
+    let c = crate::perf::compare_perf(base, now, &metrics::compare::Tolerances::default());
+    if let Some(html) = &args.html {
+        let page = format!(
+            "<!doctype html><meta charset=\"utf-8\"><title>bench compare (perf)</title><pre>{}</pre>\n",
+            c.markdown
+                .replace('&', "&amp;")
+                .replace('<', "&lt;")
+                .replace('>', "&gt;")
+        );
+        write_atomic(html, page.as_bytes())?;
+    }
+    let mut stdout = std::io::stdout().lock();
+    if let Err(e) = stdout
+        .write_all(c.markdown.as_bytes())
+        .and_then(|()| stdout.flush())
+        && e.kind() != std::io::ErrorKind::BrokenPipe
+    {
+        return Err(anyhow::Error::new(e).context("cannot write the report to stdout"));
+    }
+    if c.regressed {
+        anyhow::bail!(
+            "perf regression against {}: a time or memory value grew beyond its tolerance",
+            args.baseline.display()
         );
     }
     Ok(())

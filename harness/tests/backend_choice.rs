@@ -45,16 +45,20 @@ fn bench_perf_times_every_backend_that_opens() {
             "2000",
             "--repeats",
             "1",
-            "--no-scene",
+            "--skip",
+            "iterations,reconstruction,query,stages,memory",
         ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("2000 Gaussians"), "{stdout}");
-    assert!(stdout.contains("\n  cpu "), "{stdout}");
-    let wgpu_timed = stdout.contains("\n  wgpu ");
-    let wgpu_refused = stdout.contains("not timed: wgpu");
+    assert!(
+        stdout.contains("| `raster_forward_s` | cpu rgb+depth |"),
+        "{stdout}"
+    );
+    let wgpu_timed = stdout.contains("| `raster_forward_s` | wgpu rgb+depth |");
+    let wgpu_refused = stdout.contains("- wgpu: ");
     assert!(
         wgpu_timed != wgpu_refused,
         "wgpu is timed or says why not: {stdout}"
