@@ -430,11 +430,20 @@ impl DecoderCache {
     }
 }
 
+/// Rows per block of [`RowCache::blocked`]: the text-dependent sum runs over the rows of a
+/// block at once (one SIMD lane each), every row's own sum in hidden-unit order.
+const ROW_LANES: usize = 8;
+
 /// Per-row (pixel or Gaussian) text-independent quantities of a decoded feature.
 #[derive(Clone, Debug, Default)]
 struct RowCache {
-    /// `[M, H]` pre-activations `W1 L + b1` (without the scale input).
-    pre: Vec<f32>,
+    /// Rows M.
+    rows: usize,
+    /// The pre-activations `W1 L + b1` (without the scale input) in blocks of [`ROW_LANES`]
+    /// rows: `[ceil(M / ROW_LANES), H, ROW_LANES]`, hidden unit `j` of row `i` at
+    /// `((i / ROW_LANES) * H + j) * ROW_LANES + i % ROW_LANES`; the last block padded with
+    /// zeros.
+    blocked: Vec<f32>,
     /// Per scale: `[M]` `1 / |f|`.
     inv_norm: Vec<Vec<f32>>,
     /// Per scale: `[M, 4]` canonical cosines.
@@ -489,11 +498,38 @@ fn decoded_rows(dec: &Decoder, dc: &DecoderCache, latents: &[f32], d: usize) -> 
         inv_norm.push(inv);
         canonical_cos.push(cc);
     }
+    // Blocked for the text-dependent sum (the row-major copy is not kept).
+    let mut blocked = vec![0.0f32; m.div_ceil(ROW_LANES) * nh * ROW_LANES];
+    blocked
+        .par_chunks_mut(nh * ROW_LANES)
+        .zip(pre.par_chunks(nh * ROW_LANES))
+        .for_each(|(blk, rows)| {
+            for (l, a) in rows.chunks_exact(nh).enumerate() {
+                for (j, v) in a.iter().enumerate() {
+                    blk[j * ROW_LANES + l] = *v;
+                }
+            }
+        });
     RowCache {
-        pre,
+        rows: m,
+        blocked,
         inv_norm,
         canonical_cos,
     }
+}
+
+/// `b + sum_j max(a_j + c_j, 0) w_j` of every row of one block (`[H, ROW_LANES]`), each
+/// row's terms added in hidden-unit order (the sum of a per-row loop, bit for bit),
+/// vectorised over the rows.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn block_dots(block: &[f32], shift: &[f32], w: &[f32], b: f32) -> [f32; ROW_LANES] {
+    let mut acc = [b; ROW_LANES];
+    for ((col, c), wj) in block.chunks_exact(ROW_LANES).zip(shift).zip(w) {
+        for (o, a) in acc.iter_mut().zip(col) {
+            *o += (a + c).max(0.0) * wj;
+        }
+    }
+    acc
 }
 
 /// Relevance of every row at one scale.
@@ -505,23 +541,32 @@ fn decoded_relevance(
     b: f32,
     temperature: f32,
 ) -> Vec<f32> {
+    const BLOCKS_PER_TASK: usize = 32;
     let nh = w.len();
     let s = dc.scales[scale];
     let nc = dc.canonical.len();
     let inv = &rows.inv_norm[scale];
     let cc = &rows.canonical_cos[scale];
-    let col = &dc.scale_col;
-    rows.pre
-        .par_chunks(nh)
+    let shift: Vec<f32> = dc.scale_col.iter().map(|c| s * c).collect();
+    let mut out = vec![0.0f32; rows.rows];
+    out.par_chunks_mut(ROW_LANES * BLOCKS_PER_TASK)
+        .zip(rows.blocked.par_chunks(nh * ROW_LANES * BLOCKS_PER_TASK))
         .enumerate()
-        .map(|(i, a)| {
-            let mut dot = b;
-            for j in 0..nh {
-                dot += (a[j] + s * col[j]).max(0.0) * w[j];
+        .for_each(|(task, (out, blocks))| {
+            for (k, (o, block)) in out
+                .chunks_mut(ROW_LANES)
+                .zip(blocks.chunks_exact(nh * ROW_LANES))
+                .enumerate()
+            {
+                let dots = block_dots(block, &shift, w, b);
+                let first = (task * BLOCKS_PER_TASK + k) * ROW_LANES;
+                for (l, (r, dot)) in o.iter_mut().zip(dots).enumerate() {
+                    let i = first + l;
+                    *r = relevance(dot * inv[i], &cc[i * nc..(i + 1) * nc], temperature);
+                }
             }
-            relevance(dot * inv[i], &cc[i * nc..(i + 1) * nc], temperature)
-        })
-        .collect()
+        });
+    out
 }
 
 /// The text-independent cache of one camera.
@@ -538,7 +583,7 @@ impl ViewCache {
     /// Bytes held by the cache.
     pub fn memory_bytes(&self) -> usize {
         let r = &self.rows;
-        4 * (r.pre.len()
+        4 * (r.blocked.len()
             + r.inv_norm.iter().map(Vec::len).sum::<usize>()
             + r.canonical_cos.iter().map(Vec::len).sum::<usize>())
             + self
@@ -862,6 +907,48 @@ impl CloneGeometry for GaussianField {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn blocked_relevance_equals_the_per_row_sum_bit_for_bit() {
+        // A scale-conditioned decoder (the LERF form: the scale column shifts every hidden unit)
+        // and row counts around the block and task sizes; the reference is the per-row loop the
+        // blocked layout replaced.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let (d, nh) = (5, 24);
+        let dec = Decoder::new(d + 1, nh, 16, &mut rng);
+        let canonical: Vec<Embedding> = (0..4)
+            .map(|_| (0..16).map(|_| rng.random_range(-1.0..1.0)).collect())
+            .collect();
+        let dc = DecoderCache::new(&dec, &canonical, &[0.0, 0.03, 0.4], true);
+        let text: Vec<f32> = (0..16).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (w, b) = dc.text(&dec, &text);
+        for m in [1, 7, 8, 37, 8 * 32 + 3, 700] {
+            let latents: Vec<f32> = (0..m * d).map(|_| rng.random_range(-2.0..2.0)).collect();
+            let rows = decoded_rows(&dec, &dc, &latents, d);
+            assert_eq!(rows.rows, m);
+            for scale in 0..dc.scales.len() {
+                let got = decoded_relevance(&rows, &dc, scale, &w, b, 10.0);
+                assert_eq!(got.len(), m);
+                let s = dc.scales[scale];
+                for (i, l) in latents.chunks(d).enumerate() {
+                    let mut dot = b;
+                    for j in 0..nh {
+                        let row = &dec.w1[j * dec.in_dim..j * dec.in_dim + d];
+                        let a = dec.b1[j] + row.iter().zip(l).map(|(w, x)| w * x).sum::<f32>();
+                        dot += (a + s * dc.scale_col[j]).max(0.0) * w[j];
+                    }
+                    let nc = dc.canonical.len();
+                    let cc = &rows.canonical_cos[scale][i * nc..(i + 1) * nc];
+                    let want = relevance(dot * rows.inv_norm[scale][i], cc, 10.0);
+                    assert_eq!(
+                        got[i].to_bits(),
+                        want.to_bits(),
+                        "row {i} of {m}, scale {s}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn argmax_takes_the_deepest_pixel_of_a_tied_maximum() {
