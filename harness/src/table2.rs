@@ -327,33 +327,64 @@ impl SceneStage for Table2Stage {
             }
             for (target, type_name) in &targets {
                 let q = encode_query(&models.text, type_name)?;
-                // Each method's object cloud, once per object.
-                let mut clouds: Vec<Option<ObjectCloud>> = vec![None; methods.len()];
-                for (&trial, (mi, method)) in capture_trials
-                    .iter()
-                    .flat_map(|t| methods.iter().enumerate().map(move |m| (t, m)))
-                {
-                    let seed = proposal_seed(input, trial, *target);
+                // Each method's object cloud, once per object (its time goes to the method's
+                // first trial, as when it was built on demand).
+                let mut clouds: Vec<(ObjectCloud, f64)> = Vec::with_capacity(methods.len());
+                for method in &methods {
                     let started = std::time::Instant::now();
-                    if clouds[mi].is_none() {
-                        let field = method.trains(&ctx).and_then(|v| grasp_fields.get(&v));
-                        let inputs = GraspInputs {
-                            scans: &fields.scans,
-                            scan_2d: &fields.scan_2d,
-                            engine: field.map(|f| &f.engine),
-                            cloud_views: field.map(|f| f.views.as_slice()),
-                            canonical: &canonical,
-                            config,
+                    let field = method.trains(&ctx).and_then(|v| grasp_fields.get(&v));
+                    let inputs = GraspInputs {
+                        scans: &fields.scans,
+                        scan_2d: &fields.scan_2d,
+                        engine: field.map(|f| &f.engine),
+                        cloud_views: field.map(|f| f.views.as_slice()),
+                        canonical: &canonical,
+                        config,
+                    };
+                    let cloud = method.object_cloud(&inputs, &q)?.with_context(|| {
+                        format!("method {} builds no object cloud", method.id())
+                    })?;
+                    clouds.push((cloud, started.elapsed().as_secs_f64()));
+                }
+                // The trials of the object are independent (each plans and simulates its own
+                // world from its own seed): they run in parallel, and their records are written
+                // in trial-then-method order as before.
+                let pairs: Vec<(u32, usize)> = capture_trials
+                    .iter()
+                    .flat_map(|&t| (0..methods.len()).map(move |mi| (t, mi)))
+                    .collect();
+                let attempts: Vec<anyhow::Result<(Attempt, f64)>> = {
+                    use rayon::prelude::*;
+                    pairs
+                        .par_iter()
+                        .map(|&(trial, mi)| {
+                            let started = std::time::Instant::now();
+                            let seed = proposal_seed(input, trial, *target);
+                            let ordering = methods[mi].grasp_ordering(&ctx);
+                            let a = attempt(
+                                input,
+                                &model,
+                                &clouds[mi].0,
+                                *target,
+                                ordering,
+                                seed,
+                                &engines,
+                            )?;
+                            Ok((a, started.elapsed().as_secs_f64()))
+                        })
+                        .collect()
+                };
+                let mut first_trial_of = vec![true; methods.len()];
+                for (&(trial, mi), result) in pairs.iter().zip(attempts) {
+                    let (mut a, attempt_secs) = result?;
+                    let method = &methods[mi];
+                    let (cloud, cloud_secs) = &clouds[mi];
+                    let seconds = attempt_secs
+                        + if std::mem::take(&mut first_trial_of[mi]) {
+                            *cloud_secs
+                        } else {
+                            0.0
                         };
-                        let cloud = method.object_cloud(&inputs, &q)?.with_context(|| {
-                            format!("method {} builds no object cloud", method.id())
-                        })?;
-                        clouds[mi] = Some(cloud);
-                    }
-                    let cloud = clouds[mi].as_ref().context("object cloud")?;
-                    let ordering = method.grasp_ordering(&ctx);
-                    let mut a = attempt(input, &model, cloud, *target, ordering, seed, &engines)?;
-                    let seconds = started.elapsed().as_secs_f64();
                     for o in &a.outcomes {
                         out.trial_records.push(TrialRecord {
                             scene: scene.name.clone(),

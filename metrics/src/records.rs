@@ -159,7 +159,9 @@ pub struct TrialRecord {
     pub reason: String,
     /// Height the target reached above its resting height (m).
     pub lift_m: f64,
-    /// Wall time of the trial (plan and simulate) (s).
+    /// Wall time of the trial (plan and simulate) (s); the trials of one object run in
+    /// parallel, each timed on its own thread, and the first trial of a method includes
+    /// building its object cloud.
     pub seconds: f64,
     /// What the normal filter decided, for methods that order their proposals by it (absent
     /// for the others and when the trial had no proposals).
