@@ -237,7 +237,7 @@ impl Backend {
     fn open_wgpu() -> Result<Self, SplatError> {
         Err(SplatError::InvalidConfig {
             name: "backend",
-            problem: "the wgpu backend is not built into this binary; rebuild with                       `--features harness/wgpu` (or splat/wgpu), or use --backend cpu or auto"
+            problem: "the wgpu backend is not built into this binary; rebuild with `--features harness/wgpu` (or splat/wgpu), or use --backend cpu or auto"
                 .into(),
         })
     }
