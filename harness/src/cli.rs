@@ -530,7 +530,10 @@ pub fn run_with(cli: &Cli, registry: &MethodRegistry) -> anyhow::Result<()> {
         }) => reconstruct_command(dataset, out, features, *seed, backend),
         Some(Command::Compare(args)) => crate::compare_cmd::compare_command(args),
         Some(Command::Perf(args)) => crate::perf::perf_command(args),
-        Some(Command::PerfChild { usage, run }) => crate::perf::child_command(usage, run, registry),
+        Some(Command::PerfChild { usage, run }) => {
+            run_command(run, registry)?;
+            crate::run::write_json(usage, &crate::perf::own_usage())
+        }
         Some(Command::Merge { out, shards }) => {
             let r = merge(out, shards)?;
             eprintln!(

@@ -311,8 +311,8 @@ fn report_markdown(title: &str, head: &[String], c: &metrics::compare::Compariso
 /// error naming the regressions otherwise.
 pub fn compare_command(args: &CompareArgs) -> anyhow::Result<()> {
     let perf = (
-        crate::perf::read_perf(&args.baseline)?,
-        crate::perf::read_perf(&args.results)?,
+        crate::perf::read_perf(&args.baseline).map_err(Refused)?,
+        crate::perf::read_perf(&args.results).map_err(Refused)?,
     );
     match perf {
         (Some(base), Some(now)) => return compare_perf_command(args, &base, &now),

@@ -724,21 +724,12 @@ pub struct ChildUsage {
     pub cpu_s: Option<f64>,
 }
 
-/// `bench perf-child --usage FILE RUN_ARGS`: `bench run` with RUN_ARGS, then its own peak
-/// resident set and CPU time written to FILE (JSON, [`ChildUsage`]).
-pub fn child_command(
-    usage: &Path,
-    run: &crate::cli::RunArgs,
-    registry: &grasper::method::MethodRegistry,
-) -> anyhow::Result<()> {
-    crate::cli::run_command(run, registry)?;
-    crate::run::write_json(
-        usage,
-        &ChildUsage {
-            peak_rss_bytes: peak_rss_bytes(),
-            cpu_s: cpu_seconds(),
-        },
-    )
+/// This process's usage so far (what `bench perf-child` writes when its run ends).
+pub fn own_usage() -> ChildUsage {
+    ChildUsage {
+        peak_rss_bytes: peak_rss_bytes(),
+        cpu_s: cpu_seconds(),
+    }
 }
 
 /// A child run's results and usage, or its one-line failure.
@@ -1169,8 +1160,7 @@ pub fn perf_command(args: &PerfArgs) -> anyhow::Result<()> {
 
 /// Reads a `perf.json` (or a folder holding one); `None` when the file is not a perf file
 /// (no `ggbench-perf` schema), so the caller can treat it as a results file.
-pub fn read_perf(path: &Path) -> Result<Option<PerfReport>, crate::compare_cmd::Refused> {
-    use crate::compare_cmd::Refused;
+pub fn read_perf(path: &Path) -> Result<Option<PerfReport>, String> {
     let file = if path.is_dir() {
         let f = path.join(PERF_FILE);
         if !f.is_file() {
@@ -1189,12 +1179,12 @@ pub fn read_perf(path: &Path) -> Result<Option<PerfReport>, crate::compare_cmd::
     match value.get("schema").and_then(|s| s.as_str()) {
         Some(s) if s == PERF_SCHEMA => serde_json::from_value(value)
             .map(Some)
-            .map_err(|e| Refused(format!("{}: not a {PERF_SCHEMA} file: {e}", file.display()))),
-        Some(s) if s.starts_with("ggbench-perf") => Err(Refused(format!(
+            .map_err(|e| format!("{}: not a {PERF_SCHEMA} file: {e}", file.display())),
+        Some(s) if s.starts_with("ggbench-perf") => Err(format!(
             "{}: schema {s:?} is not {PERF_SCHEMA:?}, the schema this build writes; refusing to \
              compare",
             file.display()
-        ))),
+        )),
         _ => Ok(None),
     }
 }
