@@ -391,10 +391,7 @@ fn compare_perf_command(
     if let Some(html) = &args.html {
         let page = format!(
             "<!doctype html><meta charset=\"utf-8\"><title>bench compare (perf)</title><pre>{}</pre>\n",
-            c.markdown
-                .replace('&', "&amp;")
-                .replace('<', "&lt;")
-                .replace('>', "&gt;")
+            crate::report::escape(&c.markdown)
         );
         write_atomic(html, page.as_bytes())?;
     }

@@ -101,10 +101,16 @@ fn gib(bytes: u64) -> String {
 
 /// `MemAvailable` of `/proc/meminfo` in bytes, or `None` where it cannot be read.
 pub fn available_bytes() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line
-        .trim_start_matches("MemAvailable:")
+    proc_kib_bytes("/proc/meminfo", "MemAvailable:")
+}
+
+/// The `KEY: N kB` line of a `/proc` file in bytes (`/proc/meminfo`, `/proc/self/status`),
+/// or `None` where the file or the line cannot be read.
+pub fn proc_kib_bytes(path: &str, key: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let kib: u64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix(key))?
         .trim()
         .trim_end_matches("kB")
         .trim()

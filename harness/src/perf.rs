@@ -243,16 +243,7 @@ fn cpu_seconds() -> Option<f64> {
 /// getrusage's `ru_maxrss` on the other Unixes.
 fn peak_rss_bytes() -> Option<u64> {
     if cfg!(target_os = "linux") {
-        let status = std::fs::read_to_string("/proc/self/status").ok()?;
-        let kib: u64 = status
-            .lines()
-            .find_map(|l| l.strip_prefix("VmHWM:"))?
-            .trim()
-            .trim_end_matches("kB")
-            .trim()
-            .parse()
-            .ok()?;
-        return Some(kib * 1024);
+        return crate::memory::proc_kib_bytes("/proc/self/status", "VmHWM:");
     }
     #[cfg(unix)]
     {
@@ -441,7 +432,17 @@ struct SceneFixture {
     scene: scenes::scene::Scene,
     frames: Vec<scenes::frame::Frame>,
     models: perception::SimModels2d,
+    ctx: perception::SceneContext,
     outputs: Vec<perception::ViewOutput2d>,
+}
+
+/// The first `views` scan views of a capture, as `bench run` trains on them.
+fn scan_frames(frames: &[scenes::frame::Frame], views: u32) -> Vec<&scenes::frame::Frame> {
+    frames
+        .iter()
+        .filter(|f| f.camera.role == scenes::camera::ViewRole::Scan)
+        .take(views as usize)
+        .collect()
 }
 
 impl SceneFixture {
@@ -467,27 +468,19 @@ impl SceneFixture {
             seed,
         )?;
         let ctx = perception::SceneContext::from_scene(0, &scene, models.text.vocabulary())?;
-        let scans: Vec<&scenes::frame::Frame> = frames
-            .iter()
-            .filter(|f| f.camera.role == scenes::camera::ViewRole::Scan)
-            .take(config.views as usize)
-            .collect();
-        let outputs = grasper::eval::perceive(&scans, &ctx, &models)?;
+        let outputs = grasper::eval::perceive(&scan_frames(&frames, config.views), &ctx, &models)?;
         Ok(Self {
             config,
             scene,
             frames,
             models,
+            ctx,
             outputs,
         })
     }
 
     fn scans(&self) -> Vec<&scenes::frame::Frame> {
-        self.frames
-            .iter()
-            .filter(|f| f.camera.role == scenes::camera::ViewRole::Scan)
-            .take(self.config.views as usize)
-            .collect()
+        scan_frames(&self.frames, self.config.views)
     }
 
     fn supervision<'s>(
@@ -628,8 +621,7 @@ fn iterations_part(
             fx.config.resolution
         ),
     ));
-    let ctx = perception::SceneContext::from_scene(0, &fx.scene, fx.models.text.vocabulary())?;
-    let patches = grasper::eval::patch_features(&scans, &ctx, &fx.models)?;
+    let patches = grasper::eval::patch_features(&scans, &fx.ctx, &fx.models)?;
     let sup = fx.supervision(&patches);
     for variant in [
         FeatureVariant::Ours,
@@ -863,16 +855,12 @@ fn stages_part(
                 && let Some(s) = u["time_s"].as_f64()
             {
                 update.push(s, None);
-                update.cpu_missing = true;
             }
         }
         process.push(run.wall_s, run.usage.cpu_s);
     }
     for (engine, secs) in &trials {
-        let mut s = Samples {
-            cpu_missing: true,
-            ..Samples::default()
-        };
+        let mut s = Samples::default();
         for v in secs {
             s.push(*v, None);
         }
@@ -997,7 +985,10 @@ pub fn measure(args: &PerfArgs) -> anyhow::Result<PerfReport> {
         }
     }
     if !skip(Part::Stages) || !skip(Part::Memory) {
-        let tmp = tempfile_dir()?;
+        let tmp = tempfile::Builder::new()
+            .prefix("ggbench-perf-")
+            .tempdir()
+            .context("creating a folder for the child runs")?;
         if !skip(Part::Stages) {
             stages_part(
                 args,
@@ -1035,31 +1026,6 @@ pub fn measure(args: &PerfArgs) -> anyhow::Result<PerfReport> {
         memory,
         not_measured,
     })
-}
-
-/// A temporary folder for the child runs, removed when dropped.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn tempfile_dir() -> anyhow::Result<TempDir> {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos())
-        .unwrap_or_default();
-    let dir = std::env::temp_dir().join(format!("ggbench-perf-{}-{secs}", std::process::id()));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    Ok(TempDir(dir))
 }
 
 fn fmt_s(s: f64) -> String {
