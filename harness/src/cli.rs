@@ -109,8 +109,25 @@ pub enum Command {
         #[command(flatten)]
         run: RunArgs,
     },
+    /// Run one `bench run` per point of a grid over one or two run parameters, every point
+    /// on the same scenes and seeds (paired), and plot each table's headline metrics against
+    /// them.
+    ///
+    /// `--vary KEY=V1,V2,...` (once or twice; or `vary = ["KEY=V1,..."]` in a `[sweep]`
+    /// section of --config) with KEY one of: views (integers in 1..=16), sensor_noise_scale
+    /// (0 = ideal sensor, 1 = D455, up to 8), model_error_scale (0 = ideal 2D models, 1 =
+    /// the documented errors, up to 4), clutter (0..1), theta_thre_deg (the normal filter's
+    /// threshold, (0, 180]). Every other flag is `bench run`'s and applies to every point.
+    /// Writes OUT/points/POINT/ (a run folder per point), then OUT/sweep.json, OUT/sweep.md
+    /// and OUT/sweep.html. A rerun resumes: finished points and scenes are not recomputed.
+    /// `--shard I/N` runs the jobs (points x scenes, j = point * scenes + scene) with j mod N
+    /// = I - 1 into OUT/jobs/; `--plan` prints one command per job and the collecting
+    /// command; `--collect DIR...` assembles the jobs' folders into OUT (default: the first
+    /// DIR).
+    Sweep(SweepArgs),
     /// Combine the folders of `bench run --shard I/N` runs (same configuration) into one
-    /// results folder and aggregate it.
+    /// results folder and aggregate it; for folders of `bench sweep --shard`, the same as
+    /// `bench sweep --collect SHARD_DIR... --out OUT`.
     Merge {
         /// Output folder (new or empty).
         #[arg(value_name = "OUT")]
@@ -119,6 +136,26 @@ pub enum Command {
         #[arg(value_name = "SHARD_DIR", required = true)]
         shards: Vec<PathBuf>,
     },
+}
+
+/// Arguments of `bench sweep`.
+#[derive(Debug, Args, Clone, Default, PartialEq, Eq)]
+pub struct SweepArgs {
+    /// A swept key and its values, KEY=V1,V2,... (at most two --vary; see the command's help
+    /// for the keys and their ranges).
+    #[arg(long = "vary", value_name = "KEY=V1,V2,...")]
+    pub vary: Vec<String>,
+    /// Print one command per job (points x scenes: the same arguments with --shard J/T) and
+    /// the command that collects them, then exit without running anything.
+    #[arg(long, conflicts_with = "collect")]
+    pub plan: bool,
+    /// Assemble the sweep folders of sharded jobs (the same plan) into --out (default: the
+    /// first folder) and write sweep.json, sweep.md and sweep.html; runs nothing.
+    #[arg(long, value_name = "DIR", num_args = 1..)]
+    pub collect: Vec<PathBuf>,
+    /// The run every point starts from.
+    #[command(flatten)]
+    pub run: RunArgs,
 }
 
 /// Sensor model names on the command line.
@@ -272,6 +309,24 @@ impl RunArgs {
     /// default output folder is named after `now_secs`. Returns the options and the thread
     /// count asked for.
     pub fn options_with(
+        &self,
+        now_secs: u64,
+        registry: &MethodRegistry,
+    ) -> anyhow::Result<(RunOptions, Option<u16>)> {
+        if let Some(path) = &self.config
+            && ConfigFile::read(path)?.sweep.is_some()
+        {
+            anyhow::bail!(
+                "config file {}: the [sweep] section is read by bench sweep, not bench run",
+                path.display()
+            );
+        }
+        self.sweep_options_with(now_secs, registry)
+    }
+
+    /// [`Self::options_with`] allowing a `[sweep]` section in the config file (`bench sweep`
+    /// reads it itself).
+    fn sweep_options_with(
         &self,
         now_secs: u64,
         registry: &MethodRegistry,
@@ -440,6 +495,88 @@ pub fn run_command(args: &RunArgs, registry: &MethodRegistry) -> anyhow::Result<
     Ok(())
 }
 
+/// Runs `bench sweep` with the methods of `registry` (see [`Command::Sweep`]); `argv` is the
+/// command line, for `--plan`'s job commands.
+pub fn sweep_command(
+    args: &SweepArgs,
+    registry: &MethodRegistry,
+    argv: &[String],
+) -> anyhow::Result<()> {
+    if let Some(first) = args.collect.first() {
+        let out = args.run.out.clone().unwrap_or_else(|| first.clone());
+        let plan = crate::sweep::collect(&out, &args.collect)?;
+        print_sweep(&out, &plan)?;
+        return Ok(());
+    }
+    if args.run.baseline.is_some() {
+        return Err(crate::compare_cmd::Refused(
+            "--baseline compares one run; a sweep runs many (compare a point's folder under \
+             OUT/points/ with `bench compare`)"
+                .into(),
+        )
+        .into());
+    }
+    let Some(out) = args.run.out.clone() else {
+        anyhow::bail!("bench sweep needs --out DIR (the sweep folder)");
+    };
+    let mut vary = args.vary.clone();
+    if vary.is_empty()
+        && let Some(path) = &args.run.config
+        && let Some(section) = ConfigFile::read(path)?.sweep
+    {
+        vary = section.vary;
+    }
+    let axes = crate::sweep_plan::parse_axes(&vary)?;
+    let (opts, threads) = args.run.sweep_options_with(0, registry)?;
+    let req = crate::sweep::SweepRequest {
+        base: RunOptions { out, ..opts },
+        axes,
+    };
+    if args.plan {
+        let (plan, _) = crate::sweep::plan(&req)?;
+        for line in crate::sweep::plan_lines(&plan, argv, &req.base.out) {
+            println!("{line}");
+        }
+        return Ok(());
+    }
+    if let Some(n) = threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(usize::from(n))
+            .build_global()
+            .context("cannot size the thread pool")?;
+    }
+    let summary = crate::sweep::run_sweep(&req, &indicatif::MultiProgress::new())?;
+    for (label, computed, resumed) in &summary.runs {
+        eprintln!("{label}: {computed} scenes computed, {resumed} resumed");
+    }
+    if summary.complete {
+        let plan = crate::sweep_plan::read_plan(&req.base.out)?;
+        print_sweep(&req.base.out, &plan)?;
+    } else {
+        eprintln!(
+            "shard done; when every job has run, assemble them with `bench sweep --collect {}`",
+            req.base.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Prints where a finished sweep's files are and one line per point.
+fn print_sweep(out: &Path, plan: &crate::sweep_plan::SweepPlan) -> anyhow::Result<()> {
+    let s = crate::sweep_report::collect_results(out, plan)?;
+    eprintln!(
+        "wrote {}, {} and {} to {}",
+        crate::sweep_report::SWEEP_JSON,
+        crate::sweep_report::SWEEP_MD,
+        crate::sweep_report::SWEEP_HTML,
+        out.display()
+    );
+    for line in crate::sweep_report::summary_lines(&s) {
+        println!("{line}");
+    }
+    Ok(())
+}
+
 /// The whole `bench` program over `std::env::args_os` with the methods of `registry`: parse
 /// (one line and exit code 2 for a bad command line or a non-UTF-8 argument; `--help` and
 /// `--version` print and succeed), run, print `error: ...` and exit 1 on failure (2 for input
@@ -534,7 +671,20 @@ pub fn run_with(cli: &Cli, registry: &MethodRegistry) -> anyhow::Result<()> {
             run_command(run, registry)?;
             crate::run::write_json(usage, &crate::perf::own_usage())
         }
+        Some(Command::Sweep(args)) => {
+            let argv: Vec<String> = std::env::args_os()
+                .map(|a| a.to_string_lossy().into_owned())
+                .collect();
+            sweep_command(args, registry, &argv)
+        }
         Some(Command::Merge { out, shards }) => {
+            if shards
+                .iter()
+                .any(|d| d.join(crate::sweep_plan::PLAN_FILE).exists())
+            {
+                let plan = crate::sweep::collect(out, shards)?;
+                return print_sweep(out, &plan);
+            }
             let r = merge(out, shards)?;
             eprintln!(
                 "merged {} shards, {} scenes into {}",

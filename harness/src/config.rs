@@ -76,6 +76,43 @@ pub struct BenchConfig {
     /// the default, so it changes the hash only then).
     #[serde(default, skip_serializing_if = "PhysicsChoice::is_default")]
     pub physics: PhysicsChoice,
+    /// One scalar on every sensor error term (`scenes::sensor::SensorConfig::with_noise_scale`
+    /// of `sensor`): 0 = no noise or dropouts, 1 = `sensor` as configured, 2 = twice its
+    /// errors; in [0, [`MAX_SENSOR_NOISE_SCALE`]] (default: 1; recorded only when not 1, so
+    /// it changes the hash only then). The sweep key `sensor_noise_scale`.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub sensor_noise_scale: f32,
+    /// One scalar on every simulated 2D-model error term
+    /// (`perception::Models2dConfig::with_error_scale` of `models_2d`): 0 = ideal models, 1 =
+    /// `models_2d` as configured, 2 = twice their errors; in [0, [`MAX_MODEL_ERROR_SCALE`]]
+    /// (default: 1; recorded only when not 1). The sweep key `model_error_scale`.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub model_error_scale: f32,
+    /// Scene clutter in [0, 1] (`scenes::generate::SceneGenConfig::clutter`): 0 keeps the
+    /// objects 2 cm apart, uniformly over the reachable area; towards 1 they may touch and
+    /// are drawn next to each other in tight groups (default: 0; recorded only when not 0).
+    /// The sweep key `clutter`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub clutter: f32,
+}
+
+/// Largest `sensor_noise_scale` (8 times the D455's errors: every dropout fraction is 1 and the
+/// grazing limit 10 degrees well before it).
+pub const MAX_SENSOR_NOISE_SCALE: f32 = 8.0;
+/// Largest `model_error_scale` (4 times the documented errors: every probability is clamped
+/// at 1 or its cap well before it).
+pub const MAX_MODEL_ERROR_SCALE: f32 = 4.0;
+
+fn one() -> f32 {
+    1.0
+}
+
+fn is_one(x: &f32) -> bool {
+    *x == 1.0
+}
+
+fn is_zero(x: &f32) -> bool {
+    *x == 0.0
 }
 
 fn is_default_backend(b: &BackendChoice) -> bool {
@@ -193,6 +230,9 @@ impl Default for BenchConfig {
             update: grasper::update::UpdateConfig::default(),
             backend: BackendChoice::default(),
             physics: PhysicsChoice::default(),
+            sensor_noise_scale: 1.0,
+            model_error_scale: 1.0,
+            clutter: 0.0,
         }
     }
 }
@@ -329,6 +369,26 @@ impl BenchConfig {
             .into_iter()
             .filter(|m| self.methods.iter().any(|x| x == m.id()))
             .collect()
+    }
+
+    /// The sensor the run captures with: `sensor` with its error terms scaled by
+    /// `sensor_noise_scale`.
+    pub fn effective_sensor(&self) -> SensorConfig {
+        if self.sensor_noise_scale == 1.0 {
+            self.sensor.clone()
+        } else {
+            self.sensor.with_noise_scale(self.sensor_noise_scale)
+        }
+    }
+
+    /// The simulated 2D models of the run: `models_2d` with their error terms scaled by
+    /// `model_error_scale`.
+    pub fn effective_models_2d(&self) -> Models2dConfig {
+        if self.model_error_scale == 1.0 {
+            self.models_2d.clone()
+        } else {
+            self.models_2d.with_error_scale(self.model_error_scale)
+        }
     }
 
     /// [`Self::resolve_with`] the built-in methods.
@@ -487,6 +547,22 @@ pub struct ConfigFile {
     pub backend: Option<BackendChoice>,
     /// Physics engine(s) of the grasp trials (`rapier`, `mujoco` or `both`).
     pub physics: Option<PhysicsChoice>,
+    /// Scale of every sensor error term (0 = none, 1 = as configured).
+    pub sensor_noise_scale: Option<f32>,
+    /// Scale of every simulated 2D-model error term (0 = ideal models, 1 = as configured).
+    pub model_error_scale: Option<f32>,
+    /// Scene clutter in [0, 1].
+    pub clutter: Option<f32>,
+    /// The `[sweep]` section of `bench sweep` (refused by `bench run`).
+    pub sweep: Option<SweepSection>,
+}
+
+/// The `[sweep]` section of a `bench sweep --config` file.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSection {
+    /// One or two swept keys, each as on the command line: `vary = ["views=4,8,12,16"]`.
+    pub vary: Vec<String>,
 }
 
 /// The first key of `input` (dotted path) that `known` lacks.
@@ -671,6 +747,15 @@ impl ConfigFile {
         }
         if let Some(v) = self.physics {
             c.physics = v;
+        }
+        if let Some(v) = self.sensor_noise_scale {
+            c.sensor_noise_scale = v;
+        }
+        if let Some(v) = self.model_error_scale {
+            c.model_error_scale = v;
+        }
+        if let Some(v) = self.clutter {
+            c.clutter = v;
         }
         Ok(())
     }

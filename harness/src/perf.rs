@@ -459,12 +459,12 @@ impl SceneFixture {
             0,
             seed,
             (config.resolution.width, config.resolution.height),
-            config.sensor.clone(),
+            config.effective_sensor(),
             &catalogue,
         )?;
         let models = perception::SimModels2d::new(
             perception::Vocabulary::from_catalogue(&catalogue),
-            &config.models_2d,
+            &config.effective_models_2d(),
             seed,
         )?;
         let ctx = perception::SceneContext::from_scene(0, &scene, models.text.vocabulary())?;
@@ -944,6 +944,7 @@ pub fn measure(args: &PerfArgs) -> anyhow::Result<PerfReport> {
     let scene_name = crate::presets::scenes(
         &args.preset,
         args.seed,
+        0.0,
         &scenes::catalogue::Catalogue::standard(),
     )?
     .first()

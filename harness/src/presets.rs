@@ -15,10 +15,20 @@ pub fn presets() -> Vec<(&'static str, &'static str)> {
         .collect()
 }
 
-/// The scenes of a preset for a run seed (default scene generation config).
-pub fn scenes(preset: &str, seed: u64, catalogue: &Catalogue) -> anyhow::Result<Vec<Scene>> {
+/// The scenes of a preset for a run seed: the default scene generation config with `clutter`
+/// (in [0, 1], [`SceneGenConfig::clutter`]; 0 is the default).
+pub fn scenes(
+    preset: &str,
+    seed: u64,
+    clutter: f32,
+    catalogue: &Catalogue,
+) -> anyhow::Result<Vec<Scene>> {
     let preset = Preset::from_name(preset)?;
+    let config = SceneGenConfig {
+        clutter,
+        ..SceneGenConfig::default()
+    };
     preset
-        .generate(seed, &SceneGenConfig::default(), catalogue)
+        .generate(seed, &config, catalogue)
         .with_context(|| format!("generating preset {}", preset.name()))
 }

@@ -253,10 +253,10 @@ pub fn run_benchmark(
 
     let grasper = config.grasper_config();
     let catalogue = Catalogue::standard();
-    let sensor = Sensor::new(config.sensor.clone()).context("invalid sensor config")?;
+    let sensor = Sensor::new(config.effective_sensor()).context("invalid sensor config")?;
     let intrinsics =
         Intrinsics::d455_640x480().scaled_to(config.resolution.width, config.resolution.height);
-    let all = crate::presets::scenes(&config.preset, config.seed, &catalogue)?;
+    let all = crate::presets::scenes(&config.preset, config.seed, config.clutter, &catalogue)?;
     check_unique_names(&all, &config.preset)?;
     for s in &config.scenes {
         if !all.iter().any(|x| &x.name == s) {
@@ -285,8 +285,12 @@ pub fn run_benchmark(
         .collect();
 
     let vocabulary = Vocabulary::from_catalogue(&catalogue);
-    let models = SimModels2d::new(vocabulary.clone(), &config.models_2d, config.seed)
-        .context("invalid 2D-model config")?;
+    let models = SimModels2d::new(
+        vocabulary.clone(),
+        &config.effective_models_2d(),
+        config.seed,
+    )
+    .context("invalid 2D-model config")?;
     let band_px = default_band_px(config.resolution.width, config.resolution.height);
     let run_config = RunConfig {
         config: config.clone(),
@@ -472,7 +476,7 @@ pub fn run_benchmark(
             out: scenes_dir,
             seed: config.seed,
             resolution: config.resolution,
-            sensor: config.sensor.clone(),
+            sensor: config.effective_sensor(),
             mode: WriteMode::Replace,
         },
     )?;

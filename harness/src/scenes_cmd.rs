@@ -101,7 +101,7 @@ pub fn check_out_dir(out: &Path, mode: WriteMode) -> anyhow::Result<()> {
 pub fn run_scenes(opts: &ScenesOptions, progress: &ProgressBar) -> anyhow::Result<Vec<String>> {
     check_out_dir(&opts.out, opts.mode)?;
     let catalogue = Catalogue::standard();
-    let scene_list = crate::presets::scenes(&opts.preset, opts.seed, &catalogue)?;
+    let scene_list = crate::presets::scenes(&opts.preset, opts.seed, 0.0, &catalogue)?;
     render_scenes(&scene_list, &catalogue, opts, progress)
 }
 

@@ -265,7 +265,7 @@ impl SceneStage for Table2Stage {
             } else {
                 capture_models = SimModels2d::new(
                     input.vocabulary.clone(),
-                    &input.config.models_2d,
+                    &input.config.effective_models_2d(),
                     derive_seed(input.seed, "table2-models", &[u64::from(capture)]),
                 )
                 .context("2D models of a grasp capture")?;

@@ -36,6 +36,29 @@ impl BenchConfig {
         }
         section("execution", self.execution.validate())?;
         section("sensor", self.sensor.validate())?;
+        let max = crate::config::MAX_SENSOR_NOISE_SCALE;
+        if !(0.0..=max).contains(&self.sensor_noise_scale) {
+            bail!(
+                "sensor_noise_scale = {}: must be in [0, {max}] (0 = no sensor error, 1 = the \
+                 configured sensor)",
+                self.sensor_noise_scale
+            );
+        }
+        let max = crate::config::MAX_MODEL_ERROR_SCALE;
+        if !(0.0..=max).contains(&self.model_error_scale) {
+            bail!(
+                "model_error_scale = {}: must be in [0, {max}] (0 = ideal 2D models, 1 = the \
+                 configured models)",
+                self.model_error_scale
+            );
+        }
+        section("sensor", self.effective_sensor().validate())?;
+        if !(0.0..=1.0).contains(&self.clutter) {
+            bail!(
+                "clutter = {}: must be in [0, 1] (0 = objects apart, 1 = tight groups)",
+                self.clutter
+            );
+        }
         let m = &self.models_2d;
         section("models_2d.sam", m.sam.validate())?;
         section("models_2d.clip", m.clip.recognition.validate())?;

@@ -224,6 +224,187 @@ pub fn line_chart_svg(
     Ok(svg)
 }
 
+/// One point of a [`BandSeries`]: a value and its CI, if any.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BandPoint {
+    /// Position on the x axis (the swept parameter).
+    pub x: f64,
+    /// The value.
+    pub y: f64,
+    /// Its confidence interval, drawn as a shaded band, if any.
+    pub ci: Option<Interval>,
+}
+
+/// One line with a CI band.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BandSeries {
+    /// Legend label.
+    pub label: String,
+    /// Points in order of x.
+    pub points: Vec<BandPoint>,
+}
+
+/// Where a line crosses `y = 0` between two of its points (linear interpolation), as x.
+pub fn zero_crossings(points: &[BandPoint]) -> Vec<f64> {
+    points
+        .windows(2)
+        .filter_map(|w| {
+            let (a, b) = (w[0], w[1]);
+            if a.y == 0.0 {
+                return Some(a.x);
+            }
+            (a.y.signum() != b.y.signum() && b.y != 0.0)
+                .then(|| a.x + (b.x - a.x) * a.y / (a.y - b.y))
+        })
+        .chain(points.last().filter(|p| p.y == 0.0).map(|p| p.x))
+        .collect()
+}
+
+/// A line chart of `series` against a swept parameter, each line with its CI as a shaded
+/// band and a marker per point (legend at the right). With `zero_line` the y axis includes 0,
+/// a black line marks y = 0 and a black cross each place a line crosses it (a paired
+/// difference changing sign).
+pub fn band_chart_svg(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[BandSeries],
+    zero_line: bool,
+) -> Result<String, MetricsError> {
+    let points = || series.iter().flat_map(|s| s.points.iter().copied());
+    if points().next().is_none() {
+        return Err(MetricsError::Empty("band chart points"));
+    }
+    if points().any(|p| {
+        !(p.x.is_finite() && p.y.is_finite())
+            || p.ci
+                .is_some_and(|c| !(c.lo.is_finite() && c.hi.is_finite()))
+    }) {
+        return Err(MetricsError::NotFinite("band chart point"));
+    }
+    let (x_lo, x_hi) = points().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+        (lo.min(p.x), hi.max(p.x))
+    });
+    let (mut y_lo, mut y_hi) = points().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+        let (l, h) = p.ci.map_or((p.y, p.y), |c| (c.lo.min(p.y), c.hi.max(p.y)));
+        (lo.min(l), hi.max(h))
+    });
+    if zero_line {
+        y_lo = y_lo.min(0.0);
+        y_hi = y_hi.max(0.0);
+    }
+    let x_pad = ((x_hi - x_lo) * 0.05).max(0.05);
+    let y_pad = ((y_hi - y_lo) * 0.08).max(1e-3);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PLOT_SIZE_PX).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(title, e))?;
+        let (plot, legend_area) = root.split_horizontally(PLOT_SIZE_PX.0 - 240);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(
+                (x_lo - x_pad)..(x_hi + x_pad),
+                (y_lo - y_pad)..(y_hi + y_pad),
+            )
+            .map_err(|e| plot_err(title, e))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .y_label_formatter(&|v: &f64| format!("{v:.3}"))
+            .draw()
+            .map_err(|e| plot_err(title, e))?;
+        let colour = |k: usize| Palette99::pick(k).mix(0.9);
+        for (k, s) in series.iter().enumerate() {
+            let banded: Vec<(f64, Interval)> = s
+                .points
+                .iter()
+                .filter_map(|p| p.ci.map(|c| (p.x, c)))
+                .collect();
+            if banded.len() >= 2 {
+                let outline: Vec<(f64, f64)> = banded
+                    .iter()
+                    .map(|(x, c)| (*x, c.hi))
+                    .chain(banded.iter().rev().map(|(x, c)| (*x, c.lo)))
+                    .collect();
+                chart
+                    .draw_series(std::iter::once(Polygon::new(
+                        outline,
+                        Palette99::pick(k).mix(0.15).filled(),
+                    )))
+                    .map_err(|e| plot_err(title, e))?;
+            } else {
+                for (x, c) in &banded {
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(
+                            vec![(*x, c.lo), (*x, c.hi)],
+                            colour(k).stroke_width(1),
+                        )))
+                        .map_err(|e| plot_err(title, e))?;
+                }
+            }
+        }
+        if zero_line {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(x_lo - x_pad, 0.0), (x_hi + x_pad, 0.0)],
+                    BLACK.stroke_width(1),
+                )))
+                .map_err(|e| plot_err(title, e))?;
+        }
+        for (k, s) in series.iter().enumerate() {
+            chart
+                .draw_series(LineSeries::new(
+                    s.points.iter().map(|p| (p.x, p.y)),
+                    colour(k).stroke_width(2),
+                ))
+                .map_err(|e| plot_err(title, e))?;
+            chart
+                .draw_series(
+                    s.points
+                        .iter()
+                        .map(|p| Circle::new((p.x, p.y), 3, colour(k).filled())),
+                )
+                .map_err(|e| plot_err(title, e))?;
+            if zero_line {
+                chart
+                    .draw_series(
+                        zero_crossings(&s.points)
+                            .into_iter()
+                            .map(|x| Cross::new((x, 0.0), 6, BLACK.stroke_width(2))),
+                    )
+                    .map_err(|e| plot_err(title, e))?;
+            }
+        }
+        for (k, s) in series.iter().enumerate() {
+            let y = 40 + 18 * k as i32;
+            legend_area
+                .draw(&PathElement::new(
+                    vec![(5, y), (25, y)],
+                    colour(k).stroke_width(3),
+                ))
+                .map_err(|e| plot_err(title, e))?;
+            legend_area
+                .draw(&Text::new(s.label.clone(), (30, y - 6), ("sans-serif", 12)))
+                .map_err(|e| plot_err(title, e))?;
+        }
+        if zero_line {
+            let y = 40 + 18 * series.len() as i32;
+            legend_area
+                .draw(&Cross::new((15, y), 6, BLACK.stroke_width(2)))
+                .map_err(|e| plot_err(title, e))?;
+            legend_area
+                .draw(&Text::new("crosses 0", (30, y - 6), ("sans-serif", 12)))
+                .map_err(|e| plot_err(title, e))?;
+        }
+        root.present().map_err(|e| plot_err(title, e))?;
+    }
+    Ok(svg)
+}
+
 /// Stacked bars of failure counts: one bar per method, one colour per reason (legend).
 pub fn stacked_failures_svg(
     title: &str,
@@ -403,5 +584,42 @@ mod tests {
                 .unwrap()
                 .contains("</svg>")
         );
+    }
+
+    #[test]
+    fn zero_crossings_interpolate_between_points_of_opposite_sign() {
+        let p = |x: f64, y: f64| BandPoint { x, y, ci: None };
+        assert_eq!(zero_crossings(&[p(0.0, 1.0), p(1.0, -1.0)]), vec![0.5]);
+        assert_eq!(zero_crossings(&[p(0.0, -3.0), p(4.0, 1.0)]), vec![3.0]);
+        assert!(zero_crossings(&[p(0.0, 1.0), p(1.0, 2.0), p(2.0, 0.5)]).is_empty());
+        assert_eq!(
+            zero_crossings(&[p(0.0, 1.0), p(1.0, 0.0), p(2.0, -1.0)]),
+            vec![1.0]
+        );
+    }
+
+    #[test]
+    fn band_chart_draws_bands_lines_and_the_zero_crossings() {
+        let ci = |lo, hi| Some(Interval { lo, hi });
+        let series = [BandSeries {
+            label: "ours - lseg".into(),
+            points: vec![
+                BandPoint {
+                    x: 0.0,
+                    y: -0.1,
+                    ci: ci(-0.2, 0.0),
+                },
+                BandPoint {
+                    x: 1.0,
+                    y: 0.3,
+                    ci: ci(0.2, 0.4),
+                },
+            ],
+        }];
+        let svg = band_chart_svg("difference", "scale", "mIoU", &series, true).unwrap();
+        assert!(svg.contains("<polygon"), "no band: {svg}");
+        assert!(svg.contains("ours - lseg") && svg.contains("crosses 0"));
+        let empty = band_chart_svg("x", "x", "y", &[], false).unwrap_err();
+        assert!(empty.to_string().contains("band chart"), "{empty}");
     }
 }

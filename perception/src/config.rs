@@ -169,6 +169,28 @@ impl RecognitionConfig {
         }
     }
 
+    /// This model with every error term scaled by `scale` (0 = [`Self::ideal`], 1 = this
+    /// model, 2 = twice its errors): the appearance offset, the three confusion terms, the
+    /// isotropic and semantic noise norms and the viewpoint profile loss (clamped to [0, 1])
+    /// are multiplied by `scale` (their ideal value is 0). Kept: the modality gap (it ranks
+    /// nothing), the confusion cap and strengths, the partner weights and the reference
+    /// angles (how an error looks, not how often or how large). A negative scale counts as 0.
+    pub fn with_error_scale(&self, scale: f32) -> Self {
+        let s = scale.max(0.0);
+        Self {
+            appearance_offset_norm: s * self.appearance_offset_norm,
+            confusion_base_prob: s * self.confusion_base_prob,
+            confusion_occlusion_gain: s * self.confusion_occlusion_gain,
+            confusion_grazing_gain: s * self.confusion_grazing_gain,
+            noise_base_norm: s * self.noise_base_norm,
+            noise_occlusion_norm: s * self.noise_occlusion_norm,
+            semantic_noise_base_norm: s * self.semantic_noise_base_norm,
+            semantic_noise_occlusion_norm: s * self.semantic_noise_occlusion_norm,
+            viewpoint_profile_loss: (s * self.viewpoint_profile_loss).clamp(0.0, 1.0),
+            ..self.clone()
+        }
+    }
+
     /// The confusion probability for a visible fraction and obliquity (both in [0, 1]).
     pub fn confusion_prob(&self, visible_fraction: f32, obliquity: f32) -> f32 {
         let hidden = (1.0 - visible_fraction).clamp(0.0, 1.0);
@@ -356,6 +378,35 @@ impl SamConfig {
             table_fragments: 1,
             score_noise: 0.0,
             ..Self::default()
+        }
+    }
+
+    /// This segmenter with every error term scaled by `scale` relative to [`Self::ideal`]
+    /// (0 = ideal, 1 = this model, 2 = twice its errors): each term becomes `ideal + scale *
+    /// (self - ideal)`, probabilities clamped to [0, 1], counts rounded (`min_area_px` and
+    /// `table_fragments` at least 1). The terms: `min_area_px`, both miss probabilities, the
+    /// boundary jitter and flips, the duplicates, part and merge proposals, the table
+    /// fragments and the score noise. Kept: the thresholds that define "small", "occluded",
+    /// "elongated" and "touching", the jitter cap, the score threshold and NMS. A negative
+    /// scale counts as 0.
+    pub fn with_error_scale(&self, scale: f32) -> Self {
+        let s = scale.max(0.0);
+        let ideal = Self::ideal();
+        let lerp = |i: f32, v: f32| i + s * (v - i);
+        let count = |i: u32, v: u32| lerp(i as f32, v as f32).round().max(0.0) as u32;
+        let prob = |i: f32, v: f32| lerp(i, v).clamp(0.0, 1.0);
+        Self {
+            min_area_px: count(ideal.min_area_px, self.min_area_px).max(1),
+            miss_small_prob: prob(ideal.miss_small_prob, self.miss_small_prob),
+            miss_occluded_prob: prob(ideal.miss_occluded_prob, self.miss_occluded_prob),
+            jitter_sigma_px: lerp(ideal.jitter_sigma_px, self.jitter_sigma_px).max(0.0),
+            boundary_flip_prob: prob(ideal.boundary_flip_prob, self.boundary_flip_prob),
+            duplicates_per_object: count(ideal.duplicates_per_object, self.duplicates_per_object),
+            part_prob: prob(ideal.part_prob, self.part_prob),
+            merge_prob: prob(ideal.merge_prob, self.merge_prob),
+            table_fragments: count(ideal.table_fragments, self.table_fragments).max(1),
+            score_noise: lerp(ideal.score_noise, self.score_noise).max(0.0),
+            ..self.clone()
         }
     }
 
@@ -598,5 +649,38 @@ mod tests {
         };
         let e = bad.validate().unwrap_err().to_string();
         assert!(e.contains("downsample_factor") && e.contains('3'), "{e}");
+    }
+
+    #[test]
+    fn the_error_scale_is_the_model_at_one_and_the_ideal_model_at_zero() {
+        let sam = SamConfig::default();
+        assert_eq!(sam.with_error_scale(1.0), sam);
+        assert_eq!(sam.with_error_scale(0.0), SamConfig::ideal());
+        let two = sam.with_error_scale(2.0);
+        assert_eq!(two.duplicates_per_object, 4);
+        assert_eq!(two.table_fragments, 5);
+        assert_eq!(two.min_area_px, 99);
+        assert!((two.miss_small_prob - 0.6).abs() < 1e-6);
+        assert_eq!(two.part_prob, 1.0);
+        two.validate().unwrap();
+        for r in [
+            RecognitionConfig::clip_default(),
+            RecognitionConfig::lseg_default(),
+            RecognitionConfig::maskclip_default(),
+        ] {
+            assert_eq!(r.with_error_scale(1.0), r);
+            let zero = r.with_error_scale(0.0);
+            assert_eq!(
+                zero,
+                RecognitionConfig {
+                    modality_gap_norm: r.modality_gap_norm,
+                    confusion_max_prob: r.confusion_max_prob,
+                    ..RecognitionConfig::ideal()
+                }
+            );
+            let half = r.with_error_scale(0.5);
+            assert!((half.confusion_base_prob - 0.5 * r.confusion_base_prob).abs() < 1e-7);
+            r.with_error_scale(4.0).validate().unwrap();
+        }
     }
 }

@@ -43,6 +43,41 @@ impl Models2dConfig {
     }
 }
 
+impl Models2dConfig {
+    /// Every model with its error terms scaled by `scale` (one scalar for all the simulated 2D
+    /// models: 0 = [`Self::ideal`]'s errors, 1 = this configuration, 2 = twice its errors):
+    /// SAM by [`SamConfig::with_error_scale`], every recognition model (CLIP, LSeg, the patch
+    /// encoder, MaskCLIP) by [`crate::config::RecognitionConfig::with_error_scale`], and the
+    /// coarse feature grids of LSeg and MaskCLIP geometrically: `downsample_factor` becomes
+    /// `2^round(scale * log2(factor))`, capped at the coarsest allowed (8 for LSeg, 16 for
+    /// MaskCLIP), so 0 is full resolution. The patch encoder's crop scales are kept.
+    pub fn with_error_scale(&self, scale: f32) -> Self {
+        let s = scale.max(0.0);
+        let grid = |factor: u32, max_log2: u32| {
+            let log2 = (s * (factor.max(1) as f32).log2()).round() as u32;
+            1u32 << log2.min(max_log2)
+        };
+        Self {
+            sam: self.sam.with_error_scale(s),
+            clip: ClipConfig {
+                recognition: self.clip.recognition.with_error_scale(s),
+            },
+            lseg: LsegConfig {
+                downsample_factor: grid(self.lseg.downsample_factor, 3),
+                recognition: self.lseg.recognition.with_error_scale(s),
+            },
+            patch: PatchConfig {
+                recognition: self.patch.recognition.with_error_scale(s),
+                ..self.patch.clone()
+            },
+            maskclip: MaskClipConfig {
+                downsample_factor: grid(self.maskclip.downsample_factor, 4),
+                recognition: self.maskclip.recognition.with_error_scale(s),
+            },
+        }
+    }
+}
+
 /// The simulated models, built once per run (seeded by the run seed).
 #[derive(Clone, Debug)]
 pub struct SimModels2d {
@@ -120,4 +155,29 @@ pub fn run_views(
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod error_scale_tests {
+    use super::Models2dConfig;
+
+    #[test]
+    fn one_scale_moves_every_model_and_zero_is_ideal() {
+        let d = Models2dConfig::default();
+        assert_eq!(d.with_error_scale(1.0), d);
+        let zero = d.with_error_scale(0.0);
+        let ideal = Models2dConfig::ideal();
+        assert_eq!(zero.sam, ideal.sam);
+        assert_eq!(zero.clip, ideal.clip);
+        assert_eq!(zero.lseg, ideal.lseg);
+        assert_eq!(zero.maskclip, ideal.maskclip);
+        assert_eq!(zero.patch, ideal.patch);
+        let grids = |s: f32| {
+            let c = d.with_error_scale(s);
+            (c.lseg.downsample_factor, c.maskclip.downsample_factor)
+        };
+        assert_eq!(grids(0.5), (2, 4));
+        assert_eq!(grids(1.5), (8, 16));
+        assert_eq!(grids(2.0), (8, 16));
+    }
 }

@@ -194,6 +194,60 @@ impl SensorConfig {
         }
     }
 
+    /// This configuration with every error term scaled by `scale` relative to
+    /// [`Self::ideal`]: each term becomes `ideal + scale * (self - ideal)` (clamped to its valid
+    /// range), so 0 gives the ideal sensor's terms, 1 this configuration, 2 twice its errors.
+    /// The error terms are the disparity noise (`subpixel_sigma_px`), the depth quantum, the
+    /// invalid band at discontinuities (`edge_band_px`, rounded), the grazing limit (towards
+    /// 90 degrees = off), the specular and transparent dropouts and highlight threshold, the
+    /// transparent noise multiplier (towards 1), the random dropouts and the RGB noise. Kept
+    /// whatever the scale: the measurable range (`min_range_m`, `max_range_m`, an optical
+    /// limit, not noise: at table distances of 0.3-1 m it removes nothing), the correlated
+    /// share and length of the depth noise (its shape, not its size), the stereo baseline,
+    /// the discontinuity threshold and the lighting. `scale` must be finite and >= 0 (the
+    /// caller checks; a negative scale is treated as 0).
+    pub fn with_noise_scale(&self, scale: f32) -> Self {
+        let s = scale.max(0.0);
+        let ideal = Self::ideal();
+        let lerp = |i: f32, v: f32| i + s * (v - i);
+        Self {
+            subpixel_sigma_px: lerp(ideal.subpixel_sigma_px, self.subpixel_sigma_px).max(0.0),
+            depth_quantum_m: lerp(ideal.depth_quantum_m, self.depth_quantum_m).max(0.0),
+            edge_band_px: lerp(ideal.edge_band_px as f32, self.edge_band_px as f32)
+                .round()
+                .clamp(0.0, 64.0) as u32,
+            grazing_limit_deg: lerp(ideal.grazing_limit_deg, self.grazing_limit_deg)
+                .clamp(0.0, 90.0),
+            specular_dropout_fraction: lerp(
+                ideal.specular_dropout_fraction,
+                self.specular_dropout_fraction,
+            )
+            .clamp(0.0, 1.0),
+            specular_highlight_threshold: lerp(
+                ideal.specular_highlight_threshold,
+                self.specular_highlight_threshold,
+            )
+            .clamp(0.0, 1.0),
+            transparent_dropout_fraction: lerp(
+                ideal.transparent_dropout_fraction,
+                self.transparent_dropout_fraction,
+            )
+            .clamp(0.0, 1.0),
+            transparent_noise_scale: lerp(
+                ideal.transparent_noise_scale,
+                self.transparent_noise_scale,
+            )
+            .max(0.0),
+            random_dropout_fraction: lerp(
+                ideal.random_dropout_fraction,
+                self.random_dropout_fraction,
+            )
+            .clamp(0.0, 1.0),
+            rgb_noise_std: lerp(ideal.rgb_noise_std, self.rgb_noise_std).max(0.0),
+            ..self.clone()
+        }
+    }
+
     /// Depth-noise standard deviation (m) at depth `z_m` for focal length `fx_px`.
     pub fn depth_sigma_m(&self, z_m: f32, fx_px: f32) -> f32 {
         z_m * z_m * self.subpixel_sigma_px / (fx_px * self.baseline_m)
@@ -634,4 +688,46 @@ fn edge_mask(
         }
     }
     Some(mask)
+}
+
+#[cfg(test)]
+mod noise_scale_tests {
+    use super::SensorConfig;
+
+    #[test]
+    fn scale_one_is_the_configuration_and_zero_has_the_ideal_error_terms() {
+        let d455 = SensorConfig::d455();
+        assert_eq!(d455.with_noise_scale(1.0), d455);
+        let zero = d455.with_noise_scale(0.0);
+        let ideal = SensorConfig::ideal();
+        assert_eq!(zero.subpixel_sigma_px, 0.0);
+        assert_eq!(zero.depth_quantum_m, 0.0);
+        assert_eq!(zero.edge_band_px, 0);
+        assert_eq!(zero.grazing_limit_deg, 90.0);
+        assert_eq!(zero.specular_dropout_fraction, 0.0);
+        assert_eq!(zero.specular_highlight_threshold, 1.0);
+        assert_eq!(zero.transparent_dropout_fraction, 0.0);
+        assert_eq!(zero.transparent_noise_scale, 1.0);
+        assert_eq!(zero.random_dropout_fraction, 0.0);
+        assert_eq!(zero.rgb_noise_std, 0.0);
+        // The measurable range is a device limit, kept.
+        assert_eq!(zero.min_range_m, d455.min_range_m);
+        assert_ne!(zero.min_range_m, ideal.min_range_m);
+        zero.validate().unwrap();
+    }
+
+    #[test]
+    fn larger_scales_multiply_the_noise_and_clamp_the_fractions() {
+        let d455 = SensorConfig::d455();
+        let four = d455.with_noise_scale(4.0);
+        assert!((four.subpixel_sigma_px - 4.0 * d455.subpixel_sigma_px).abs() < 1e-6);
+        assert!((four.rgb_noise_std - 4.0 * d455.rgb_noise_std).abs() < 1e-5);
+        assert_eq!(four.edge_band_px, 4);
+        assert!((four.grazing_limit_deg - 50.0).abs() < 1e-4);
+        assert_eq!(four.specular_dropout_fraction, 1.0);
+        assert_eq!(four.transparent_dropout_fraction, 1.0);
+        assert_eq!(four.specular_highlight_threshold, 0.0);
+        four.validate().unwrap();
+        d455.with_noise_scale(8.0).validate().unwrap();
+    }
 }
