@@ -293,6 +293,9 @@ pub fn paired_differences(
     Ok(out)
 }
 
+/// One value of an update record, if measured.
+type UpdateMetric = fn(&metrics::UpdateRecord) -> Option<f64>;
+
 /// Bootstrap CIs over scenes of Table III's means.
 fn table3_cis(r: &RunResults, boot: &BootstrapConfig) -> anyhow::Result<Vec<MeanCi>> {
     let mut out = Vec::new();
@@ -303,7 +306,7 @@ fn table3_cis(r: &RunResults, boot: &BootstrapConfig) -> anyhow::Result<Vec<Mean
             .iter()
             .filter(|u| u.method == row.method)
             .collect();
-        let metrics: [(&str, fn(&metrics::UpdateRecord) -> Option<f64>); 3] = [
+        let metrics: [(&str, UpdateMetric); 3] = [
             ("moved_object_iou", |u| u.moved_object_iou),
             ("psnr_db", |u| u.psnr_db),
             ("time_s", |u| Some(u.time_s)),
