@@ -216,7 +216,11 @@ pub fn run_sweep(
                 mode: OutMode::Resume,
                 ..req.base.clone()
             };
-            multi.println(format!("sweep: {label}")).ok();
+            if multi.is_hidden() {
+                eprintln!("sweep: {label}");
+            } else {
+                multi.println(format!("sweep: {label}")).ok();
+            }
             let s = run_benchmark(&opts, &stages, multi).with_context(|| label.clone())?;
             summary
                 .runs

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::report::escape;
 use crate::results::{CONFIG_FILE, RESULTS_FILE, RunConfig, RunResults};
-use crate::sweep_plan::{Axis, POINTS_DIR, SWEEP_SCHEMA, SweepPlan, show_value};
+use crate::sweep_plan::{Axis, POINTS_DIR, SWEEP_SCHEMA, SweepKey, SweepPlan, show_value};
 
 /// `sweep.json`.
 pub const SWEEP_JSON: &str = "sweep.json";
@@ -720,7 +720,11 @@ fn header_line(s: &SweepResults) -> String {
         s.preset,
         s.seed,
         s.scenes.join(", ")
-    )
+    ) + if s.axes.iter().any(|a| a.key == SweepKey::Clutter) {
+        " With clutter swept, a scene keeps its objects and seed but places them otherwise."
+    } else {
+        ""
+    }
 }
 
 /// `sweep.md`.
