@@ -442,7 +442,7 @@ fn values_of(point: &SweepPoint, metric: &Metric) -> Vec<(String, f64, Option<In
             .table2
             .iter()
             .map(|r| {
-                let label = r.method.clone();
+                let label = metrics::records::row_label(&r.method, r.engine.as_deref());
                 (label, r.success_rate, Some(r.success_ci))
             })
             .collect(),
@@ -863,4 +863,95 @@ pub fn summary_lines(s: &SweepResults) -> Vec<String> {
             parts.join("; ")
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::results::{Detail, PerceptionResults, Timings};
+
+    fn row(method: &str) -> Table1Row {
+        let ci = Interval { lo: 0.0, hi: 1.0 };
+        Table1Row {
+            method: method.into(),
+            miou: 0.0,
+            miou_ci: ci,
+            accuracy: 0.0,
+            accuracy_ci: ci,
+            found: 0.0,
+            time_per_query_s: 0.0,
+            peak_memory_bytes: 0,
+            train_seconds: 0.0,
+            queries: 0,
+            records: 0,
+        }
+    }
+
+    fn query(scene: &str, method: &str, q: &str, view: u32, iou: f64) -> metrics::QueryRecord {
+        metrics::QueryRecord {
+            scene: scene.into(),
+            method: method.into(),
+            query: q.into(),
+            target_type: q.into(),
+            target_instance: 1,
+            view,
+            iou,
+            hit: iou > 0.5,
+            found: true,
+            query_seconds: 0.0,
+        }
+    }
+
+    #[test]
+    fn paired_differences_match_records_and_skip_the_unmatched() {
+        let mut records = Vec::new();
+        for scene in ["a", "b"] {
+            for q in ["mug", "bowl"] {
+                for view in [20, 21] {
+                    records.push(query(scene, "ours", q, view, 0.8));
+                    records.push(query(scene, "lseg", q, view, 0.4));
+                }
+            }
+        }
+        // A view only lseg has: not a pair.
+        records.push(query("a", "lseg", "mug", 22, 0.0));
+        let r = RunResults {
+            schema: String::new(),
+            config_hash: String::new(),
+            preset: "smoke".into(),
+            seed: 0,
+            scenes: vec!["a".into(), "b".into()],
+            stages_built: Vec::new(),
+            stages_not_built: Vec::new(),
+            table1: vec![row("ours"), row("lseg")],
+            table2: Vec::new(),
+            table3: Vec::new(),
+            physics_agreement: Vec::new(),
+            perception: PerceptionResults {
+                per_scene: Vec::new(),
+                overall: None,
+            },
+            failures: Vec::new(),
+            figures: Vec::new(),
+            figure_notes: Vec::new(),
+            fields: Vec::new(),
+            detail: Detail {
+                query_records: records,
+                ..Detail::default()
+            },
+            timings: Timings::default(),
+        };
+        let d = paired_differences(&r, &BootstrapConfig::default()).unwrap();
+        assert_eq!(d.len(), 2, "{d:?}");
+        let miou = &d[0];
+        assert_eq!(
+            (miou.metric.as_str(), miou.baseline.as_str()),
+            ("miou", "lseg")
+        );
+        assert_eq!(miou.pairs, 8);
+        assert!((miou.difference - 0.4).abs() < 1e-12, "{miou:?}");
+        assert!(miou.ci.lo > 0.0 && miou.ci.contains(0.4), "{miou:?}");
+        assert_eq!(d[1].metric, "accuracy");
+        assert!((d[1].difference - 1.0).abs() < 1e-12);
+    }
 }

@@ -314,7 +314,8 @@ pub fn band_chart_svg(
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
-            .y_label_formatter(&|v: &f64| format!("{v:.3}"))
+            // No "-0.000" on the axis.
+            .y_label_formatter(&|v: &f64| format!("{:.3}", if v.abs() < 5e-4 { 0.0 } else { *v }))
             .draw()
             .map_err(|e| plot_err(title, e))?;
         let colour = |k: usize| Palette99::pick(k).mix(0.9);
