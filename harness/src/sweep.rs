@@ -132,14 +132,18 @@ const SWEEP_ENTRIES: [&str; 6] = [
 ];
 
 /// Creates the sweep folder and writes the plan; an existing plan must be the same (else
-/// refused unless `--force`, which removes the sweep's entries first).
-fn prepare(dir: &Path, plan: &SweepPlan, mode: OutMode) -> anyhow::Result<()> {
+/// refused unless `--force`, which removes the sweep's entries first). A shard's `--force`
+/// (`sharded`) removes nothing here: the other jobs may share the folder; it replaces the
+/// plan, and each of its jobs starts its own run folder over.
+fn prepare(dir: &Path, plan: &SweepPlan, mode: OutMode, sharded: bool) -> anyhow::Result<()> {
     if dir.exists() && !dir.is_dir() {
         bail!("sweep output {} exists and is not a folder", dir.display());
     }
     std::fs::create_dir_all(dir)
         .with_context(|| format!("cannot create sweep folder {}", dir.display()))?;
-    if mode == OutMode::StartOver {
+    if mode == OutMode::StartOver && sharded {
+        // Nothing removed.
+    } else if mode == OutMode::StartOver {
         for e in SWEEP_ENTRIES {
             let p = dir.join(e);
             if p.is_dir() {
@@ -202,7 +206,7 @@ pub fn run_sweep(
 ) -> anyhow::Result<SweepSummary> {
     let (plan, configs) = plan(req)?;
     let dir = &req.base.out;
-    prepare(dir, &plan, req.base.mode)?;
+    prepare(dir, &plan, req.base.mode, req.base.shard.is_some())?;
     let stages = table_stages();
     let mut summary = SweepSummary::default();
     let scene_count = plan.scenes.len();
@@ -212,8 +216,13 @@ pub fn run_sweep(
                 config: config.clone(),
                 out,
                 shard,
-                // The sweep folder was cleared by --force; each run resumes what is there.
-                mode: OutMode::Resume,
+                // An unsharded --force cleared the sweep folder, so its runs resume nothing;
+                // a shard's --force starts each of its own jobs over.
+                mode: if shard.is_some() {
+                    req.base.mode
+                } else {
+                    OutMode::Resume
+                },
                 ..req.base.clone()
             };
             if multi.is_hidden() {
