@@ -244,20 +244,30 @@ pub struct BandSeries {
     pub points: Vec<BandPoint>,
 }
 
-/// Where a line crosses `y = 0` between two of its points (linear interpolation), as x.
+/// Where a line changes sign, as x: between two points of opposite sign by linear
+/// interpolation, or, where points at exactly 0 lie between them, at the middle of those
+/// points. A line that only touches 0 and turns back does not cross it.
 pub fn zero_crossings(points: &[BandPoint]) -> Vec<f64> {
-    points
-        .windows(2)
-        .filter_map(|w| {
-            let (a, b) = (w[0], w[1]);
-            if a.y == 0.0 {
-                return Some(a.x);
+    let mut out = Vec::new();
+    let mut last: Option<usize> = None;
+    for (i, p) in points.iter().enumerate() {
+        if p.y == 0.0 {
+            continue;
+        }
+        if let Some(j) = last {
+            let a = points[j];
+            if a.y.signum() != p.y.signum() {
+                out.push(if i == j + 1 {
+                    a.x + (p.x - a.x) * a.y / (a.y - p.y)
+                } else {
+                    let zeros = &points[j + 1..i];
+                    zeros.iter().map(|z| z.x).sum::<f64>() / zeros.len() as f64
+                });
             }
-            (a.y.signum() != b.y.signum() && b.y != 0.0)
-                .then(|| a.x + (b.x - a.x) * a.y / (a.y - b.y))
-        })
-        .chain(points.last().filter(|p| p.y == 0.0).map(|p| p.x))
-        .collect()
+        }
+        last = Some(i);
+    }
+    out
 }
 
 /// A line chart of `series` against a swept parameter, each line with its CI as a shaded
@@ -596,6 +606,12 @@ mod tests {
         assert_eq!(
             zero_crossings(&[p(0.0, 1.0), p(1.0, 0.0), p(2.0, -1.0)]),
             vec![1.0]
+        );
+        // Touching 0 and turning back is no crossing.
+        assert!(zero_crossings(&[p(0.0, 0.0), p(1.0, 0.1), p(2.0, 0.0), p(3.0, 0.2)]).is_empty());
+        assert_eq!(
+            zero_crossings(&[p(0.0, -1.0), p(1.0, 0.0), p(2.0, 0.0), p(3.0, 1.0)]),
+            vec![1.5]
         );
     }
 
