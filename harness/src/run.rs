@@ -162,16 +162,7 @@ fn prepare_out(out: &Path, hash: &str, mode: OutMode) -> anyhow::Result<bool> {
     let config_path = out.join(CONFIG_FILE);
     let mut resume = false;
     if mode == OutMode::StartOver {
-        for e in RUN_ENTRIES {
-            let p = out.join(e);
-            if p.is_dir() {
-                std::fs::remove_dir_all(&p)
-                    .with_context(|| format!("--force: cannot remove {}", p.display()))?;
-            } else if p.exists() {
-                std::fs::remove_file(&p)
-                    .with_context(|| format!("--force: cannot remove {}", p.display()))?;
-            }
-        }
+        remove_entries(out, &RUN_ENTRIES)?;
     } else if config_path.exists() {
         let old: serde_json::Value = read_json(&config_path)?;
         let old_hash = old["config_hash"].as_str().unwrap_or("");
@@ -193,6 +184,21 @@ fn prepare_out(out: &Path, hash: &str, mode: OutMode) -> anyhow::Result<bool> {
         );
     }
     Ok(resume)
+}
+
+/// `--force`: removes the named files and folders of `dir` (those that exist).
+pub fn remove_entries(dir: &Path, entries: &[&str]) -> anyhow::Result<()> {
+    for e in entries {
+        let p = dir.join(e);
+        if p.is_dir() {
+            std::fs::remove_dir_all(&p)
+                .with_context(|| format!("--force: cannot remove {}", p.display()))?;
+        } else if p.exists() {
+            std::fs::remove_file(&p)
+                .with_context(|| format!("--force: cannot remove {}", p.display()))?;
+        }
+    }
+    Ok(())
 }
 
 fn probe_write(out: &Path) -> anyhow::Result<()> {

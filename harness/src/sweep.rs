@@ -144,16 +144,7 @@ fn prepare(dir: &Path, plan: &SweepPlan, mode: OutMode, sharded: bool) -> anyhow
     if mode == OutMode::StartOver && sharded {
         // Nothing removed.
     } else if mode == OutMode::StartOver {
-        for e in SWEEP_ENTRIES {
-            let p = dir.join(e);
-            if p.is_dir() {
-                std::fs::remove_dir_all(&p)
-                    .with_context(|| format!("--force: cannot remove {}", p.display()))?;
-            } else if p.exists() {
-                std::fs::remove_file(&p)
-                    .with_context(|| format!("--force: cannot remove {}", p.display()))?;
-            }
-        }
+        crate::run::remove_entries(dir, &SWEEP_ENTRIES)?;
     } else if dir.join(PLAN_FILE).exists() {
         let old = read_plan(dir)?;
         if old != *plan {

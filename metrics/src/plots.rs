@@ -144,6 +144,30 @@ pub fn bar_chart_svg(
     Ok(svg)
 }
 
+/// The legend beside a chart: a line in series `k`'s colour (`Palette99::pick(k)`) and its
+/// label, one row each.
+fn legend<'a, DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    labels: impl Iterator<Item = &'a str>,
+    title: &str,
+) -> Result<(), MetricsError> {
+    for (k, label) in labels.enumerate() {
+        let y = 40 + 18 * k as i32;
+        area.draw(&PathElement::new(
+            vec![(5, y), (25, y)],
+            Palette99::pick(k).mix(0.9).stroke_width(3),
+        ))
+        .map_err(|e| plot_err(title, e))?;
+        area.draw(&Text::new(
+            label.to_owned(),
+            (30, y - 6),
+            ("sans-serif", 12),
+        ))
+        .map_err(|e| plot_err(title, e))?;
+    }
+    Ok(())
+}
+
 /// A line chart of `series` (each its own colour, legend at the right, outside the plot
 /// area); `log_y` draws y on a log scale (every y must then be positive).
 pub fn line_chart_svg(
@@ -207,18 +231,7 @@ pub fn line_chart_svg(
                 .map_err(|e| plot_err(title, e))?;
         }
         // The legend beside the plot, never over a line.
-        for (k, s) in series.iter().enumerate() {
-            let y = 40 + 18 * k as i32;
-            legend_area
-                .draw(&PathElement::new(
-                    vec![(5, y), (25, y)],
-                    colour(k).stroke_width(3),
-                ))
-                .map_err(|e| plot_err(title, e))?;
-            legend_area
-                .draw(&Text::new(s.label.clone(), (30, y - 6), ("sans-serif", 12)))
-                .map_err(|e| plot_err(title, e))?;
-        }
+        legend(&legend_area, series.iter().map(|s| s.label.as_str()), title)?;
         root.present().map_err(|e| plot_err(title, e))?;
     }
     Ok(svg)
@@ -390,18 +403,7 @@ pub fn band_chart_svg(
                     .map_err(|e| plot_err(title, e))?;
             }
         }
-        for (k, s) in series.iter().enumerate() {
-            let y = 40 + 18 * k as i32;
-            legend_area
-                .draw(&PathElement::new(
-                    vec![(5, y), (25, y)],
-                    colour(k).stroke_width(3),
-                ))
-                .map_err(|e| plot_err(title, e))?;
-            legend_area
-                .draw(&Text::new(s.label.clone(), (30, y - 6), ("sans-serif", 12)))
-                .map_err(|e| plot_err(title, e))?;
-        }
+        legend(&legend_area, series.iter().map(|s| s.label.as_str()), title)?;
         if zero_line {
             let y = 40 + 18 * series.len() as i32;
             legend_area
