@@ -313,35 +313,36 @@ impl RunArgs {
         now_secs: u64,
         registry: &MethodRegistry,
     ) -> anyhow::Result<(RunOptions, Option<u16>)> {
-        if let Some(path) = &self.config
-            && ConfigFile::read(path)?.sweep.is_some()
+        let file = self.config.as_deref().map(ConfigFile::read).transpose()?;
+        if let (Some(path), Some(f)) = (&self.config, &file)
+            && f.sweep.is_some()
         {
             anyhow::bail!(
                 "config file {}: the [sweep] section is read by bench sweep, not bench run",
                 path.display()
             );
         }
-        self.sweep_options_with(now_secs, registry)
+        self.options_from(file.as_ref(), now_secs, registry)
     }
 
-    /// [`Self::options_with`] allowing a `[sweep]` section in the config file (`bench sweep`
-    /// reads it itself).
-    fn sweep_options_with(
+    /// [`Self::options_with`] over the config file already read (`file`, from `--config`); a
+    /// `[sweep]` section in it is left to the caller (`bench sweep` reads it).
+    fn options_from(
         &self,
+        file: Option<&ConfigFile>,
         now_secs: u64,
         registry: &MethodRegistry,
     ) -> anyhow::Result<(RunOptions, Option<u16>)> {
-        let file = self.config.as_deref().map(ConfigFile::read).transpose()?;
         // The preset (flag, else file, else the default) decides the budget the file and the
         // flags then override.
         let preset = self
             .preset
             .clone()
-            .or_else(|| file.as_ref().and_then(|f| f.preset.clone()))
+            .or_else(|| file.and_then(|f| f.preset.clone()))
             .unwrap_or_else(|| crate::config::DEFAULT_PRESET.to_owned());
         let mut c = BenchConfig::for_preset(&preset);
         let mut threads = None;
-        if let (Some(path), Some(file)) = (&self.config, &file) {
+        if let (Some(path), Some(file)) = (&self.config, file) {
             file.apply(&mut c)
                 .with_context(|| format!("config file {}", path.display()))?;
             threads = file.threads;
@@ -504,8 +505,8 @@ pub fn sweep_command(
 ) -> anyhow::Result<()> {
     if let Some(first) = args.collect.first() {
         let out = args.run.out.clone().unwrap_or_else(|| first.clone());
-        let plan = crate::sweep::collect(&out, &args.collect)?;
-        print_sweep(&out, &plan)?;
+        let results = crate::sweep::collect(&out, &args.collect)?;
+        print_sweep(&out, &results);
         return Ok(());
     }
     if args.run.baseline.is_some() {
@@ -519,15 +520,18 @@ pub fn sweep_command(
     let Some(out) = args.run.out.clone() else {
         anyhow::bail!("bench sweep needs --out DIR (the sweep folder)");
     };
-    let mut vary = args.vary.clone();
-    if vary.is_empty()
-        && let Some(path) = &args.run.config
-        && let Some(section) = ConfigFile::read(path)?.sweep
-    {
-        vary = section.vary;
-    }
+    let file = args
+        .run
+        .config
+        .as_deref()
+        .map(ConfigFile::read)
+        .transpose()?;
+    let vary = match (&file, args.vary.is_empty()) {
+        (Some(ConfigFile { sweep: Some(s), .. }), true) => s.vary.clone(),
+        _ => args.vary.clone(),
+    };
     let axes = crate::sweep_plan::parse_axes(&vary)?;
-    let (opts, threads) = args.run.sweep_options_with(0, registry)?;
+    let (opts, threads) = args.run.options_from(file.as_ref(), 0, registry)?;
     let req = crate::sweep::SweepRequest {
         base: RunOptions { out, ..opts },
         axes,
@@ -549,9 +553,8 @@ pub fn sweep_command(
     for (label, computed, resumed) in &summary.runs {
         eprintln!("{label}: {computed} scenes computed, {resumed} resumed");
     }
-    if summary.complete {
-        let plan = crate::sweep_plan::read_plan(&req.base.out)?;
-        print_sweep(&req.base.out, &plan)?;
+    if let Some(results) = &summary.results {
+        print_sweep(&req.base.out, results);
     } else {
         eprintln!(
             "shard done; when every job has run, assemble them with `bench sweep --collect {}`",
@@ -562,8 +565,7 @@ pub fn sweep_command(
 }
 
 /// Prints where a finished sweep's files are and one line per point.
-fn print_sweep(out: &Path, plan: &crate::sweep_plan::SweepPlan) -> anyhow::Result<()> {
-    let s = crate::sweep_report::collect_results(out, plan)?;
+fn print_sweep(out: &Path, s: &crate::sweep_report::SweepResults) {
     eprintln!(
         "wrote {}, {} and {} to {}",
         crate::sweep_report::SWEEP_JSON,
@@ -571,10 +573,9 @@ fn print_sweep(out: &Path, plan: &crate::sweep_plan::SweepPlan) -> anyhow::Resul
         crate::sweep_report::SWEEP_HTML,
         out.display()
     );
-    for line in crate::sweep_report::summary_lines(&s) {
+    for line in crate::sweep_report::summary_lines(s) {
         println!("{line}");
     }
-    Ok(())
 }
 
 /// The whole `bench` program over `std::env::args_os` with the methods of `registry`: parse
@@ -682,8 +683,9 @@ pub fn run_with(cli: &Cli, registry: &MethodRegistry) -> anyhow::Result<()> {
                 .iter()
                 .any(|d| d.join(crate::sweep_plan::PLAN_FILE).exists())
             {
-                let plan = crate::sweep::collect(out, shards)?;
-                return print_sweep(out, &plan);
+                let results = crate::sweep::collect(out, shards)?;
+                print_sweep(out, &results);
+                return Ok(());
             }
             let r = merge(out, shards)?;
             eprintln!(

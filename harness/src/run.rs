@@ -123,7 +123,8 @@ pub fn stage_bar(multi: &MultiProgress, stage: &str, len: u64) -> ProgressBar {
     bar
 }
 
-fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> anyhow::Result<T> {
+/// Reads a JSON file, naming it when it cannot be read or parsed.
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> anyhow::Result<T> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{} is corrupt", path.display()))

@@ -185,8 +185,8 @@ fn write_plan(dir: &Path, plan: &SweepPlan) -> anyhow::Result<()> {
 pub struct SweepSummary {
     /// (point, scenes computed, scenes resumed), per point or job run.
     pub runs: Vec<(String, usize, usize)>,
-    /// Whether `sweep.json` was written (every point complete).
-    pub complete: bool,
+    /// What `sweep.json` holds, when it was written (an unsharded sweep, every point done).
+    pub results: Option<crate::sweep_report::SweepResults>,
 }
 
 /// Runs the sweep (or this shard's jobs) into the request's folder; an unsharded sweep then
@@ -257,8 +257,7 @@ pub fn run_sweep(
         }
     }
     if req.base.shard.is_none() {
-        crate::sweep_report::write_outputs(dir, &plan)?;
-        summary.complete = true;
+        summary.results = Some(crate::sweep_report::write_outputs(dir, &plan)?);
     }
     Ok(summary)
 }
@@ -267,7 +266,7 @@ pub fn run_sweep(
 /// hold the same plan, assembles every point's run folder in `out/points/` (a complete point
 /// folder as it is, else the point's job folders merged as `bench merge` does), then writes
 /// `sweep.json`, `sweep.md` and `sweep.html` to `out`. `out` may be one of the folders.
-pub fn collect(out: &Path, dirs: &[PathBuf]) -> anyhow::Result<SweepPlan> {
+pub fn collect(out: &Path, dirs: &[PathBuf]) -> anyhow::Result<crate::sweep_report::SweepResults> {
     let Some(first) = dirs.first() else {
         bail!("bench sweep --collect needs at least one sweep folder");
     };
@@ -339,8 +338,7 @@ pub fn collect(out: &Path, dirs: &[PathBuf]) -> anyhow::Result<SweepPlan> {
         crate::run::merge(&target, &sources)
             .with_context(|| format!("assembling point {}", point.name))?;
     }
-    crate::sweep_report::write_outputs(out, &plan)?;
-    Ok(plan)
+    crate::sweep_report::write_outputs(out, &plan)
 }
 
 /// Whether `dir` holds the point's whole run: its `results.json` with the point's
@@ -350,7 +348,7 @@ fn point_complete(dir: &Path, plan: &SweepPlan, point: &PlanPoint) -> anyhow::Re
     if !path.exists() {
         return Ok(false);
     }
-    let r = crate::sweep_report::read_results(&path)?;
+    let r: crate::results::RunResults = crate::run::read_json(&path)?;
     Ok(r.config_hash == point.config_hash && r.scenes == plan.scenes)
 }
 

@@ -18,12 +18,13 @@ use std::path::Path;
 
 use anyhow::Context as _;
 use metrics::plots::{BandPoint, BandSeries, band_chart_svg};
-use metrics::stats::{Cluster, cluster_bootstrap_ci};
+use metrics::stats::{cluster_bootstrap_ci, clusters_by_label};
 use metrics::{BootstrapConfig, Interval, Table1Row, Table2Row, Table3Row};
 use serde::{Deserialize, Serialize};
 
 use crate::report::escape;
 use crate::results::{CONFIG_FILE, RESULTS_FILE, RunConfig, RunResults};
+use crate::run::read_json;
 use crate::sweep_plan::{Axis, POINTS_DIR, SWEEP_SCHEMA, SweepKey, SweepPlan, show_value};
 
 /// `sweep.json`.
@@ -114,38 +115,14 @@ pub struct SweepResults {
     pub points: Vec<SweepPoint>,
 }
 
-/// Reads a `results.json`, naming the file on failure.
-pub fn read_results(path: &Path) -> anyhow::Result<RunResults> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a valid results file", path.display()))
-}
-
-fn read_config(path: &Path) -> anyhow::Result<RunConfig> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a valid config file", path.display()))
-}
-
 /// Mean and cluster-bootstrap CI of `(cluster label, value)` samples.
 fn clustered(
     samples: &[(String, f64)],
     boot: &BootstrapConfig,
     stream: &str,
 ) -> anyhow::Result<(f64, Interval)> {
-    let mut clusters: BTreeMap<&str, Cluster> = BTreeMap::new();
-    for (label, v) in samples {
-        let c = clusters.entry(label).or_insert(Cluster {
-            sum: 0.0,
-            count: 0.0,
-        });
-        c.sum += v;
-        c.count += 1.0;
-    }
     let mean = samples.iter().map(|s| s.1).sum::<f64>() / samples.len() as f64;
-    let clusters: Vec<Cluster> = clusters.into_values().collect();
+    let clusters = clusters_by_label(samples.iter().map(|(l, v)| (l.as_str(), *v)));
     let ci = cluster_bootstrap_ci(&clusters, boot, stream)?;
     Ok((mean, ci))
 }
@@ -336,9 +313,9 @@ pub fn collect_results(dir: &Path, plan: &SweepPlan) -> anyhow::Result<SweepResu
     let mut points = Vec::new();
     for p in &plan.points {
         let folder = dir.join(POINTS_DIR).join(&p.name);
-        let r = read_results(&folder.join(RESULTS_FILE))
+        let r: RunResults = read_json(&folder.join(RESULTS_FILE))
             .with_context(|| format!("sweep point {}", p.name))?;
-        let config = read_config(&folder.join(CONFIG_FILE))
+        let config: RunConfig = read_json(&folder.join(CONFIG_FILE))
             .with_context(|| format!("sweep point {}", p.name))?;
         if r.config_hash != p.config_hash {
             anyhow::bail!(

@@ -28,7 +28,7 @@ use serde_json::Value;
 
 use crate::MetricsError;
 use crate::records::{MethodCost, QueryRecord, TrialRecord, UpdateRecord};
-use crate::stats::{BootstrapConfig, Cluster, Interval, cluster_bootstrap_ci};
+use crate::stats::{BootstrapConfig, Interval, cluster_bootstrap_ci, clusters_by_label};
 use crate::tables::Tables;
 
 /// Which direction is better for a metric.
@@ -643,15 +643,7 @@ struct Paired<'a> {
 
 fn judge_paired(p: Paired<'_>, boot: &BootstrapConfig) -> Result<MetricDelta, MetricsError> {
     let n = p.samples.len();
-    let mut clusters: BTreeMap<&str, Cluster> = BTreeMap::new();
-    for (label, b, now) in &p.samples {
-        let c = clusters.entry(label.as_str()).or_insert(Cluster {
-            sum: 0.0,
-            count: 0.0,
-        });
-        c.sum += now - b;
-        c.count += 1.0;
-    }
+    let clusters = clusters_by_label(p.samples.iter().map(|(l, b, now)| (l.as_str(), now - b)));
     let (baseline, now, difference, ci) = if n == 0 {
         let k = p.baseline_only.len() as f64;
         let b = (k > 0.0).then(|| p.baseline_only.iter().sum::<f64>() / k);
@@ -661,7 +653,6 @@ fn judge_paired(p: Paired<'_>, boot: &BootstrapConfig) -> Result<MetricDelta, Me
         let b = p.samples.iter().map(|s| s.1).sum::<f64>() / nf;
         let m = p.samples.iter().map(|s| s.2).sum::<f64>() / nf;
         let d = p.samples.iter().map(|s| s.2 - s.1).sum::<f64>() / nf;
-        let clusters: Vec<Cluster> = clusters.into_values().collect();
         let stream = format!("compare/{}/{}/{}", p.table, p.method, p.metric);
         let ci = cluster_bootstrap_ci(&clusters, boot, &stream)?;
         (Some(b), Some(m), Some(d), Some(ci))

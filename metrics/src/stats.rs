@@ -107,6 +107,22 @@ pub struct Cluster {
     pub count: f64,
 }
 
+/// The clusters of labelled values: one per distinct label (in label order), its values
+/// summed and counted (the input of [`cluster_bootstrap_ci`] for records grouped by, e.g.,
+/// scene and query).
+pub fn clusters_by_label<'a>(samples: impl IntoIterator<Item = (&'a str, f64)>) -> Vec<Cluster> {
+    let mut clusters: std::collections::BTreeMap<&str, Cluster> = Default::default();
+    for (label, v) in samples {
+        let c = clusters.entry(label).or_insert(Cluster {
+            sum: 0.0,
+            count: 0.0,
+        });
+        c.sum += v;
+        c.count += 1.0;
+    }
+    clusters.into_values().collect()
+}
+
 /// FNV-1a 64 of a string: a stable (platform- and version-independent) stream label.
 pub fn stable_hash(s: &str) -> u64 {
     s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
