@@ -454,11 +454,6 @@ pub fn table1_with_fields<'f>(
         });
     }
     let variants: Vec<FeatureVariant> = methods.iter().filter_map(|m| m.trains(ctx)).collect();
-    let eval_2d = if methods.iter().any(|m| m.reads_eval_2d()) {
-        perceive(evals, &scene_ctx, models)?
-    } else {
-        Vec::new()
-    };
     let capture = Capture {
         scene,
         scene_index,
@@ -472,6 +467,13 @@ pub fn table1_with_fields<'f>(
         ..Request::default()
     };
     let fields = reconstruct(&capture, &request, config, backend)?;
+    // After the training, so that the eval views' 2D outputs are not held through its peak
+    // (each view has its own random streams: the values do not depend on when).
+    let eval_2d = if methods.iter().any(|m| m.reads_eval_2d()) {
+        perceive(evals, &scene_ctx, models)?
+    } else {
+        Vec::new()
+    };
     let mut outcomes = Vec::new();
     for method in methods {
         let id = method.id().to_owned();

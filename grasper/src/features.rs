@@ -1035,19 +1035,18 @@ pub fn train_features(
         )),
     };
     let iters = config.schedule_iterations.max(1);
-    let mut adam = Adam::new(
-        AdamConfig {
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-15,
-            groups: vec![GroupConfig {
-                param: Param::Latent,
-                lr: LrSchedule::exponential(config.latent_lr[0], config.latent_lr[1], iters),
-                accumulate_steps: 1,
-            }],
-        },
-        &field,
-    );
+    // The latents' Adam state is allocated after the start (below), which does not read it,
+    // so that the two are not held at once.
+    let adam_config = AdamConfig {
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-15,
+        groups: vec![GroupConfig {
+            param: Param::Latent,
+            lr: LrSchedule::exponential(config.latent_lr[0], config.latent_lr[1], iters),
+            accumulate_steps: 1,
+        }],
+    };
     let dec_lr = LrSchedule::exponential(config.decoder_lr[0], config.decoder_lr[1], iters);
     let rd = config.render_downsample;
     let cameras: Vec<Camera> = views
@@ -1160,6 +1159,7 @@ pub fn train_features(
     }
     // The decoder's moments start at zero for whichever decoder the start left.
     let mut dec_adam = decoder.as_ref().map(DecoderAdam::new);
+    let mut adam = Adam::new(adam_config, &field);
     let init_seconds = init_started.elapsed().as_secs_f64();
     let latent_lr = LrSchedule::exponential(config.latent_lr[0], config.latent_lr[1], iters);
     let mut peak = 0usize;

@@ -11,6 +11,12 @@
 //! A failing geometry or feature training is recorded in the result (with its reason), not
 //! returned as an error, so that a caller can fail one method and go on; the 2D models and
 //! patch features are inputs, and their errors are returned.
+//!
+//! Memory: the supervision that only one kind of field reads (the multi-scale patch features
+//! of `lerf` and of an EFD variant under fixed patches, the dense MaskCLIP-like features of
+//! `ours-no-efd`) is computed just before the first variant that reads it and freed after the
+//! last one, and is not kept in the result; each view's values come from its own random
+//! streams, so when they are computed does not change them.
 
 use perception::{DenseFeatures, PatchFeatures, SceneContext, SimModels2d, ViewOutput2d};
 use scenes::frame::Frame;
@@ -90,10 +96,6 @@ pub struct SceneFields<'f> {
     pub ctx: SceneContext,
     /// The 2D-model outputs of the scan views (empty when not run).
     pub scan_2d: Vec<ViewOutput2d>,
-    /// The scan views' multi-scale patch features (empty unless a field needs them).
-    pub patches: Vec<PatchFeatures>,
-    /// The scan views' dense MaskCLIP-like features (empty unless `ours-no-efd` is trained).
-    pub dense_clip: Vec<DenseFeatures>,
     /// The geometry (`None` when not requested), or why it failed.
     pub geometry: Option<std::result::Result<TrainedGeometry, String>>,
     /// The feature fields, in request order.
@@ -133,11 +135,6 @@ impl SceneFields<'_> {
     /// the same capture, configuration and seed with those variants.
     pub fn covers(&self, variants: &[FeatureVariant]) -> bool {
         !self.scan_2d.is_empty() && variants.iter().all(|v| self.features(*v).is_some())
-    }
-
-    /// The per-view supervision of the scan views (their frames, 2D outputs and patches).
-    pub fn supervision(&self) -> Vec<ViewSupervision<'_>> {
-        ViewSupervision::of_views(&self.scans, &self.scan_2d, &self.patches, &self.dense_clip)
     }
 }
 
@@ -188,11 +185,6 @@ pub fn reconstruct<'f>(
     } else {
         Vec::new()
     };
-    let patches = if needs_patches(config, &variants) {
-        patch_features(&scans, &ctx, capture.models)?
-    } else {
-        Vec::new()
-    };
     let geometry = (any_field || request.geometry == Step::Run).then(|| {
         let mut g = config.geometry.clone();
         g.seed = request.seed;
@@ -213,27 +205,35 @@ pub fn reconstruct<'f>(
             })
             .map_err(|e| e.to_string())
     });
-    let dense_clip = if variants.contains(&FeatureVariant::OursNoEfd) {
-        dense_clip_features(&scans, &ctx, capture.models)?
-    } else {
-        Vec::new()
-    };
     let mut fields = SceneFields {
         scans,
         ctx,
         scan_2d,
-        patches,
-        dense_clip,
         geometry,
         features: Vec::new(),
     };
     let mut fc = config.features.clone();
     fc.seed = request.seed;
+    let reads_patches = |v: &FeatureVariant| needs_patches(config, std::slice::from_ref(v));
+    let reads_dense = |v: &FeatureVariant| *v == FeatureVariant::OursNoEfd;
+    let mut patches: Vec<PatchFeatures> = Vec::new();
+    let mut dense_clip: Vec<DenseFeatures> = Vec::new();
     let mut trained = Vec::with_capacity(variants.len());
-    for variant in variants {
+    for (i, variant) in variants.iter().copied().enumerate() {
         let outcome = match &fields.geometry {
             Some(Ok(g)) => {
-                let sup = fields.supervision();
+                if reads_patches(&variant) && patches.is_empty() {
+                    patches = patch_features(&fields.scans, &fields.ctx, capture.models)?;
+                }
+                if reads_dense(&variant) && dense_clip.is_empty() {
+                    dense_clip = dense_clip_features(&fields.scans, &fields.ctx, capture.models)?;
+                }
+                let sup = ViewSupervision::of_views(
+                    &fields.scans,
+                    &fields.scan_2d,
+                    &patches,
+                    &dense_clip,
+                );
                 crate::features::train_features(&g.geometry.field, &sup, variant, &fc, backend)
                     .map_err(|e| e.to_string())
             }
@@ -241,6 +241,13 @@ pub fn reconstruct<'f>(
             None => Err("no geometry".to_owned()),
         };
         trained.push(TrainedFeatures { variant, outcome });
+        let later = &variants[i + 1..];
+        if !later.iter().any(reads_patches) {
+            patches = Vec::new();
+        }
+        if !later.iter().any(reads_dense) {
+            dense_clip = Vec::new();
+        }
     }
     fields.features = trained;
     Ok(fields)
