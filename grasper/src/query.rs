@@ -450,6 +450,19 @@ struct RowCache {
     canonical_cos: Vec<Vec<f32>>,
 }
 
+/// Bytes of a direct (512-d) cache: `1 / |l|` and the canonical cosines.
+fn direct_bytes(direct: Option<&(Vec<f32>, Vec<f32>)>) -> usize {
+    direct.map_or(0, |(a, b)| 4 * (a.len() + b.len()))
+}
+
+impl RowCache {
+    fn memory_bytes(&self) -> usize {
+        4 * (self.blocked.len()
+            + self.inv_norm.iter().map(Vec::len).sum::<usize>()
+            + self.canonical_cos.iter().map(Vec::len).sum::<usize>())
+    }
+}
+
 fn decoded_rows(dec: &Decoder, dc: &DecoderCache, latents: &[f32], d: usize) -> RowCache {
     let nh = dec.hidden_dim;
     let m = latents.len() / d.max(1);
@@ -582,14 +595,7 @@ pub struct ViewCache {
 impl ViewCache {
     /// Bytes held by the cache.
     pub fn memory_bytes(&self) -> usize {
-        let r = &self.rows;
-        4 * (r.blocked.len()
-            + r.inv_norm.iter().map(Vec::len).sum::<usize>()
-            + r.canonical_cos.iter().map(Vec::len).sum::<usize>())
-            + self
-                .direct
-                .as_ref()
-                .map_or(0, |(a, b)| 4 * (a.len() + b.len()))
+        self.rows.memory_bytes() + direct_bytes(self.direct.as_ref())
     }
 }
 
@@ -650,6 +656,11 @@ impl<'a> QueryEngine<'a> {
             gauss,
             gauss_direct,
         })
+    }
+
+    /// Bytes of the per-Gaussian cache (what the 3D box of a query reads).
+    pub fn memory_bytes(&self) -> usize {
+        self.gauss.memory_bytes() + direct_bytes(self.gauss_direct.as_ref())
     }
 
     /// The feature field.

@@ -301,23 +301,30 @@ fn synonyms_find_the_same_object() {
     assert!(checked > 0, "no object with a synonym is visible");
 }
 
-#[test]
-fn object_cloud_lies_on_the_queried_object() {
+/// The query engine of the fixture's `ours` field and the cameras of its scan views.
+fn engine_and_scan_cameras() -> (QueryEngine<'static>, Vec<splat::Camera>) {
     let f = fixture();
-    let ff = field();
     let engine = QueryEngine::new(
-        ff,
+        field(),
         &f.models.text,
         QueryConfig::default(),
         &splat::Backend::CPU,
     )
     .expect("engine");
-    let cams: Vec<splat::Camera> = f
+    let cams = f
         .frames
         .iter()
         .filter(|x| x.camera.role == ViewRole::Scan)
         .map(|x| camera_of(&x.camera))
         .collect();
+    (engine, cams)
+}
+
+#[test]
+fn object_cloud_lies_on_the_queried_object() {
+    let f = fixture();
+    let ff = field();
+    let (engine, cams) = engine_and_scan_cameras();
     let o = &f.scene.objects[0];
     let q = engine.encode(&o.type_name).expect("text");
     let cloud = grasper::clouds::field_object_cloud(&engine, &cams, &q).expect("cloud");
@@ -337,4 +344,30 @@ fn object_cloud_lies_on_the_queried_object() {
         "{}: box centre {centre:?} is {d:.3} m from the object at {base:?}",
         o.type_name
     );
+}
+
+#[test]
+fn one_pass_clouds_equal_each_query_alone() {
+    let f = fixture();
+    let (engine, mut cams) = engine_and_scan_cameras();
+    cams.truncate(4);
+    let queries: Vec<_> = f
+        .scene
+        .objects
+        .iter()
+        .map(|o| engine.encode(&o.type_name).expect("text"))
+        .collect();
+    let (built, later) = queries.split_at(queries.len() - 1);
+    let clouds = grasper::clouds::FieldClouds::build(&engine, &cams, built).expect("clouds");
+    let mut non_empty = 0;
+    for q in &queries {
+        let alone = grasper::clouds::field_object_cloud(&engine, &cams, q).expect("cloud");
+        let batched = clouds.cloud(q).expect("cloud");
+        assert_eq!(batched, alone, "{}", q.text);
+        non_empty += usize::from(!alone.points_world.is_empty());
+    }
+    assert!(non_empty >= 2, "only {non_empty} non-empty clouds");
+    if !built.iter().any(|q| q.text == later[0].text) {
+        assert_eq!(clouds.query_seconds(&later[0].text), 0.0, "not built");
+    }
 }

@@ -28,7 +28,7 @@ use std::sync::Arc;
 
 use anyhow::Context as _;
 use grasp::FilterConfig;
-use grasper::clouds::cloud_views;
+use grasper::clouds::FieldClouds;
 use grasper::method::{GraspInputs, Method, TableId};
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
 use harness::config::BenchConfig;
@@ -145,18 +145,22 @@ impl SceneStage for SweepStage {
             input.grasper.query.clone(),
             input.backend,
         )?;
-        let views = cloud_views(&engine, &cloud_cameras(&products.fields.scans))?;
+        let targets = graspable_objects(input);
+        let queries = targets
+            .iter()
+            .map(|(_, type_name)| encode_query(&models.text, type_name))
+            .collect::<Result<Vec<_>, _>>()?;
+        let clouds = FieldClouds::build(&engine, &cloud_cameras(&products.fields.scans), &queries)?;
         let canonical = canonical_embeddings(&models.text)?;
         let model = RobotModel::ur5_2f85()?;
         let grasp_inputs = GraspInputs {
             scans: &products.fields.scans,
             scan_2d: &products.fields.scan_2d,
             engine: Some(&engine),
-            cloud_views: Some(&views),
+            clouds: Some(&clouds),
             canonical: &canonical,
             config: input.grasper,
         };
-        let targets = graspable_objects(input);
         input
             .progress
             .set_length(u64::from(self.trials) * targets.len() as u64);

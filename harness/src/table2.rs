@@ -41,8 +41,10 @@ use std::sync::Arc;
 
 use anyhow::Context as _;
 use grasp::Grasp;
-use grasper::clouds::{CloudView, ObjectCloud, cloud_views};
+use grasper::clouds::{FieldClouds, ObjectCloud};
+use grasper::eval::Table1Config;
 use grasper::features::FeatureVariant;
+use grasper::method::MethodRegistry;
 use grasper::method::{GraspInputs, GraspOrdering, Method};
 use grasper::pipeline::{Capture, Request, SceneFields, Step, reconstruct};
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
@@ -55,6 +57,7 @@ use scenes::frame::Frame;
 use scenes::rng::derive_seed;
 use scenes::sensor::RenderScene;
 
+use crate::config::BenchConfig;
 use crate::config::TrialVariation;
 use crate::figures::{
     NO_EVAL_VIEW, NO_PROPOSALS, STAGE_NAME as FIGURES_STAGE, chosen_eval_view, fig5, grasps,
@@ -66,7 +69,7 @@ use crate::grasping::{
     graspable_objects, proposal_seed,
 };
 use crate::registry::TableId;
-use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
+use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage, Table1Reads};
 
 /// The Table II stage.
 pub struct Table2Stage;
@@ -201,12 +204,6 @@ fn trial_scans(input: &SceneInput<'_, '_>, trial: u32) -> anyhow::Result<Vec<Fra
         .with_context(|| format!("re-capturing scene {} for trial {trial}", input.scene.name))
 }
 
-/// A trained field ready for object clouds: its query engine and per-camera views.
-struct GraspField<'f> {
-    engine: QueryEngine<'f>,
-    views: Vec<CloudView>,
-}
-
 impl SceneStage for Table2Stage {
     fn name(&self) -> &'static str {
         "table2"
@@ -214,6 +211,25 @@ impl SceneStage for Table2Stage {
 
     fn table(&self) -> Option<TableId> {
         Some(TableId::Table2)
+    }
+
+    /// The fields of its methods and the scan views' 2D outputs, which stand in for capture
+    /// 0's reconstruction.
+    fn table1_reads(
+        &self,
+        config: &BenchConfig,
+        registry: &MethodRegistry,
+        grasper: &Table1Config,
+    ) -> Table1Reads {
+        let ctx = config.method_context(grasper);
+        let methods = config.methods_of(registry, TableId::Table2);
+        if methods.is_empty() {
+            return Table1Reads::NOTHING;
+        }
+        Table1Reads::Parts {
+            variants: methods.iter().filter_map(|m| m.trains(&ctx)).collect(),
+            scan_2d: true,
+        }
     }
 
     fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
@@ -311,24 +327,30 @@ impl SceneStage for Table2Stage {
             let canonical = canonical_embeddings(&models.text)?;
             // Object clouds are rendered at half resolution (the proposals voxelise at 4 mm).
             let cameras = cloud_cameras(&fields.scans);
-            let mut grasp_fields: BTreeMap<FeatureVariant, GraspField<'_>> = BTreeMap::new();
+            let mut query_engines: BTreeMap<FeatureVariant, QueryEngine<'_>> = BTreeMap::new();
             for v in &variants {
-                if grasp_fields.contains_key(v) {
-                    continue;
+                if let std::collections::btree_map::Entry::Vacant(slot) = query_engines.entry(*v) {
+                    slot.insert(QueryEngine::new(
+                        fields.field(*v).context("a grasp capture's field")?,
+                        &models.text,
+                        config.query.clone(),
+                        input.backend,
+                    )?);
                 }
-                let engine = QueryEngine::new(
-                    fields.field(*v).context("a grasp capture's field")?,
-                    &models.text,
-                    config.query.clone(),
-                    input.backend,
-                )?;
-                let views = cloud_views(&engine, &cameras)?;
-                grasp_fields.insert(*v, GraspField { engine, views });
             }
-            for (target, type_name) in &targets {
-                let q = encode_query(&models.text, type_name)?;
+            let queries = targets
+                .iter()
+                .map(|(_, type_name)| encode_query(&models.text, type_name))
+                .collect::<Result<Vec<_>, _>>()?;
+            // Every target's cloud on each field in one pass over the cameras (one camera's
+            // cache held at a time).
+            let grasp_fields: BTreeMap<FeatureVariant, FieldClouds<'_>> = query_engines
+                .iter()
+                .map(|(v, engine)| Ok((*v, FieldClouds::build(engine, &cameras, &queries)?)))
+                .collect::<anyhow::Result<_>>()?;
+            for ((target, type_name), q) in targets.iter().zip(&queries) {
                 // Each method's object cloud, once per object (its time goes to the method's
-                // first trial, as when it was built on demand).
+                // first trial: the lookup plus the query's own part of the field's pass).
                 let mut clouds: Vec<(ObjectCloud, f64)> = Vec::with_capacity(methods.len());
                 for method in &methods {
                     let started = std::time::Instant::now();
@@ -336,15 +358,16 @@ impl SceneStage for Table2Stage {
                     let inputs = GraspInputs {
                         scans: &fields.scans,
                         scan_2d: &fields.scan_2d,
-                        engine: field.map(|f| &f.engine),
-                        cloud_views: field.map(|f| f.views.as_slice()),
+                        engine: field.map(FieldClouds::engine),
+                        clouds: field,
                         canonical: &canonical,
                         config,
                     };
-                    let cloud = method.object_cloud(&inputs, &q)?.with_context(|| {
+                    let cloud = method.object_cloud(&inputs, q)?.with_context(|| {
                         format!("method {} builds no object cloud", method.id())
                     })?;
-                    clouds.push((cloud, started.elapsed().as_secs_f64()));
+                    let own = field.map_or(0.0, |f| f.query_seconds(&q.text));
+                    clouds.push((cloud, started.elapsed().as_secs_f64() + own));
                 }
                 // The trials of the object are independent (each plans and simulates its own
                 // world from its own seed): they run in parallel, and their records are written

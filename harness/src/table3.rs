@@ -41,9 +41,11 @@ use std::sync::Arc;
 
 use anyhow::Context as _;
 use glam::{Mat4, Vec2, Vec3};
-use grasper::clouds::{ObjectCloud, cloud_views, field_object_cloud_cached};
+use grasper::clouds::{FieldClouds, ObjectCloud};
+use grasper::eval::Table1Config;
 use grasper::features::{FeatureField, FeatureVariant};
 use grasper::frames::TrainView;
+use grasper::method::MethodRegistry;
 use grasper::method::{GraspInputs, GraspOrdering, Method, UpdateRole};
 use grasper::pipeline::{Capture, Request, SceneFields, Step, reconstruct};
 use grasper::query::{QueryEngine, canonical_embeddings, encode_query};
@@ -62,9 +64,10 @@ use scenes::rng::derive_seed;
 use scenes::scene::Scene;
 use scenes::sensor::RenderScene;
 
+use crate::config::BenchConfig;
 use crate::grasping::{cloud_cameras, cloud_proposals, filter_order, is_graspable};
 use crate::registry::TableId;
-use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage};
+use crate::stages::{FigureKind, SceneInput, SceneResult, SceneStage, Table1Reads};
 
 /// The Table III stage.
 pub struct Table3Stage;
@@ -168,7 +171,14 @@ fn pick_and_move(
     let receptacle = ["plate", "bowl"]
         .into_iter()
         .find(|name| scene.objects.iter().any(|o| o.type_name == *name));
-    let views = cloud_views(engine, scan_cameras)?;
+    // Every candidate's cloud in one pass over the cameras (one camera's cache held at a time).
+    let candidates = scene
+        .objects
+        .iter()
+        .filter(|o| Some(o.type_name.as_str()) != receptacle && graspable(&o.type_name))
+        .map(|o| engine.encode(&o.type_name))
+        .collect::<Result<Vec<_>, _>>()?;
+    let clouds = FieldClouds::build(engine, scan_cameras, &candidates)?;
     // The place target named by language: the field's box of the receptacle.
     let named_place = match receptacle {
         Some(name) => {
@@ -196,7 +206,7 @@ fn pick_and_move(
             break;
         }
         let q = engine.encode(&obj.type_name)?;
-        let cloud = field_object_cloud_cached(engine, &views, &q)?;
+        let cloud = clouds.cloud(&q)?;
         let seed = derive_seed(
             input.seed,
             "table3-proposals",
@@ -336,13 +346,13 @@ fn second_grasp(
     target: u16,
     type_name: &str,
 ) -> anyhow::Result<Option<SecondGrasp>> {
-    let views = cloud_views(engine, new.cameras)?;
     let q = encode_query(&input.models.text, type_name)?;
+    let clouds = FieldClouds::build(engine, new.cameras, std::slice::from_ref(&q))?;
     let inputs = GraspInputs {
         scans: new.scans,
         scan_2d: new.scan_2d,
         engine: Some(engine),
-        cloud_views: Some(&views),
+        clouds: Some(&clouds),
         canonical: new.canonical,
         config: input.grasper,
     };
@@ -407,6 +417,22 @@ impl SceneStage for Table3Stage {
 
     fn table(&self) -> Option<TableId> {
         Some(TableId::Table3)
+    }
+
+    /// The `ours` field the pick runs on.
+    fn table1_reads(
+        &self,
+        config: &BenchConfig,
+        registry: &MethodRegistry,
+        grasper: &Table1Config,
+    ) -> Table1Reads {
+        if config.methods_of(registry, TableId::Table3).is_empty() {
+            return Table1Reads::NOTHING;
+        }
+        Table1Reads::Parts {
+            variants: vec![grasper.ours_variant],
+            scan_2d: false,
+        }
     }
 
     fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {

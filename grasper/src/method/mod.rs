@@ -34,7 +34,7 @@ use scenes::frame::Frame;
 use serde::{Deserialize, Serialize};
 
 use crate::baselines::back_project_measured;
-use crate::clouds::{CloudView, ObjectCloud, field_object_cloud_cached};
+use crate::clouds::{FieldClouds, ObjectCloud};
 use crate::error::{GrasperError, Result};
 use crate::eval::Table1Config;
 use crate::features::FeatureVariant;
@@ -211,9 +211,10 @@ pub struct GraspInputs<'a> {
     pub scan_2d: &'a [ViewOutput2d],
     /// The query engine of the method's field, `None` for per-view methods.
     pub engine: Option<&'a QueryEngine<'a>>,
-    /// The field's per-camera views for object clouds (the scan cameras at half resolution),
-    /// `None` for per-view methods.
-    pub cloud_views: Option<&'a [CloudView]>,
+    /// The field's object clouds from the scan cameras at half resolution, built in one pass
+    /// for the queries the stage asks (any other query is computed on demand), `None` for
+    /// per-view methods.
+    pub clouds: Option<&'a FieldClouds<'a>>,
     /// Embeddings of LERF's canonical phrases.
     pub canonical: &'a [Embedding],
     /// The grasper configuration.
@@ -386,9 +387,8 @@ pub fn field_cloud(inputs: &GraspInputs<'_>, method: &str, q: &TextQuery) -> Res
         input: format!("method {method}"),
         problem: format!("no {what} for a field method"),
     };
-    let engine = inputs.engine.ok_or_else(|| missing("trained field"))?;
-    let views = inputs.cloud_views.ok_or_else(|| missing("cloud views"))?;
-    field_object_cloud_cached(engine, views, q)
+    let clouds = inputs.clouds.ok_or_else(|| missing("object clouds"))?;
+    clouds.cloud(q)
 }
 
 /// Every registered method, and each table's rows in order.

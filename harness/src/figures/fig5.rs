@@ -43,8 +43,8 @@ pub(crate) fn from_products(
 }
 
 /// Fig. 5 without Table II: the `ours` object cloud, proposals and filter built as Table II
-/// builds them, object by object until one qualifies (the scan views' caches and renders are
-/// built once, for the first object the field localises).
+/// builds them, object by object until one qualifies (the clouds of every object the field
+/// localises come from one pass over the scan cameras).
 pub(crate) fn computed(
     input: &SceneInput<'_, '_>,
     view: &ChosenView<'_>,
@@ -58,21 +58,25 @@ pub(crate) fn computed(
     let scans = input.scan();
     let cameras = cloud_cameras(&scans);
     let canonical = grasper::query::canonical_embeddings(&models.text)?;
-    let mut views = None;
+    // The objects the field localises, each with its cloud from one pass over the cameras.
+    let mut localised_targets = Vec::new();
     for (target, type_name) in targets {
         let q = encode_query(&models.text, type_name)?;
-        if !localised(engine, &q) {
-            continue;
+        if localised(engine, &q) {
+            localised_targets.push((target, type_name, q));
         }
-        let views = match &mut views {
-            Some(v) => v,
-            None => views.insert(grasper::clouds::cloud_views(engine, &cameras)?),
-        };
+    }
+    if localised_targets.is_empty() {
+        return Ok(Vec::new());
+    }
+    let queries: Vec<_> = localised_targets.iter().map(|t| t.2.clone()).collect();
+    let clouds = grasper::clouds::FieldClouds::build(engine, &cameras, &queries)?;
+    for (target, type_name, q) in localised_targets {
         let inputs = GraspInputs {
             scans: &scans,
             scan_2d: &[],
             engine: Some(engine),
-            cloud_views: Some(views),
+            clouds: Some(&clouds),
             canonical: &canonical,
             config: input.grasper,
         };
