@@ -41,7 +41,9 @@ use crate::scene_check::Unfinished;
 use crate::scenes_cmd::{
     ScenesOptions, capture_scene, check_unique_names, write_atomic, write_manifest,
 };
-use crate::stages::{SceneInput, SceneProducts, SceneResult, SceneStage, built_tables};
+use crate::stages::{
+    SceneInput, SceneProducts, SceneResult, SceneStage, Table1Reads, built_tables,
+};
 
 /// Bytes written (and removed) at start to prove the output folder is writable and the
 /// disk is not (nearly) full: 16 MiB.
@@ -709,8 +711,9 @@ fn run_scene(
     stage_done(PERCEPTION_STAGE, t.elapsed().as_secs_f64());
     perception_bar.inc(1);
     let figures_dir = ctx.out.join(FIGURES_DIR).join(&ctx.scene.name);
-    let products = SceneProducts::default();
-    for (stage, bar) in stages.iter().zip(bars) {
+    let mut products = SceneProducts::default();
+    let mut fields_saved = false;
+    for (i, (stage, bar)) in stages.iter().zip(bars).enumerate() {
         let t = Instant::now();
         bar.set_message(ctx.scene.name.clone());
         detail.reset();
@@ -742,11 +745,24 @@ fn run_scene(
         })?;
         stage_done(stage.name(), t.elapsed().as_secs_f64());
         bar.inc(1);
-    }
-    if ctx.field_files == FieldFiles::Ply
-        && let Some(table1) = products.table1.get()
-    {
-        save_fields(ctx, &table1.fields, &mut result);
+        // `--save-fields`: every field, as soon as Table I built them (before they are freed).
+        if ctx.field_files == FieldFiles::Ply
+            && !fields_saved
+            && let Some(table1) = products.table1.get()
+        {
+            save_fields(ctx, &table1.fields, &mut result);
+            fields_saved = true;
+        }
+        // Keep only what the stages still to run read of Table I's products.
+        let reads = stages[i + 1..]
+            .iter()
+            .map(|s| s.table1_reads(ctx.config, ctx.registry, ctx.grasper))
+            .fold(Table1Reads::NOTHING, Table1Reads::union);
+        if reads.is_nothing() {
+            drop(products.table1.take());
+        } else if let Some(table1) = products.table1.get_mut() {
+            table1.retain(&reads);
+        }
     }
     result.seconds = started.elapsed().as_secs_f64();
     Ok(result)

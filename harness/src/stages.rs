@@ -9,6 +9,10 @@
 //! is discarded and one [`SceneFailure`] with the error is recorded; the run goes on with the
 //! next stage and scene.
 //!
+//! Memory: after each stage the run frees what of [`SceneProducts`] no stage still to run
+//! reads ([`SceneStage::table1_reads`], default: everything), so a stage that reads nothing of
+//! Table I says so to let the run free it.
+//!
 //! Table stages are registered in ONE place, `crate::run::table_stages`; a table without a
 //! registered stage is reported "not built". This module holds only the types stages share:
 //! it imports no stage and no orchestration module.
@@ -18,6 +22,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 
 use grasper::eval::Table1Config;
+use grasper::features::FeatureVariant;
 use grasper::method::{Method, MethodContext, MethodRegistry};
 use grasper::pipeline::SceneFields;
 use indicatif::ProgressBar;
@@ -168,6 +173,81 @@ pub struct Table1Products<'a> {
     pub ran: Vec<String>,
 }
 
+impl Table1Products<'_> {
+    /// Frees what `reads` does not name: the other variants' fields, the eval views' 2D
+    /// outputs, and the scan views' 2D outputs unless named ([`Table1Reads::Everything`]
+    /// keeps everything).
+    pub fn retain(&mut self, reads: &Table1Reads) {
+        let Table1Reads::Parts { variants, scan_2d } = reads else {
+            return;
+        };
+        self.fields
+            .features
+            .retain(|f| variants.contains(&f.variant));
+        if !scan_2d {
+            self.fields.scan_2d = Vec::new();
+        }
+        self.eval_2d = Vec::new();
+    }
+}
+
+/// What a stage reads of [`Table1Products`] ([`SceneStage::table1_reads`]). After each stage
+/// the run keeps only what the scene's stages still to run read, so that Table I's ablation
+/// fields and 2D outputs are not held through Tables II and III.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Table1Reads {
+    /// Everything (the default of a stage that does not say).
+    Everything,
+    /// The fields of these variants (the shared geometry is always kept), and the scan views'
+    /// 2D outputs when `scan_2d` (which [`SceneFields::covers`] requires).
+    Parts {
+        /// The feature variants whose fields are read.
+        variants: Vec<FeatureVariant>,
+        /// Whether the scan views' 2D outputs are read.
+        scan_2d: bool,
+    },
+}
+
+impl Table1Reads {
+    /// Reads nothing.
+    pub const NOTHING: Self = Self::Parts {
+        variants: Vec::new(),
+        scan_2d: false,
+    };
+
+    /// What either of `self` and `other` reads.
+    pub fn union(self, other: Self) -> Self {
+        match (self, other) {
+            (Self::Everything, _) | (_, Self::Everything) => Self::Everything,
+            (
+                Self::Parts {
+                    mut variants,
+                    scan_2d,
+                },
+                Self::Parts {
+                    variants: more,
+                    scan_2d: more_2d,
+                },
+            ) => {
+                for v in more {
+                    if !variants.contains(&v) {
+                        variants.push(v);
+                    }
+                }
+                Self::Parts {
+                    variants,
+                    scan_2d: scan_2d || more_2d,
+                }
+            }
+        }
+    }
+
+    /// Whether nothing is read.
+    pub fn is_nothing(&self) -> bool {
+        matches!(self, Self::Parts { variants, scan_2d: false } if variants.is_empty())
+    }
+}
+
 /// Typed values the stages of one scene hand each other; dropped when the scene is done.
 #[derive(Default)]
 pub struct SceneProducts<'a> {
@@ -275,6 +355,18 @@ pub trait SceneStage: Send + Sync {
     fn table(&self) -> Option<TableId>;
     /// Runs the stage on one scene, appending to `out` (a fresh, empty result).
     fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()>;
+    /// What the stage reads of Table I's products under the run's configuration, methods and
+    /// grasper configuration (default: everything); the run frees what no stage still to run
+    /// reads.
+    fn table1_reads(
+        &self,
+        config: &BenchConfig,
+        registry: &MethodRegistry,
+        grasper: &Table1Config,
+    ) -> Table1Reads {
+        let _ = (config, registry, grasper);
+        Table1Reads::Everything
+    }
 }
 
 /// Tables that have a registered stage.
@@ -283,4 +375,41 @@ pub fn built_tables(stages: &[Box<dyn SceneStage>]) -> Vec<TableId> {
     t.sort_unstable();
     t.dedup();
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parts(variants: &[FeatureVariant], scan_2d: bool) -> Table1Reads {
+        Table1Reads::Parts {
+            variants: variants.to_vec(),
+            scan_2d,
+        }
+    }
+
+    #[test]
+    fn what_later_stages_read_is_the_union_of_their_reads() {
+        use FeatureVariant::{Lerf, Ours as Efd, OursNoEfd};
+        let nothing = Table1Reads::NOTHING;
+        assert!(nothing.is_nothing());
+        assert!(!parts(&[], true).is_nothing());
+        assert!(!Table1Reads::Everything.is_nothing());
+        // Table II (ours, lerf, the scan views' 2D outputs) then Table III (ours).
+        let later = [parts(&[Efd, Lerf], true), parts(&[Efd], false)]
+            .into_iter()
+            .fold(Table1Reads::NOTHING, Table1Reads::union);
+        assert_eq!(later, parts(&[Efd, Lerf], true));
+        // A stage that reads everything (the figures, or one that does not say) keeps it all.
+        let with_figures = later.clone().union(Table1Reads::Everything);
+        assert_eq!(with_figures, Table1Reads::Everything);
+        assert_eq!(
+            Table1Reads::Everything.union(parts(&[OursNoEfd], false)),
+            Table1Reads::Everything
+        );
+        assert_eq!(
+            parts(&[Efd], false).union(parts(&[OursNoEfd, Efd], false)),
+            parts(&[Efd, OursNoEfd], false)
+        );
+    }
 }

@@ -25,7 +25,7 @@ use grasper::method::Method;
 use metrics::{Fit, GeometryErrors, MedianMean, MethodCost, QueryRecord, TrainingDiagnostics};
 
 use crate::registry::TableId;
-use crate::stages::{SceneInput, SceneResult, SceneStage, Table1Products};
+use crate::stages::{SceneInput, SceneResult, SceneStage, Table1Products, Table1Reads};
 
 /// The Table I stage.
 pub struct Table1Stage;
@@ -93,6 +93,15 @@ impl SceneStage for Table1Stage {
 
     fn table(&self) -> Option<TableId> {
         Some(TableId::Table1)
+    }
+
+    fn table1_reads(
+        &self,
+        _: &crate::config::BenchConfig,
+        _: &grasper::method::MethodRegistry,
+        _: &grasper::eval::Table1Config,
+    ) -> Table1Reads {
+        Table1Reads::NOTHING
     }
 
     fn run(&self, input: &SceneInput<'_, '_>, out: &mut SceneResult) -> anyhow::Result<()> {
