@@ -24,7 +24,10 @@
 //! - `query`: `view_cache_s` (the text-independent per-camera cache of an eval view at the
 //!   capture resolution) and `query_s` (text to relevance map plus 3D box with the cache built;
 //!   every object of the scene is queried in each repeat), on the `ours` field of
-//!   `reconstruction` (the part is left out with it).
+//!   `reconstruction` (the part is left out with it); its profile: `query_map_s` (text to the
+//!   relevance map) and `query_box_s` (the 3D box from the per-Gaussian relevance), and
+//!   `query_read_floor_s`, one parallel read of as many bytes as the query reads (the view
+//!   cache and the per-Gaussian cache): the floor the machine's memory bandwidth puts under it.
 //! - `stages`: `bench run --tables 2,3 --methods ours,ours-update` on the preset's first scene in
 //!   a child process per repeat: `trial_s` per engine (every Table II trial of the runs: plan and
 //!   simulate; rapier, and MuJoCo in a build with the `mujoco` feature) and `update_s` (the
@@ -34,6 +37,12 @@
 //!   child process: the exact training-array account of the method's record
 //!   (`peak_memory_bytes`) and the child's peak resident set (`VmHWM` on Linux, getrusage
 //!   `ru_maxrss` elsewhere: capture, 2D outputs, geometry and the method together).
+//!
+//! - `protocol`: `bench run` with every method and every table on the first scene in a child
+//!   process, once: `protocol_scene_s` (the child's wall and CPU time) and a row `bench run`
+//!   of the memory table (the largest training-array account among its records and the
+//!   child's peak resident set, the number the paper run's memory target is about; scenes run
+//!   one after another, so one scene's peak is the run's).
 //!
 //! A child run that the memory check refuses (the machine is too small for the preset) is
 //! recorded under `not_measured` with its one-line reason, and the rest is measured. Times are
@@ -85,6 +94,9 @@ pub enum Part {
     Stages,
     /// Training arrays and process peak memory per Table I method (child processes).
     Memory,
+    /// The whole protocol on the first scene: `bench run` with every method and table (a
+    /// child process).
+    Protocol,
 }
 
 /// Arguments of `bench perf`.
@@ -700,11 +712,57 @@ fn query_part(
             s.push(wall, cpu);
         }
     }
-    timings.extend(s.timing(
-        "query_s",
-        format!("{name} ours {}x{}", cam.width, cam.height),
+    let label = format!("{name} ours {}x{}", cam.width, cam.height);
+    timings.extend(s.timing("query_s", label.clone()));
+    // The query's profile: its two parts, and the floor memory bandwidth puts under it.
+    let (mut map_s, mut box_s) = (Samples::default(), Samples::default());
+    for _ in 0..repeats {
+        for text in &texts {
+            let q = engine.encode(text)?;
+            let (_, wall, cpu) = timed(|| Ok(engine.relevance_map(&cache, &q)?))?;
+            map_s.push(wall, cpu);
+            let (_, wall, cpu) = timed(|| Ok(engine.localise(&q)))?;
+            box_s.push(wall, cpu);
+        }
+    }
+    timings.extend(map_s.timing("query_map_s", label.clone()));
+    timings.extend(box_s.timing("query_box_s", label));
+    let bytes = cache.memory_bytes() + engine.memory_bytes();
+    let floor = read_floor(bytes, repeats.max(5))?;
+    timings.extend(floor.timing(
+        "query_read_floor_s",
+        format!(
+            "one parallel read of the {:.1} MiB the query reads",
+            bytes as f64 / f64::from(1u32 << 20)
+        ),
     ));
     Ok(())
+}
+
+/// Times one parallel read of `bytes` bytes (a sum over an `f32` buffer, vectorised and split
+/// over the rayon pool as the query is): the memory-bandwidth floor of a computation that
+/// reads that much once.
+fn read_floor(bytes: usize, repeats: usize) -> anyhow::Result<Samples> {
+    use rayon::prelude::*;
+    const LANES: usize = 16;
+    let buffer = vec![1.0f32; bytes.div_ceil(4).max(LANES)];
+    repeat(repeats, true, || {
+        let total: f32 = buffer
+            .par_chunks(1 << 16)
+            .map(|chunk| {
+                let mut acc = [0.0f32; LANES];
+                let mut lanes = chunk.chunks_exact(LANES);
+                for c in &mut lanes {
+                    for (a, x) in acc.iter_mut().zip(c) {
+                        *a += x;
+                    }
+                }
+                acc.iter().sum::<f32>() + lanes.remainder().iter().sum::<f32>()
+            })
+            .sum();
+        std::hint::black_box(total);
+        Ok(())
+    })
 }
 
 /// What a child `bench perf-child` run reports about itself.
@@ -919,6 +977,45 @@ fn memory_part(
     Ok(())
 }
 
+/// The label of the protocol part's memory row and timing.
+pub const PROTOCOL_LABEL: &str = "bench run (every method, Tables I-III)";
+
+fn protocol_part(
+    args: &PerfArgs,
+    scene: &str,
+    tmp: &Path,
+    timings: &mut Vec<Timing>,
+    memory: &mut Vec<MethodMemory>,
+    not_measured: &mut Vec<String>,
+) -> anyhow::Result<()> {
+    eprintln!("bench perf: the protocol on {scene}");
+    let run = match child_run(args, scene, &tmp.join("protocol"), &[])? {
+        Ok(run) => run,
+        Err(reason) => {
+            not_measured.push(format!("protocol: {reason}"));
+            return Ok(());
+        }
+    };
+    let costs = records(&run.results, "method_costs");
+    let mut s = Samples::default();
+    s.push(run.wall_s, run.usage.cpu_s);
+    timings.extend(s.timing("protocol_scene_s", PROTOCOL_LABEL));
+    memory.push(MethodMemory {
+        method: PROTOCOL_LABEL.to_owned(),
+        training_arrays_bytes: costs
+            .iter()
+            .filter_map(|c| c["peak_memory_bytes"].as_u64())
+            .max()
+            .unwrap_or(0),
+        peak_rss_bytes: run.usage.peak_rss_bytes,
+        train_s: costs
+            .iter()
+            .filter_map(|c| c["train_seconds"].as_f64())
+            .sum(),
+    });
+    Ok(())
+}
+
 /// Measures (see the module docs).
 pub fn measure(args: &PerfArgs) -> anyhow::Result<PerfReport> {
     anyhow::ensure!(args.repeats >= 1, "--repeats must be at least 1");
@@ -985,7 +1082,7 @@ pub fn measure(args: &PerfArgs) -> anyhow::Result<PerfReport> {
             }
         }
     }
-    if !skip(Part::Stages) || !skip(Part::Memory) {
+    if !skip(Part::Stages) || !skip(Part::Memory) || !skip(Part::Protocol) {
         let tmp = tempfile::Builder::new()
             .prefix("ggbench-perf-")
             .tempdir()
@@ -1004,6 +1101,16 @@ pub fn measure(args: &PerfArgs) -> anyhow::Result<PerfReport> {
                 args,
                 &scene_name,
                 tmp.path(),
+                &mut memory,
+                &mut not_measured,
+            )?;
+        }
+        if !skip(Part::Protocol) {
+            protocol_part(
+                args,
+                &scene_name,
+                tmp.path(),
+                &mut timings,
                 &mut memory,
                 &mut not_measured,
             )?;
@@ -1309,6 +1416,7 @@ mod tests {
                 Part::Query,
                 Part::Stages,
                 Part::Memory,
+                Part::Protocol,
             ],
             out: None,
             methods: Vec::new(),
@@ -1339,7 +1447,7 @@ mod tests {
             );
             assert_eq!(fw.samples, 1);
         }
-        assert_eq!(r.not_measured.len(), 5, "every skipped part is listed");
+        assert_eq!(r.not_measured.len(), 6, "every skipped part is listed");
         let t = markdown(&r);
         assert!(t.contains("`raster_forward_s` | cpu latent-32"), "{t}");
         let bad = PerfArgs {

@@ -46,7 +46,7 @@ fn bench_perf_times_every_backend_that_opens() {
             "--repeats",
             "1",
             "--skip",
-            "iterations,reconstruction,query,stages,memory",
+            "iterations,reconstruction,query,stages,memory,protocol",
         ])
         .output()
         .unwrap();

@@ -43,7 +43,7 @@ fn the_memory_part_measures_a_child_run_and_compare_gates_on_it() {
             "--repeats",
             "1",
             "--skip",
-            "raster,iterations,reconstruction,query,stages",
+            "raster,iterations,reconstruction,query,stages,protocol",
             "--methods",
             "lseg",
             "--out",
