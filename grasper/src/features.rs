@@ -1218,7 +1218,7 @@ pub fn train_features(
     let mut resident = if contrib_path {
         None
     } else {
-        rast.resident_training(&field, &adam.config, channels)?
+        rast.resident_training(&field, &adam.config)?
     };
     for step in 0..monitor.max_iterations() {
         let vi = (step as usize * 7) % views.len();

@@ -433,10 +433,9 @@ impl<'b> Trainer<'b> {
         field: &GaussianField,
         adam: AdamConfig,
         densify: DensifyConfig,
-        channels: ChannelSet,
     ) -> Result<Self> {
         if !densify.refines()
-            && let Some(resident) = backend.resident_training(field, &adam, channels)?
+            && let Some(resident) = backend.resident_training(field, &adam)?
         {
             return Ok(Self::Device(Box::new(resident)));
         }
@@ -652,7 +651,7 @@ pub fn train_geometry(
         g.lr.lr_final *= config.lr_scale;
     }
     let channels = GEOMETRY_CHANNELS;
-    let mut trainer = Trainer::new(backend, &field, adam_cfg, config.densify, channels)?;
+    let mut trainer = Trainer::new(backend, &field, adam_cfg, config.densify)?;
     let view_bytes: usize = views
         .iter()
         .map(|v| 4 * (v.rgb.len() + v.depth_m.len() + v.normal_world.len()) + v.normal_valid.len())

@@ -560,7 +560,7 @@ pub fn fine_tune(
         g.lr.lr_final *= config.lr_scale;
     }
     let channels = crate::geometry::GEOMETRY_CHANNELS;
-    let mut trainer = Trainer::new(backend, field, adam_cfg, densify, channels)?;
+    let mut trainer = Trainer::new(backend, field, adam_cfg, densify)?;
     let view_bytes: usize = views
         .iter()
         .map(|v| 4 * (v.rgb.len() + v.depth_m.len() + v.normal_world.len()) + v.normal_valid.len())

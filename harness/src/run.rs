@@ -456,6 +456,16 @@ pub fn run_benchmark(
         }
         scenes_bar.inc(1);
     }
+    if let Some((renders, backwards)) = backend.cpu_fallbacks()
+        && renders + backwards > 0
+    {
+        scenes_bar.println(format!(
+            "bench: on {} (a software adapter), {renders} renders and {backwards} backwards ran \
+             on the CPU rasterizer instead: their loop count passed the adapter's bound (README, \
+             The GPU backend)",
+            backend.device_name()
+        ));
+    }
     if !unfinished.is_empty() {
         for b in [&scenes_bar, &capture_bar, &perception_bar]
             .into_iter()

@@ -260,6 +260,17 @@ impl Backend {
         }
     }
 
+    /// The wgpu backend's count of renders and backwards that ran on the CPU rasterizer
+    /// instead, because a software adapter's loop bound would have cut them short
+    /// ([`crate::gpu`] module docs); `None` for the CPU backend.
+    pub fn cpu_fallbacks(&self) -> Option<(usize, usize)> {
+        match self {
+            Self::Cpu(_) => None,
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(r) => Some(r.context().cpu_fallbacks()),
+        }
+    }
+
     /// The rasterizer settings (culling, low-pass, checks). Every backend has them; the
     /// frozen-geometry latent path of [`crate::contrib`], which is CPU code whatever the
     /// backend, composites with them.
@@ -284,23 +295,22 @@ pub enum ResidentTraining {
 }
 
 impl Backend {
-    /// A device-resident training of `field` with Adam `config`, for renders of `channels`:
-    /// `None` for the CPU backend, and for renders wider than the device composites (see
-    /// [`crate::gpu::MAX_DEVICE_FEATURES`]).
+    /// A device-resident training of `field` with Adam `config`: `None` for the CPU backend
+    /// (its callers step the host field with [`crate::optim::Adam`]).
     pub fn resident_training(
         &self,
         field: &GaussianField,
         config: &crate::optim::AdamConfig,
-        channels: ChannelSet,
     ) -> Result<Option<ResidentTraining>, SplatError> {
         match self {
             Self::Cpu(_) => {
-                let _ = (field, config, channels);
+                let _ = (field, config);
                 Ok(None)
             }
             #[cfg(feature = "wgpu")]
-            Self::Wgpu(r) => Ok(crate::gpu::DeviceTraining::new(r, field, config, channels)?
-                .map(ResidentTraining::Wgpu)),
+            Self::Wgpu(r) => Ok(Some(ResidentTraining::Wgpu(
+                crate::gpu::DeviceTraining::new(r, field, config)?,
+            ))),
         }
     }
 }

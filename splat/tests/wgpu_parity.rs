@@ -39,7 +39,12 @@ fn open() -> Option<WgpuRasterizer> {
     for request in tries {
         match WgpuRasterizer::open(&request, RasterConfig::default()) {
             Ok(r) => {
-                println!("wgpu adapter: {}", r.context().adapter_name());
+                println!(
+                    "wgpu adapter: {} (f32 atomics: {}; backward on the device: {})",
+                    r.context().adapter_name(),
+                    r.context().has_float_atomics(),
+                    r.context().backward_on_device()
+                );
                 return Some(r);
             }
             Err(e) => last = e.to_string(),
@@ -187,15 +192,31 @@ fn compare(gpu: &WgpuRasterizer, what: &str, field: &GaussianField, cam: &Camera
             cpu_state.intersection_count(),
             "{label}: binned pairs"
         );
+        println!(
+            "{label}: composited on the {}",
+            if gpu_state.on_device() {
+                "device"
+            } else {
+                "CPU"
+            }
+        );
         check(
             &format!("{label} forward"),
             &forward_worst(&gpu_out, &cpu_out),
             1e-4,
         );
         let grad = gradient_for(&cpu_out, 3);
+        let before = gpu.context().cpu_fallbacks().1;
         let g = gpu
             .backward(field, &gpu_state, &grad)
             .expect("gpu backward");
+        if gpu_state.on_device() {
+            assert_eq!(
+                gpu.context().cpu_fallbacks().1,
+                before,
+                "{label}: the backward of a device render stays on the device"
+            );
+        }
         let c = cpu
             .backward(field, &cpu_state, &grad)
             .expect("cpu backward");
@@ -311,26 +332,87 @@ fn a_backward_with_a_mismatched_gradient_is_refused() {
 }
 
 #[test]
-fn wide_latents_are_composited_on_the_cpu() {
-    // Methods without the distillation module composite CLIP-width latents; renders wider than
-    // MAX_DEVICE_FEATURES run on the CPU rasterizer inside the wgpu backend, so they match.
+fn wide_latents_are_composited_on_the_device_in_slices() {
+    // Methods without the distillation module composite CLIP-width latents: 3 + 1 + 3 + 512
+    // values, four slices of at most SLICE_FEATURES, each a dispatch of its own.
     let Some(gpu) = open() else { return };
     let cam = common::camera(64, 48);
     let wide = common::random_field(9, 120, 0, 512, &cam);
     let (_, state) = gpu.forward(&wide, &cam, ChannelSet::ALL).expect("forward");
-    assert!(
-        !state.on_device(),
-        "3 + 1 + 3 + 512 values exceed the device limit"
-    );
+    assert!(state.on_device(), "519 values are composited on the device");
     compare(&gpu, "512-d latents", &wide, &cam, false);
-    // 128-d latents with every channel is the widest render on the device.
+    compare(&gpu, "512-d latents", &wide, &cam, true);
+    // 128-d latents with every channel: the widest single slice.
     let widest = common::random_field(9, 120, 0, 128, &cam);
-    let (_, state) = gpu
-        .forward(&widest, &cam, ChannelSet::ALL)
-        .expect("forward");
-    assert!(state.on_device(), "135 values are composited on the device");
     compare(&gpu, "128-d latents", &widest, &cam, false);
     compare(&gpu, "128-d latents", &widest, &cam, true);
+}
+
+#[test]
+fn many_pixels_adding_to_the_same_gaussians_agree_with_the_cpu() {
+    // Every invocation of a workgroup adds to the same gradient rows at once: one pixel listed
+    // 256 times, and a field dense enough that each pixel has hundreds of contributors. (With
+    // compare-and-swap adds on llvmpipe, the retries alone used to pass its loop bound here.)
+    let Some(gpu) = open() else { return };
+    let cpu = CpuRasterizer::default();
+    let cam = common::camera(64, 48);
+    let field = common::random_field(9, 240, 0, 128, &cam);
+    let channels = ChannelSet::NONE.with(Channel::Latent);
+    for pixels in [
+        vec![[32u32, 16u32]; 256],
+        common::random_pixels(5, 700, &cam),
+    ] {
+        let (g, gs) = gpu
+            .forward_sparse(&field, &cam, channels, &pixels)
+            .expect("gpu");
+        let (c, cs) = cpu
+            .forward_sparse(&field, &cam, channels, &pixels)
+            .expect("cpu");
+        check("shared rows forward", &forward_worst(&g, &c), 1e-4);
+        let grad = gradient_for(&c, 3);
+        let before = gpu.context().cpu_fallbacks();
+        let gg = gpu.backward(&field, &gs, &grad).expect("gpu backward");
+        let cg = cpu.backward(&field, &cs, &grad).expect("cpu backward");
+        assert!(
+            gs.on_device(),
+            "{} pixels composited on the device",
+            pixels.len()
+        );
+        assert_eq!(
+            gpu.context().cpu_fallbacks(),
+            before,
+            "differentiated on the device"
+        );
+        check("shared rows backward", &grad_worst(&gg, &cg), 1e-3);
+    }
+}
+
+#[test]
+fn walks_past_a_software_loop_bound_are_rendered_on_the_cpu_there() {
+    // llvmpipe ends a shader invocation's loops after 65,535 iterations: a tile of thousands
+    // of faint splats (every one walked, none saturating) with 128-d latents passes that. On a
+    // software adapter the backend renders such a call on the CPU; on hardware, on the device.
+    // Either way the images and gradients are the CPU's.
+    let Some(gpu) = open() else { return };
+    let cam = common::camera(32, 32);
+    let mut field = common::random_field(13, 2000, 0, 128, &cam);
+    for l in &mut field.opacity_logits {
+        *l = -4.0;
+    }
+    let (_, state) = gpu.forward(&field, &cam, ChannelSet::ALL).expect("forward");
+    let software = gpu.context().is_software();
+    println!(
+        "adapter {}: dense faint field composited on the {}",
+        gpu.context().adapter_name(),
+        if state.on_device() { "device" } else { "CPU" }
+    );
+    assert_eq!(
+        state.on_device(),
+        !software,
+        "software adapters fall back to the CPU"
+    );
+    compare(&gpu, "faint dense", &field, &cam, false);
+    compare(&gpu, "faint dense", &field, &cam, true);
 }
 
 /// [`train`] with the field, its gradient and Adam on the device
@@ -345,7 +427,7 @@ fn train_resident(
 ) -> (GaussianField, f32) {
     let backend = splat::Backend::Wgpu(gpu.clone());
     let mut resident = backend
-        .resident_training(start, adam, FIT)
+        .resident_training(start, adam)
         .expect("resident training")
         .expect("colour and depth fit on the device");
     let mut last = f32::NAN;
@@ -416,7 +498,7 @@ fn a_resident_training_refuses_steps_out_of_order() {
     let channels = ChannelSet::ALL;
     let backend = splat::Backend::Wgpu(gpu.clone());
     let mut resident = backend
-        .resident_training(&field, &AdamConfig::default(), channels)
+        .resident_training(&field, &AdamConfig::default())
         .expect("resident")
         .expect("on the device");
     let err = resident.step(0).expect_err("no gradient yet");
@@ -439,12 +521,4 @@ fn a_resident_training_refuses_steps_out_of_order() {
     // A field of zero gradient is unchanged by the step; the read back is the upload.
     let back = resident.field().expect("read back");
     assert_eq!(back, field, "a zero gradient moves nothing");
-    // 512-d latents are composited on the CPU: no resident training for them.
-    let wide = common::random_field(9, 20, 0, 512, &cam);
-    assert!(
-        backend
-            .resident_training(&wide, &AdamConfig::default(), channels)
-            .expect("checked")
-            .is_none()
-    );
 }

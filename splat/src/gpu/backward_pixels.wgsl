@@ -2,39 +2,31 @@
 // invocation per listed pixel walks its splats back to front from
 // its last contributor and adds its share of every splat's gradient row
 // `[d x, d y, d conic a, b, c, d opacity, d features F]` to that Gaussian's row. Mirrors
-// `splat::raster::backward_job`. WGSL has no float atomics, so the adds are compare-and-swap
-// loops on the bit patterns; their order depends on scheduling, so sums agree with the CPU's
-// to float rounding, not bit for bit.
+// `splat::raster::backward_job`. The adds are float atomics (`add_global`: native where the
+// adapter has them, else compare-and-swap loops on the bit patterns); their order depends on
+// scheduling, so sums agree with the CPU's to float rounding, not bit for bit. One dispatch
+// handles one slice of the packed features (common.wgsl): its feature entries, and its share
+// of the geometry entries (the alpha gradient is linear in the per-feature terms; d loss / d
+// alpha of the pixel is packed with the first slice only).
 
 @group(0) @binding(1) var<storage, read> proj: array<f32>;
 @group(0) @binding(2) var<storage, read> feats: array<f32>;
 @group(0) @binding(3) var<storage, read> tile_offsets: array<u32>;
 @group(0) @binding(4) var<storage, read> entries: array<vec2<u32>>;
-// [P, 2F + 1]: d loss / d packed features, d loss / d alpha, then F floats of scratch for the
-// features composited behind the current splat (kept here, not in per-invocation arrays, which
-// some drivers cannot hold for CLIP-width latents).
+// [P, 2W + 1] for the slice's width W: d loss / d its packed features, d loss / d alpha, then
+// W floats of scratch for the features composited behind the current splat (kept here, not in
+// per-invocation arrays, which some drivers cannot hold for CLIP-width latents).
 @group(0) @binding(5) var<storage, read_write> grad_out: array<f32>;
 @group(0) @binding(6) var<storage, read> pixel_state: array<vec2<u32>>;
-// [N, GEOM + F] per-Gaussian gradient rows (f32 bit patterns).
-@group(0) @binding(7) var<storage, read_write> rows: array<atomic<u32>>;
-
-fn add_f32(index: u32, value: f32) {
-    if value == 0.0 {
-        return;
-    }
-    var old = atomicLoad(&rows[index]);
-    loop {
-        let sum = bitcast<u32>(bitcast<f32>(old) + value);
-        let swap = atomicCompareExchangeWeak(&rows[index], old, sum);
-        if swap.exchanged {
-            break;
-        }
-        old = swap.old_value;
-    }
-}
+// [N, GEOM + F] per-Gaussian gradient rows (f32, or f32 bit patterns under compare-and-swap).
+@group(0) @binding(7) var<storage, read_write> rows: array<atomic<ATOMIC_SCALAR>>;
 
 // The (u, v) of each listed pixel.
 @group(0) @binding(8) var<storage, read> pixels: array<vec2<u32>>;
+// [0]: raised when an invocation's loop bound passed LOOP_BUDGET (common.wgsl).
+@group(0) @binding(9) var<storage, read_write> status: array<atomic<u32>>;
+
+ADD_GLOBAL
 
 @compute @workgroup_size(256)
 fn backward_pixels(
@@ -54,10 +46,15 @@ fn backward_pixels(
     let state = pixel_state[o];
     let t_final = bitcast<f32>(state.x);
     let n = state.y;
-    let g_alpha_out = grad_out[(2u * F + 1u) * o + F];
-    let row = GEOM + F;
+    let off = slice_offset();
+    let width = slice_width();
     // This pixel's gradient row in grad_out.
-    let go = (2u * F + 1u) * o;
+    let go = (2u * width + 1u) * o;
+    let g_alpha_out = grad_out[go + width];
+    let row = GEOM + F;
+    if n * (width + GEOM + 1u) + GEOM > LOOP_BUDGET {
+        atomicMax(&status[0], 1u);
+    }
     var t = t_final;
     for (var j = n; j > 0u; j--) {
         let s = entries[start + j - 1u].y;
@@ -79,20 +76,20 @@ fn backward_pixels(
         let t_i = t * inv;
         let w = alpha * t_i;
         var ga = g_alpha_out * t_final * inv;
-        let fo = F * s;
+        let fo = F * s + off;
         let ro = row * s;
-        for (var f = 0u; f < F; f++) {
+        for (var f = 0u; f < width; f++) {
             let v = feats[fo + f];
             let gf = grad_out[go + f];
-            let bf = grad_out[go + F + 1u + f];
+            let bf = grad_out[go + width + 1u + f];
             ga += gf * (v * t_i - bf * inv);
-            add_f32(ro + GEOM + f, w * gf);
-            grad_out[go + F + 1u + f] = bf + w * v;
+            add_global(ro + GEOM + off + f, w * gf);
+            grad_out[go + width + 1u + f] = bf + w * v;
         }
         if raw <= MAX_ALPHA {
             let geom = splat_geom_grad(dx, dy, a, b, c, raw, e, ga);
             for (var k = 0u; k < GEOM; k++) {
-                add_f32(ro + k, geom[k]);
+                add_global(ro + k, geom[k]);
             }
         }
         t = t_i;

@@ -2,11 +2,16 @@
 // rasterizer (`splat::project`, `splat::raster`) uses, with the same conventions.
 //
 // Prepended to each kernel's source; `FEATURE_DIM` is replaced by the packed feature length F
-// of the render (`[rgb 3 | depth 1 | normal 3 | latent D]`, absent channels take no room).
+// of the render (`[rgb 3 | depth 1 | normal 3 | latent D]`, absent channels take no room) and
+// `SLICE_MAX` by the widest slice of it one compositing pass handles (`FS`).
 
 const F: u32 = FEATURE_DIMu;
+// The compositing kernels handle the packed features in slices, one dispatch each: the values
+// `[slice_offset(), slice_offset() + slice_width())` with `slice_width() <= FS`. Feature,
+// output and gradient-row buffers keep the full stride F.
+const FS: u32 = SLICE_MAXu;
 // Array length for per-pixel feature registers (at least 1: WGSL has no zero-length arrays).
-const F_ARRAY: u32 = FEATURE_ARRAYu;
+const FS_ARRAY: u32 = SLICE_ARRAYu;
 const NONE: u32 = 0xffffffffu;
 const TILE: u32 = 16u;
 const ALPHA_THRESHOLD: f32 = 0.003921569; // 1 / 255
@@ -37,7 +42,8 @@ struct Params {
     sizes: vec4<u32>,
     // Offsets of rgb, depth, normal, latent in the packed features (NONE when absent).
     offsets: vec4<u32>,
-    // SH coefficients per colour K, unused, tile count, unused.
+    // SH coefficients per colour K, the slice's first packed value, tile count, the slice's
+    // width (compositing kernels only).
     misc: vec4<u32>,
 }
 
@@ -49,6 +55,15 @@ fn latent_dim() -> u32 { return params.sizes.z; }
 fn pixel_count() -> u32 { return params.sizes.w; }
 fn sh_coeffs() -> u32 { return params.misc.x; }
 fn tile_count() -> u32 { return params.misc.z; }
+fn slice_offset() -> u32 { return params.misc.y; }
+fn slice_width() -> u32 { return params.misc.w; }
+
+// Software rasterizers may bound the loop iterations of one invocation: Mesa's llvmpipe ends
+// every loop of a shader once 65,535 iterations (of all its loops together, per SIMD vector of
+// invocations) have run, silently. The compositing kernels count an upper bound of theirs (as
+// if every lane of a vector took every inner loop) and raise `status[0]` past LOOP_BUDGET; the
+// host then renders on the CPU instead, on a software adapter (hardware has no such bound).
+const LOOP_BUDGET: u32 = LOOP_BUDGETu;
 
 // Offsets of the field arrays in the packed field buffer:
 // means 3N | log_scales 3N | rotations 4N | opacity logits N | sh 3KN | latents DN.

@@ -12,7 +12,21 @@
 //!    requested channel;
 //!
 //! and the backward two more: `backward_pixels` (per pixel, back to front, adding to
-//! per-Gaussian gradient rows) and `backward_gaussians` (per Gaussian, projection backward).
+//! per-Gaussian gradient rows; full images `backward_tile`) and `backward_gaussians` (per
+//! Gaussian, projection backward).
+//!
+//! The compositing kernels (5 and the first of the backward) handle the packed features in
+//! slices of at most [`SLICE_FEATURES`] values, one dispatch each, so that CLIP-width latents
+//! are composited on the device too; the slices' shares of the geometry gradient add up (d
+//! loss / d alpha is a sum over the features). The backward's float adds are native f32
+//! atomics where the adapter has them (`SHADER_FLOAT32_ATOMIC`), else compare-and-swap loops.
+//!
+//! Software adapters: Mesa's llvmpipe ends every loop of a shader invocation once 65,535 loop
+//! iterations (of all its loops together) have run, without an error, so a long enough
+//! compositing walk comes out wrong there. The compositing kernels count an upper bound of
+//! their loop iterations and raise a status flag past [`LOOP_BUDGET`]; on a software adapter
+//! the backend then renders (or differentiates) that call on the CPU rasterizer instead
+//! ([`GpuState::on_device`] says which). Hardware adapters have no such bound.
 //!
 //! Conventions are the CPU backend's: the same culling, Jacobian clamp, low-pass, alpha clamp
 //! (0.99), skip below 1/255, exclusive early stop at transmittance 1e-4, depth-then-index order.
@@ -29,6 +43,7 @@
 //! losses), the image gradients and, at the end, the trained field cross the bus.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt as _;
@@ -49,6 +64,11 @@ pub use resident::DeviceTraining;
 pub const ADAPTER_ENV: &str = "GGBENCH_WGPU_ADAPTER";
 
 const COMMON: &str = include_str!("common.wgsl");
+/// The backward's float adds with native f32 atomics, and with compare-and-swap loops.
+const ATOMICS_NATIVE: &str = include_str!("atomics_native.wgsl");
+const ATOMICS_CAS: &str = include_str!("atomics_cas.wgsl");
+/// Where an atomics file splits into its global part and its workgroup part.
+const SHARED_MARK: &str = "// @shared";
 /// The Adam step of device-resident training ([`DeviceTraining`]).
 const ADAM: &str = include_str!("adam.wgsl");
 /// The field binding and projection terms `project` and `backward_gaussians` share.
@@ -81,6 +101,27 @@ const MAX_GROUPS: u32 = 65_535;
 const PROJ: usize = 10;
 /// Leading entries of a per-Gaussian gradient row (`GEOM` in common.wgsl).
 const GEOM: usize = 6;
+
+/// The widest slice of the packed features (`[rgb 3 | depth 1 | normal 3 | latent D]`) one
+/// compositing dispatch handles: 135, every channel with latents up to 128-d in one pass; the
+/// CLIP-width latents of `ours-no-distill-module` and `ours-no-efd` (519 values) take four.
+pub const SLICE_FEATURES: usize = 135;
+
+/// The loop iterations per invocation past which a compositing kernel raises its status flag
+/// (`LOOP_BUDGET` in common.wgsl), under llvmpipe's 65,535.
+pub const LOOP_BUDGET: u32 = 60_000;
+
+/// The slices `(first value, width)` of a packed feature vector of `dim` values (one empty
+/// slice when `dim` is 0: the pass still composites alpha).
+fn slices(dim: usize) -> Vec<(usize, usize)> {
+    if dim == 0 {
+        return vec![(0, 0)];
+    }
+    (0..dim)
+        .step_by(SLICE_FEATURES)
+        .map(|off| (off, SLICE_FEATURES.min(dim - off)))
+        .collect()
+}
 
 /// Which adapter to open.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -118,6 +159,11 @@ pub struct GpuContext {
     device: wgpu::Device,
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
+    /// Whether the device has native f32 atomics (`SHADER_FLOAT32_ATOMIC`).
+    float_atomics: bool,
+    /// Forwards and backwards redone on the CPU for a software adapter's loop bound.
+    cpu_forwards: AtomicUsize,
+    cpu_backwards: AtomicUsize,
     kernels: Mutex<HashMap<usize, Arc<Kernels>>>,
     /// The `adam` kernel of device-resident training, compiled on first use.
     adam: Mutex<Option<wgpu::ComputePipeline>>,
@@ -186,9 +232,17 @@ impl GpuContext {
             }
         };
         let info = chosen.get_info();
+        let float_atomics = chosen
+            .features()
+            .contains(wgpu::Features::SHADER_FLOAT32_ATOMIC);
+        let required_features = if float_atomics {
+            wgpu::Features::SHADER_FLOAT32_ATOMIC
+        } else {
+            wgpu::Features::empty()
+        };
         let (device, queue) = pollster::block_on(chosen.request_device(&wgpu::DeviceDescriptor {
             label: Some("ggbench splat"),
-            required_features: wgpu::Features::empty(),
+            required_features,
             required_limits: chosen.limits(),
             ..Default::default()
         }))
@@ -197,6 +251,9 @@ impl GpuContext {
             device,
             queue,
             info,
+            float_atomics,
+            cpu_forwards: AtomicUsize::new(0),
+            cpu_backwards: AtomicUsize::new(0),
             kernels: Mutex::new(HashMap::new()),
             adam: Mutex::new(None),
         })
@@ -212,6 +269,28 @@ impl GpuContext {
         self.info.device_type == wgpu::DeviceType::Cpu
     }
 
+    /// How many forwards and backwards of this device were run on the CPU rasterizer instead,
+    /// because a software adapter's loop bound would have cut them short (module docs).
+    pub fn cpu_fallbacks(&self) -> (usize, usize) {
+        (
+            self.cpu_forwards.load(Ordering::Relaxed),
+            self.cpu_backwards.load(Ordering::Relaxed),
+        )
+    }
+
+    /// Whether the backward's float adds are native f32 atomics (else compare-and-swap loops).
+    pub fn has_float_atomics(&self) -> bool {
+        self.float_atomics
+    }
+
+    /// Whether the backward kernels' loop bound can be trusted: on a software adapter only
+    /// with native float atomics (the retries of compare-and-swap adds are not counted, and
+    /// under contention they alone pass llvmpipe's bound). Otherwise the backward runs on the
+    /// CPU rasterizer.
+    pub fn backward_on_device(&self) -> bool {
+        !self.is_software() || self.float_atomics
+    }
+
     fn kernels(&self, dim: usize) -> Result<Arc<Kernels>, SplatError> {
         let mut cache = self
             .kernels
@@ -221,12 +300,27 @@ impl GpuContext {
             return Ok(k.clone());
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let slice = dim.min(SLICE_FEATURES);
         let common = COMMON
             .replace("FEATURE_DIMu", &format!("{dim}u"))
-            .replace("FEATURE_ARRAYu", &format!("{}u", dim.max(1)));
+            .replace("SLICE_MAXu", &format!("{slice}u"))
+            .replace("SLICE_ARRAYu", &format!("{}u", slice.max(1)))
+            .replace("LOOP_BUDGETu", &format!("{LOOP_BUDGET}u"));
+        let (atomics, scalar) = if self.float_atomics {
+            (ATOMICS_NATIVE, "f32")
+        } else {
+            (ATOMICS_CAS, "u32")
+        };
+        let (global_adds, shared_adds) = atomics
+            .split_once(SHARED_MARK)
+            .ok_or_else(|| gpu_error("the atomics kernel source lacks its @shared part"))?;
         let mut pipelines = HashMap::new();
         for (entry, geometry, source) in KERNELS {
             let geometry = if geometry { GEOMETRY } else { "" };
+            let source = source
+                .replace("ATOMIC_SCALAR", scalar)
+                .replace("ADD_GLOBAL", global_adds)
+                .replace("ADD_SHARED", shared_adds);
             let module = self
                 .device
                 .create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -434,6 +528,24 @@ impl GpuContext {
         }
         result
     }
+
+    /// A packed field of `shape` in `buffer`, read back to the host.
+    fn read_field(
+        &self,
+        buffer: &wgpu::Buffer,
+        shape: FieldShape,
+    ) -> Result<GaussianField, SplatError> {
+        let values = self.guarded("reading a device field back", || {
+            let encoder = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("field readback"),
+                });
+            let read = self.submit_and_read(encoder, &[(buffer, shape.packed_len() * 4)])?;
+            Ok(floats(&read[0]))
+        })?;
+        unpack_field(&values, shape)
+    }
 }
 
 /// The sizes of a field, all a render needs of it besides its values, and the packed layout
@@ -556,25 +668,49 @@ impl Params {
             misc: [field.sh_coeffs as u32, 0, cam.tiles_x * cam.tiles_y, 0],
         }
     }
+
+    /// The constants of the compositing dispatch of the slice `(first value, width)`.
+    fn for_slice(&self, (off, width): (usize, usize)) -> Self {
+        let mut p = *self;
+        p.misc[1] = off as u32;
+        p.misc[3] = width as u32;
+        p
+    }
 }
 
-/// The widest packed feature vector (`[rgb 3 | depth 1 | normal 3 | latent D]`) the kernels
-/// composite: 135, i.e. every channel with latents up to 128-d. Wider renders (the CLIP-width
-/// latents of `ours-no-distill-module` and `ours-no-efd`) run on the CPU rasterizer inside
-/// this backend, because on Mesa's llvmpipe the backward kernels disagree with the CPU from
-/// about 200 values on (the forward agrees at 519; not yet understood, see the parity test
-/// `wide_latents_are_composited_on_the_cpu`).
-pub const MAX_DEVICE_FEATURES: usize = 135;
+/// The field packed into a host field of `shape` (the inverse of [`pack_field`]).
+fn unpack_field(values: &[f32], shape: FieldShape) -> Result<GaussianField, SplatError> {
+    let mut field = GaussianField::new(shape.len, shape.sh_degree, shape.latent_dim)?;
+    for param in Param::ALL {
+        field
+            .param_mut(param)
+            .copy_from_slice(&values[shape.range(param)]);
+    }
+    Ok(field)
+}
+
+/// A host gradient in the packed gradient's layout ([`FieldShape::grad_len`]).
+fn pack_grad(grad: &FieldGrad, shape: FieldShape) -> Vec<f32> {
+    let mut packed = Vec::with_capacity(shape.grad_len());
+    for param in Param::ALL {
+        packed.extend_from_slice(grad.param(param));
+    }
+    packed.extend_from_slice(&grad.mean2d_norm);
+    packed.extend_from_slice(&grad.radius_px);
+    packed
+}
 
 /// What a wgpu forward keeps for its backward: device buffers, or the CPU rasterizer's state
-/// for a render wider than [`MAX_DEVICE_FEATURES`].
+/// for a render a software adapter could not composite within its loop bound (module docs).
 pub struct GpuState {
     inner: StateKind,
 }
 
 enum StateKind {
     Device(DeviceState),
-    Host(ForwardState),
+    /// The CPU rasterizer's state, and the device field it was rendered from (renders of a
+    /// resident field; `None` for host fields).
+    Host(ForwardState, Option<wgpu::Buffer>),
 }
 
 struct DeviceState {
@@ -585,7 +721,13 @@ struct DeviceState {
     groups: u32,
     check: CheckMode,
     kernels: Arc<Kernels>,
+    /// What the render was of, for a backward that has to run on the CPU (module docs).
+    camera: Camera,
+    channels: ChannelSet,
+    samples: Option<Vec<[u32; 2]>>,
     params: wgpu::Buffer,
+    /// Per slice of the packed features: `(first value, width)` and its constants.
+    slices: Vec<((usize, usize), wgpu::Buffer)>,
     field: wgpu::Buffer,
     proj: wgpu::Buffer,
     feats: wgpu::Buffer,
@@ -600,7 +742,7 @@ impl std::fmt::Debug for GpuState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match &self.inner {
             StateKind::Device(d) => d.fmt(f),
-            StateKind::Host(h) => f.debug_tuple("GpuState::Host").field(h).finish(),
+            StateKind::Host(h, _) => f.debug_tuple("GpuState::Host").field(h).finish(),
         }
     }
 }
@@ -620,12 +762,12 @@ impl GpuState {
     pub fn intersection_count(&self) -> usize {
         match &self.inner {
             StateKind::Device(d) => d.intersections,
-            StateKind::Host(h) => h.intersection_count(),
+            StateKind::Host(h, _) => h.intersection_count(),
         }
     }
 
-    /// Whether the render ran on the device (false: wider than [`MAX_DEVICE_FEATURES`], so on
-    /// the CPU rasterizer).
+    /// Whether the render ran on the device (false: on the CPU rasterizer, because a software
+    /// adapter's loop bound would have cut it short; module docs).
     pub fn on_device(&self) -> bool {
         matches!(self.inner, StateKind::Device(_))
     }
@@ -672,23 +814,7 @@ impl WgpuRasterizer {
         let layout = FeatureLayout::new(channels, shape.latent_dim);
         let dim = layout.dim;
         match &source {
-            FieldSource::Host(field) if dim > MAX_DEVICE_FEATURES => {
-                let (output, state) =
-                    raster::forward(field, camera, channels, pixels, &self.config)?;
-                return Ok((
-                    output,
-                    GpuState {
-                        inner: StateKind::Host(state),
-                    },
-                ));
-            }
             FieldSource::Host(field) => raster::validate_inputs(field, camera, &self.config)?,
-            FieldSource::Device(..) if dim > MAX_DEVICE_FEATURES => {
-                return Err(gpu_error(format!(
-                    "a device-resident field renders at most {MAX_DEVICE_FEATURES} packed \
-                     values, not {dim}"
-                )));
-            }
             FieldSource::Device(..) => raster::validate_view(camera, &self.config)?,
         }
         let ctx = &*self.context;
@@ -719,7 +845,7 @@ impl WgpuRasterizer {
             )));
         }
         let kernels = ctx.kernels(dim)?;
-        ctx.guarded("wgpu forward", || {
+        let outcome = ctx.guarded("wgpu forward", || {
             let params = Params::new(&cam, camera, shape, &layout, pixel_count);
             let params_buf = ctx
                 .device
@@ -773,6 +899,20 @@ impl WgpuRasterizer {
             let entries = ctx.zeroed("entries", intersections * 8);
             let out_feats = ctx.zeroed("out feats", pixel_count * dim * 4);
             let pixel_state = ctx.zeroed("pixel state", pixel_count * 8);
+            let status = ctx.zeroed("status", 4);
+            let slice_params: Vec<((usize, usize), wgpu::Buffer)> = slices(dim)
+                .into_iter()
+                .map(|slice| {
+                    let buffer = ctx
+                        .device
+                        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                            label: Some("slice params"),
+                            contents: bytemuck::bytes_of(&params.for_slice(slice)),
+                            usage: wgpu::BufferUsages::UNIFORM,
+                        });
+                    (slice, buffer)
+                })
+                .collect();
             let mut encoder = ctx
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -795,30 +935,37 @@ impl WgpuRasterizer {
             );
             let sort = [&params_buf, &tile_offsets, &entries];
             ctx.dispatch(&mut encoder, &kernels, "sort_tiles", &sort, tiles as u32);
-            // The sparse kernel binds the same buffers plus the pixel list.
-            let mut composite = vec![
-                &params_buf,
-                &proj,
-                &feats,
-                &tile_offsets,
-                &entries,
-                &out_feats,
-                &pixel_state,
-            ];
-            let entry = if sparse {
-                composite.push(&pixels_buf);
-                "forward"
-            } else {
-                "forward_tile"
-            };
-            ctx.dispatch(&mut encoder, &kernels, entry, &composite, groups);
+            for (_, slice_buf) in &slice_params {
+                // The sparse kernel binds the same buffers plus the pixel list.
+                let mut composite = vec![
+                    slice_buf,
+                    &proj,
+                    &feats,
+                    &tile_offsets,
+                    &entries,
+                    &out_feats,
+                    &pixel_state,
+                ];
+                let entry = if sparse {
+                    composite.push(&pixels_buf);
+                    "forward"
+                } else {
+                    "forward_tile"
+                };
+                composite.push(&status);
+                ctx.dispatch(&mut encoder, &kernels, entry, &composite, groups);
+            }
             let read = ctx.submit_and_read(
                 encoder,
                 &[
                     (&out_feats, pixel_count * dim * 4),
                     (&pixel_state, pixel_count * 8),
+                    (&status, 4),
                 ],
             )?;
+            if ctx.is_software() && bytemuck::pod_read_unaligned::<u32>(&read[2][..4]) != 0 {
+                return Ok(None);
+            }
             let composited = floats(&read[0]);
             let states: Vec<u32> = bytemuck::pod_collect_to_vec(&read[1]);
             let mut output = RenderOutput::zeros(pixel_count, channels, shape.latent_dim);
@@ -834,7 +981,14 @@ impl WgpuRasterizer {
                 groups,
                 check: self.config.check,
                 kernels: kernels.clone(),
+                camera: *camera,
+                channels,
+                samples: match pixels {
+                    Pixels::Full => None,
+                    Pixels::Sparse(samples) => Some(samples.to_vec()),
+                },
                 params: params_buf,
+                slices: slice_params,
                 field: field_buf,
                 proj,
                 feats,
@@ -844,13 +998,32 @@ impl WgpuRasterizer {
                 pixel_state,
                 intersections,
             };
-            Ok((
+            Ok(Some((
                 output,
                 GpuState {
                     inner: StateKind::Device(state),
                 },
-            ))
-        })
+            )))
+        })?;
+        if let Some(done) = outcome {
+            return Ok(done);
+        }
+        // A software adapter's loop bound would have cut the compositing short: the CPU.
+        ctx.cpu_forwards.fetch_add(1, Ordering::Relaxed);
+        let (field, origin) = match source {
+            FieldSource::Host(field) => (std::borrow::Cow::Borrowed(field), None),
+            FieldSource::Device(buffer, shape) => (
+                std::borrow::Cow::Owned(ctx.read_field(buffer, shape)?),
+                Some(buffer.clone()),
+            ),
+        };
+        let (output, state) = raster::forward(&field, camera, channels, pixels, &self.config)?;
+        Ok((
+            output,
+            GpuState {
+                inner: StateKind::Host(state, origin),
+            },
+        ))
     }
 
     fn backward_impl(
@@ -860,7 +1033,7 @@ impl WgpuRasterizer {
         grad: &RenderOutput,
     ) -> Result<FieldGrad, SplatError> {
         let state = match &state.inner {
-            StateKind::Host(h) => return raster::backward(field, h, grad),
+            StateKind::Host(h, _) => return raster::backward(field, h, grad),
             StateKind::Device(d) => d,
         };
         raster::check_backward_inputs(
@@ -870,13 +1043,24 @@ impl WgpuRasterizer {
             grad,
         )?;
         let ctx = &*self.context;
+        if !ctx.backward_on_device() {
+            return self.backward_on_cpu(field, state, grad);
+        }
         let shape = state.shape;
         let n = shape.len;
         let grad_len = shape.grad_len();
         let out = ctx.guarded("wgpu backward", || {
             let grad_buf = ctx.zeroed("grad", grad_len * 4);
-            let encoder = self.encode_backward(state, grad, &grad_buf);
-            let read = ctx.submit_and_read(encoder, &[(&grad_buf, grad_len * 4)])?;
+            let status = self.submit_backward(state, grad, &grad_buf);
+            let encoder = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("backward readback"),
+                });
+            let read = ctx.submit_and_read(encoder, &[(&grad_buf, grad_len * 4), (&status, 4)])?;
+            if ctx.is_software() && bytemuck::pod_read_unaligned::<u32>(&read[1][..4]) != 0 {
+                return Ok(None);
+            }
             let all = floats(&read[0]);
             let mut out = FieldGrad::default();
             for param in Param::ALL {
@@ -885,61 +1069,105 @@ impl WgpuRasterizer {
             let stats = shape.packed_len();
             out.mean2d_norm = all[stats..stats + n].to_vec();
             out.radius_px = all[stats + n..stats + 2 * n].to_vec();
-            Ok(out)
+            Ok(Some(out))
         })?;
+        let out = match out {
+            Some(out) => out,
+            // A software adapter's loop bound would have cut the walk short: the CPU.
+            None => self.backward_on_cpu(field, state, grad)?,
+        };
         if state.check == CheckMode::Finite {
             out.check_finite(field)?;
         }
         Ok(out)
     }
 
-    /// Records the backward of the render `state` saved, for d loss / d outputs `grad`, into
-    /// `grad_buf` (the packed gradient, [`FieldShape::grad_len`] floats, zeroed first).
-    fn encode_backward(
+    /// The backward of a device render on the CPU rasterizer (its forward state rebuilt), for
+    /// a walk a software adapter's loop bound would cut short.
+    fn backward_on_cpu(
+        &self,
+        field: &GaussianField,
+        state: &DeviceState,
+        grad: &RenderOutput,
+    ) -> Result<FieldGrad, SplatError> {
+        self.context.cpu_backwards.fetch_add(1, Ordering::Relaxed);
+        let pixels = match &state.samples {
+            Some(samples) => Pixels::Sparse(samples),
+            None => Pixels::Full,
+        };
+        let (_, host) =
+            raster::forward(field, &state.camera, state.channels, pixels, &self.config)?;
+        raster::backward(field, &host, grad)
+    }
+
+    /// Submits the backward of the render `state` saved, for d loss / d outputs `grad`, into
+    /// `grad_buf` (the packed gradient, [`FieldShape::grad_len`] floats, zeroed first): one
+    /// compositing dispatch per slice of the packed features (each with its own part of the
+    /// image gradients, uploaded in turn), then the projection backward. Returns the status
+    /// buffer the compositing kernels raise past the loop budget.
+    fn submit_backward(
         &self,
         state: &DeviceState,
         grad: &RenderOutput,
         grad_buf: &wgpu::Buffer,
-    ) -> wgpu::CommandEncoder {
+    ) -> wgpu::Buffer {
         let ctx = &*self.context;
         let p = state.pixel_count;
         let dim = state.layout.dim;
         let n = state.shape.len;
-        // Per pixel: d features (F), d alpha, and F zeros the kernels use as scratch.
-        let mut packed = vec![0.0f32; p * (2 * dim + 1)];
-        let mut row = vec![0.0f32; dim];
-        for (o, dst) in packed.chunks_exact_mut(2 * dim + 1).enumerate() {
-            let g_alpha = raster::gather_grad(grad, &state.layout, o, &mut row);
-            dst[..dim].copy_from_slice(&row);
-            dst[dim] = g_alpha;
-        }
         let kernels = &state.kernels;
-        let grad_out = ctx.storage("grad out", bytemuck::cast_slice(&packed));
         let rows = ctx.zeroed("rows", n * (GEOM + dim) * 4);
+        let status = ctx.zeroed("status", 4);
         let mut encoder = ctx
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("backward"),
             });
         encoder.clear_buffer(grad_buf, 0, None);
-        // The sparse kernel binds the same buffers plus the pixel list.
-        let mut composite = vec![
-            &state.params,
-            &state.proj,
-            &state.feats,
-            &state.tile_offsets,
-            &state.entries,
-            &grad_out,
-            &state.pixel_state,
-            &rows,
-        ];
-        let entry = if state.sparse {
-            composite.push(&state.pixels);
-            "backward_pixels"
-        } else {
-            "backward_tile"
-        };
-        ctx.dispatch(&mut encoder, kernels, entry, &composite, state.groups);
+        let mut row = vec![0.0f32; dim];
+        for ((off, width), slice_buf) in &state.slices {
+            let (off, width) = (*off, *width);
+            // Per pixel: d features of the slice, d alpha (with the first slice only: the
+            // alpha term of the geometry gradient is counted once), and `width` zeros the
+            // kernels use as scratch.
+            let stride = 2 * width + 1;
+            let mut packed = vec![0.0f32; p * stride];
+            for (o, dst) in packed.chunks_exact_mut(stride).enumerate() {
+                let g_alpha = raster::gather_grad(grad, &state.layout, o, &mut row);
+                dst[..width].copy_from_slice(&row[off..off + width]);
+                dst[width] = if off == 0 { g_alpha } else { 0.0 };
+            }
+            let grad_out = ctx.storage("grad out", bytemuck::cast_slice(&packed));
+            drop(packed);
+            // The sparse kernel binds the same buffers plus the pixel list.
+            let mut composite = vec![
+                slice_buf,
+                &state.proj,
+                &state.feats,
+                &state.tile_offsets,
+                &state.entries,
+                &grad_out,
+                &state.pixel_state,
+                &rows,
+            ];
+            let entry = if state.sparse {
+                composite.push(&state.pixels);
+                "backward_pixels"
+            } else {
+                "backward_tile"
+            };
+            composite.push(&status);
+            ctx.dispatch(&mut encoder, kernels, entry, &composite, state.groups);
+            // One slice's image gradients on the device at a time.
+            let done = std::mem::replace(
+                &mut encoder,
+                ctx.device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("backward"),
+                    }),
+            );
+            ctx.queue.submit([done.finish()]);
+        }
         ctx.dispatch(
             &mut encoder,
             kernels,
@@ -947,7 +1175,8 @@ impl WgpuRasterizer {
             &[&state.params, &state.field, &state.proj, &rows, grad_buf],
             (n as u32).div_ceil(WORKGROUP),
         );
-        encoder
+        ctx.queue.submit([encoder.finish()]);
+        status
     }
 }
 

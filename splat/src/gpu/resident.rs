@@ -13,13 +13,12 @@
 //! loss check sees it one iteration later).
 
 use super::{
-    FieldShape, FieldSource, GpuState, MAX_DEVICE_FEATURES, StateKind, WORKGROUP, WgpuRasterizer,
-    floats, pack_field,
+    FieldShape, FieldSource, GpuState, StateKind, WORKGROUP, WgpuRasterizer, pack_field, pack_grad,
 };
 use crate::camera::Camera;
-use crate::channels::{ChannelSet, FeatureLayout, RenderOutput};
+use crate::channels::{ChannelSet, RenderOutput};
 use crate::error::SplatError;
-use crate::field::{GaussianField, Param};
+use crate::field::GaussianField;
 use crate::optim::AdamConfig;
 use crate::raster::{self, Pixels};
 
@@ -69,17 +68,12 @@ impl std::fmt::Debug for DeviceTraining {
 }
 
 impl DeviceTraining {
-    /// Uploads `field` and zero Adam state for `config`. `None` when renders with `channels`
-    /// are wider than [`MAX_DEVICE_FEATURES`] (such fields train through the host).
+    /// Uploads `field` and zero Adam state for `config`.
     pub fn new(
         rasterizer: &WgpuRasterizer,
         field: &GaussianField,
         config: &AdamConfig,
-        channels: ChannelSet,
-    ) -> Result<Option<Self>, SplatError> {
-        if FeatureLayout::new(channels, field.latent_dim).dim > MAX_DEVICE_FEATURES {
-            return Ok(None);
-        }
+    ) -> Result<Self, SplatError> {
         field.validate()?;
         field.check_finite()?;
         let shape = FieldShape::of(field);
@@ -115,7 +109,6 @@ impl DeviceTraining {
                 gradient_pending: false,
             })
         })
-        .map(Some)
     }
 
     /// Number of Gaussians.
@@ -160,12 +153,27 @@ impl DeviceTraining {
     /// d loss / d field of the render `state` saved, left in the device's gradient buffer for
     /// the next [`Self::step`]. Refused when the state comes from another field, or when the
     /// previous gradient has not been stepped yet.
+    /// A render the backend made on the CPU (a software adapter's loop bound, module docs of
+    /// [`super`]) is differentiated there, and its gradient uploaded.
     pub fn backward(&mut self, state: &GpuState, grad: &RenderOutput) -> Result<(), SplatError> {
-        let StateKind::Device(state) = &state.inner else {
+        if self.gradient_pending {
             return Err(SplatError::StateMismatch {
-                problem: "the forward state was rendered on the host, not from the resident field"
-                    .into(),
+                problem: "the previous gradient has not been stepped yet".into(),
             });
+        }
+        let state = match &state.inner {
+            StateKind::Device(state) => state,
+            StateKind::Host(host, origin) => {
+                if origin.as_ref() != Some(&self.field) {
+                    return Err(SplatError::StateMismatch {
+                        problem: "the forward state was rendered on the host from another field"
+                            .into(),
+                    });
+                }
+                let field = self.field()?;
+                let host_grad = raster::backward(&field, host, grad)?;
+                return self.upload_grad(&host_grad);
+            }
         };
         if state.field != self.field {
             return Err(SplatError::StateMismatch {
@@ -184,9 +192,38 @@ impl DeviceTraining {
             grad,
         )?;
         let ctx = self.rasterizer.context();
-        ctx.guarded("wgpu resident backward", || {
-            let encoder = self.rasterizer.encode_backward(state, grad, &self.grad);
-            ctx.queue.submit([encoder.finish()]);
+        let on_device = ctx.backward_on_device()
+            && ctx.guarded("wgpu resident backward", || {
+                let status = self.rasterizer.submit_backward(state, grad, &self.grad);
+                if !ctx.is_software() {
+                    return Ok(true);
+                }
+                let encoder = ctx
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("backward status"),
+                    });
+                let read = ctx.submit_and_read(encoder, &[(&status, 4)])?;
+                Ok(bytemuck::pod_read_unaligned::<u32>(&read[0][..4]) == 0)
+            })?;
+        if !on_device {
+            // A software adapter's loop bound would have cut the walk short: the CPU.
+            let field = self.field()?;
+            let host_grad = self.rasterizer.backward_on_cpu(&field, state, grad)?;
+            return self.upload_grad(&host_grad);
+        }
+        self.gradient_pending = true;
+        Ok(())
+    }
+
+    /// A gradient computed on the host, written to the device's gradient buffer for the next
+    /// [`Self::step`].
+    fn upload_grad(&mut self, grad: &crate::field::FieldGrad) -> Result<(), SplatError> {
+        let ctx = self.rasterizer.context();
+        let packed = pack_grad(grad, self.shape);
+        ctx.guarded("uploading a host gradient", || {
+            ctx.queue
+                .write_buffer(&self.grad, 0, bytemuck::cast_slice(&packed));
             Ok(())
         })?;
         self.gradient_pending = true;
@@ -263,23 +300,10 @@ impl DeviceTraining {
 
     /// The trained field, read back from the device.
     pub fn field(&self) -> Result<GaussianField, SplatError> {
-        let ctx = self.rasterizer.context();
-        let shape = self.shape;
-        let values = ctx.guarded("reading the resident field back", || {
-            let encoder = ctx
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("field readback"),
-                });
-            let read = ctx.submit_and_read(encoder, &[(&self.field, shape.packed_len() * 4)])?;
-            Ok(floats(&read[0]))
-        })?;
-        let mut field = GaussianField::new(shape.len, shape.sh_degree, shape.latent_dim)?;
-        for param in Param::ALL {
-            field
-                .param_mut(param)
-                .copy_from_slice(&values[shape.range(param)]);
-        }
+        let field = self
+            .rasterizer
+            .context()
+            .read_field(&self.field, self.shape)?;
         field.check_finite()?;
         Ok(field)
     }
