@@ -371,6 +371,20 @@ fn frame_samples(
     Ok((forward, backward))
 }
 
+/// What a label says when the wgpu backend redid calls on the CPU rasterizer during a
+/// measurement (a software adapter's loop bound; `splat::gpu` module docs), counted from
+/// `before` ([`Backend::cpu_fallbacks`]); empty otherwise. Such a time is partly the CPU's.
+fn fallback_note(backend: &Backend, before: Option<(usize, usize)>) -> String {
+    match (before, backend.cpu_fallbacks()) {
+        (Some((f0, b0)), Some((f1, b1))) if f1 + b1 > f0 + b0 => format!(
+            " ({} renders and {} backwards on the CPU: the software adapter's loop bound)",
+            f1 - f0,
+            b1 - b0
+        ),
+        _ => String::new(),
+    }
+}
+
 /// The backends `--backend` asks for, and why any did not open.
 fn open_backends(choice: &str) -> anyhow::Result<(Vec<Backend>, Vec<String>)> {
     let mut backends = Vec::new();
@@ -424,8 +438,13 @@ fn raster_part(
         first.get_or_insert(evaluations);
         for backend in backends {
             eprintln!("bench perf: raster {} {name}", backend.name());
+            let before = backend.cpu_fallbacks();
             let (fw, bw) = frame_samples(backend, &field, &cam, channels, args.repeats)?;
-            let label = format!("{} {name}", backend.name());
+            let label = format!(
+                "{} {name}{}",
+                backend.name(),
+                fallback_note(backend, before)
+            );
             for (key, s) in [("raster_forward_s", fw), ("raster_backward_s", bw)] {
                 if let Some(mut t) = s.timing(key, label.clone()) {
                     t.gevals_per_s = Some(evaluations as f64 / t.wall_s.median / 1e9);
@@ -554,6 +573,7 @@ fn reconstruction_part(
     let (mut total, mut geo, mut feat) =
         (Samples::default(), Samples::default(), Samples::default());
     let mut last = None;
+    let before = backend.cpu_fallbacks();
     for r in 0..repeats {
         eprintln!(
             "bench perf: reconstruction {} ({}/{repeats})",
@@ -584,7 +604,10 @@ fn reconstruction_part(
         ("reconstruction_geometry_s", &geo),
         ("reconstruction_features_s", &feat),
     ] {
-        timings.extend(s.timing(key, format!("{name} geometry + ours")));
+        timings.extend(s.timing(
+            key,
+            format!("{name} geometry + ours{}", fallback_note(backend, before)),
+        ));
     }
     last.context("no repeat")
 }
@@ -600,6 +623,7 @@ fn iterations_part(
     let name = backend.name();
     let mut s = Samples::default();
     let mut short = None;
+    let before = backend.cpu_fallbacks();
     for r in 0..repeats {
         eprintln!(
             "bench perf: geometry iteration {name} ({}/{repeats})",
@@ -627,10 +651,11 @@ fn iterations_part(
     timings.extend(s.timing(
         "geometry_iteration_s",
         format!(
-            "{name} {} at 1/{} of {}",
+            "{name} {} at 1/{} of {}{}",
             fx.config.preset,
             fx.geometry_config().train_downsample.max(1),
-            fx.config.resolution
+            fx.config.resolution,
+            fallback_note(backend, before)
         ),
     ));
     let patches = grasper::eval::patch_features(&scans, &fx.ctx, &fx.models)?;
@@ -641,6 +666,7 @@ fn iterations_part(
         FeatureVariant::Lerf,
     ] {
         let mut s = Samples::default();
+        let before = backend.cpu_fallbacks();
         for r in 0..repeats {
             eprintln!(
                 "bench perf: feature iteration {name} {} ({}/{repeats})",
@@ -662,7 +688,10 @@ fn iterations_part(
             })?;
             s.push(wall, cpu);
         }
-        timings.extend(s.timing("feature_iteration_s", format!("{name} {}", variant.id())));
+        timings.extend(s.timing(
+            "feature_iteration_s",
+            format!("{name} {}{}", variant.id(), fallback_note(backend, before)),
+        ));
     }
     Ok(())
 }
