@@ -415,6 +415,41 @@ fn walks_past_a_software_loop_bound_are_rendered_on_the_cpu_there() {
     compare(&gpu, "faint dense", &field, &cam, true);
 }
 
+#[test]
+fn a_resident_training_past_a_software_loop_bound_follows_the_host_training() {
+    // One tile walked through about 14,000 faint splats: past llvmpipe's loop bound even for
+    // colour and depth. There the resident training renders and differentiates on the CPU
+    // (reading its field back, uploading the gradient) and still steps Adam on the device.
+    let Some(gpu) = open() else { return };
+    let cpu = CpuRasterizer::default();
+    let cam = common::camera(16, 16);
+    let faint = |seed| {
+        let mut f = common::random_field(seed, 14_000, 0, 0, &cam);
+        for l in &mut f.opacity_logits {
+            *l = -5.0;
+        }
+        f
+    };
+    let (target, _) = cpu.forward(&faint(31), &cam, FIT).expect("target");
+    let start = faint(32);
+    let adam = AdamConfig::default();
+    let before = gpu.context().cpu_fallbacks();
+    let (_, host_loss) = train(&cpu, &start, &adam, &cam, &target, 6);
+    let (_, resident_loss) = train_resident(&gpu, &start, &adam, &cam, &target, 6);
+    let after = gpu.context().cpu_fallbacks();
+    println!(
+        "resident past the bound: cpu {host_loss:.5}, resident {resident_loss:.5}; CPU renders {}, \
+         backwards {}",
+        after.0 - before.0,
+        after.1 - before.1
+    );
+    if gpu.context().is_software() {
+        assert!(after.0 > before.0, "the renders fell back to the CPU");
+    }
+    let gap = (resident_loss - host_loss).abs() / host_loss;
+    assert!(gap <= 0.01, "final losses differ by {:.3} %", 100.0 * gap);
+}
+
 /// [`train`] with the field, its gradient and Adam on the device
 /// ([`splat::Backend::resident_training`]).
 fn train_resident(
