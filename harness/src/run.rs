@@ -459,12 +459,18 @@ pub fn run_benchmark(
     if let Some((renders, backwards)) = backend.cpu_fallbacks()
         && renders + backwards > 0
     {
-        scenes_bar.println(format!(
+        let message = format!(
             "bench: on {} (a software adapter), {renders} renders and {backwards} backwards ran \
              on the CPU rasterizer instead: their loop count passed the adapter's bound (README, \
              The GPU backend)",
             backend.device_name()
-        ));
+        );
+        // A hidden bar (stderr not a terminal) prints nothing of its own.
+        if multi.is_hidden() {
+            eprintln!("{message}");
+        } else {
+            multi.println(message).ok();
+        }
     }
     if !unfinished.is_empty() {
         for b in [&scenes_bar, &capture_bar, &perception_bar]
