@@ -689,6 +689,20 @@ fn unpack_field(values: &[f32], shape: FieldShape) -> Result<GaussianField, Spla
     Ok(field)
 }
 
+/// The packed gradient ([`FieldShape::grad_len`] floats) as a host gradient (the inverse of
+/// [`pack_grad`]).
+fn unpack_grad(all: &[f32], shape: FieldShape) -> FieldGrad {
+    let n = shape.len;
+    let mut out = FieldGrad::default();
+    for param in Param::ALL {
+        *out.param_mut(param) = all[shape.range(param)].to_vec();
+    }
+    let stats = shape.packed_len();
+    out.mean2d_norm = all[stats..stats + n].to_vec();
+    out.radius_px = all[stats + n..stats + 2 * n].to_vec();
+    out
+}
+
 /// A host gradient in the packed gradient's layout ([`FieldShape::grad_len`]).
 fn pack_grad(grad: &FieldGrad, shape: FieldShape) -> Vec<f32> {
     let mut packed = Vec::with_capacity(shape.grad_len());
@@ -1047,7 +1061,6 @@ impl WgpuRasterizer {
             return self.backward_on_cpu(field, state, grad);
         }
         let shape = state.shape;
-        let n = shape.len;
         let grad_len = shape.grad_len();
         let out = ctx.guarded("wgpu backward", || {
             let grad_buf = ctx.zeroed("grad", grad_len * 4);
@@ -1061,15 +1074,7 @@ impl WgpuRasterizer {
             if ctx.is_software() && bytemuck::pod_read_unaligned::<u32>(&read[1][..4]) != 0 {
                 return Ok(None);
             }
-            let all = floats(&read[0]);
-            let mut out = FieldGrad::default();
-            for param in Param::ALL {
-                *out.param_mut(param) = all[shape.range(param)].to_vec();
-            }
-            let stats = shape.packed_len();
-            out.mean2d_norm = all[stats..stats + n].to_vec();
-            out.radius_px = all[stats + n..stats + 2 * n].to_vec();
-            Ok(Some(out))
+            Ok(Some(unpack_grad(&floats(&read[0]), shape)))
         })?;
         let out = match out {
             Some(out) => out,
