@@ -176,6 +176,46 @@ impl BackendChoice {
     }
 }
 
+/// What the wgpu backend does when its device fails during a run: the device is lost (a
+/// driver reset, a removed card, a watchdog), an allocation runs out of device memory, or the
+/// driver reports an error outside a call (`--device-failure`, TOML `device_failure`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeviceFailure {
+    /// The call fails with the reason (default): the field or stage that rendered fails on
+    /// that scene, the run records why and goes on. After a loss every later call fails at
+    /// once with the loss's reason; after an out-of-memory error the next call tries again.
+    #[default]
+    Fail,
+    /// The call is redone on the CPU rasterizer and the device is not used again in the run;
+    /// a training whose device-resident field was lost restarts on the CPU from its start.
+    Cpu,
+}
+
+impl DeviceFailure {
+    /// Every policy, in `--device-failure` order.
+    pub const ALL: [DeviceFailure; 2] = [Self::Fail, Self::Cpu];
+
+    /// The command-line name (`fail`, `cpu`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fail => "fail",
+            Self::Cpu => "cpu",
+        }
+    }
+
+    /// Parses a command-line name.
+    pub fn from_name(name: &str) -> Result<Self, SplatError> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.name() == name.trim())
+            .ok_or_else(|| SplatError::InvalidConfig {
+                name: "device_failure",
+                problem: format!("unknown policy {name:?}; valid policies: fail, cpu"),
+            })
+    }
+}
+
 /// The rasterizer a run renders and trains with: chosen once ([`Backend::select`]) and passed
 /// down to every stage. A new backend is one more variant here (and in [`BackendState`]) plus
 /// its [`Rasterizer`] implementation in its own module.
@@ -226,9 +266,10 @@ impl Backend {
 
     #[cfg(feature = "wgpu")]
     fn open_wgpu() -> Result<Self, SplatError> {
-        crate::gpu::WgpuRasterizer::open(
+        crate::gpu::WgpuRasterizer::open_with_fault(
             &crate::gpu::AdapterRequest::from_env(),
             RasterConfig::DEFAULT,
+            crate::gpu::Fault::from_env()?,
         )
         .map(Self::Wgpu)
     }
@@ -271,6 +312,68 @@ impl Backend {
         }
     }
 
+    /// The backend with `policy` for a failing device ([`DeviceFailure`]); the CPU backend
+    /// has no device and is returned as it is.
+    pub fn with_device_failure(self, policy: DeviceFailure) -> Self {
+        match self {
+            Self::Cpu(c) => {
+                let _ = policy;
+                Self::Cpu(c)
+            }
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(mut r) => {
+                r.on_failure = policy;
+                Self::Wgpu(r)
+            }
+        }
+    }
+
+    /// The backend's policy for a failing device (`fail` for the CPU backend, which has none).
+    pub fn device_failure_policy(&self) -> DeviceFailure {
+        match self {
+            Self::Cpu(_) => DeviceFailure::Fail,
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(r) => r.on_failure,
+        }
+    }
+
+    /// Why the backend's device is out of use (lost, or given up after an error under
+    /// [`DeviceFailure::Cpu`]); `None` while it is usable and for the CPU backend.
+    pub fn device_failure(&self) -> Option<String> {
+        match self {
+            Self::Cpu(_) => None,
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(r) => r.context().failure(),
+        }
+    }
+
+    /// The wgpu backend's count of renders and backwards redone on the CPU rasterizer because
+    /// the device had failed ([`DeviceFailure::Cpu`]); `None` for the CPU backend.
+    pub fn device_failovers(&self) -> Option<(usize, usize)> {
+        match self {
+            Self::Cpu(_) => None,
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu(r) => Some(r.context().failovers()),
+        }
+    }
+
+    /// Runs `work` (a training on this backend) and, when it failed because the device failed
+    /// during it and the policy is [`DeviceFailure::Cpu`], runs it once more: the backend now
+    /// renders on the CPU and [`Backend::resident_training`] gives `None`, so the second run
+    /// is a whole training on the CPU. Otherwise returns `work`'s result as it is.
+    pub fn retry_on_cpu<T, E>(&self, mut work: impl FnMut() -> Result<T, E>) -> Result<T, E> {
+        let usable_before = self.device_failure().is_none();
+        let first = work();
+        if first.is_err()
+            && usable_before
+            && self.device_failure_policy() == DeviceFailure::Cpu
+            && self.device_failure().is_some()
+        {
+            return work();
+        }
+        first
+    }
+
     /// The rasterizer settings (culling, low-pass, checks). Every backend has them; the
     /// frozen-geometry latent path of [`crate::contrib`], which is CPU code whatever the
     /// backend, composites with them.
@@ -296,7 +399,8 @@ pub enum ResidentTraining {
 
 impl Backend {
     /// A device-resident training of `field` with Adam `config`: `None` for the CPU backend
-    /// (its callers step the host field with [`crate::optim::Adam`]).
+    /// (its callers step the host field with [`crate::optim::Adam`]), and for a wgpu device
+    /// out of use under [`DeviceFailure::Cpu`].
     pub fn resident_training(
         &self,
         field: &GaussianField,
@@ -307,10 +411,17 @@ impl Backend {
                 let _ = (field, config);
                 Ok(None)
             }
+            // A device out of use: the host under the CPU policy, else the reason.
             #[cfg(feature = "wgpu")]
-            Self::Wgpu(r) => Ok(Some(ResidentTraining::Wgpu(
-                crate::gpu::DeviceTraining::new(r, field, config)?,
-            ))),
+            Self::Wgpu(r) => match crate::gpu::DeviceTraining::new(r, field, config) {
+                Ok(t) => Ok(Some(ResidentTraining::Wgpu(t))),
+                Err(SplatError::Gpu { .. })
+                    if r.on_failure == DeviceFailure::Cpu && r.context().failure().is_some() =>
+                {
+                    Ok(None)
+                }
+                Err(e) => Err(e),
+            },
         }
     }
 }

@@ -38,7 +38,8 @@ pub mod sh;
 pub mod sparse_adam;
 
 pub use backend::{
-    Backend, BackendChoice, BackendState, CpuRasterizer, Rasterizer, ResidentTraining,
+    Backend, BackendChoice, BackendState, CpuRasterizer, DeviceFailure, Rasterizer,
+    ResidentTraining,
 };
 pub use camera::Camera;
 pub use channels::{Channel, ChannelSet, RenderOutput};

@@ -23,35 +23,15 @@
 
 mod common;
 
-use splat::gpu::{AdapterRequest, WgpuRasterizer};
+use splat::gpu::WgpuRasterizer;
 use splat::optim::{Adam, AdamConfig};
 use splat::{
-    Camera, Channel, ChannelSet, CpuRasterizer, FieldGrad, GaussianField, Param, RasterConfig,
-    Rasterizer, RenderOutput,
+    Camera, Channel, ChannelSet, CpuRasterizer, FieldGrad, GaussianField, Param, Rasterizer,
+    RenderOutput,
 };
 
 fn open() -> Option<WgpuRasterizer> {
-    let mut tries = vec![AdapterRequest::from_env()];
-    if tries[0] == AdapterRequest::Hardware {
-        tries.push(AdapterRequest::Named("llvmpipe".into()));
-    }
-    let mut last = String::new();
-    for request in tries {
-        match WgpuRasterizer::open(&request, RasterConfig::default()) {
-            Ok(r) => {
-                println!(
-                    "wgpu adapter: {} (f32 atomics: {}; backward on the device: {})",
-                    r.context().adapter_name(),
-                    r.context().has_float_atomics(),
-                    r.context().backward_on_device()
-                );
-                return Some(r);
-            }
-            Err(e) => last = e.to_string(),
-        }
-    }
-    println!("skipped: no wgpu adapter ({last})");
-    None
+    common::open_gpu(None)
 }
 
 /// `max |a - b| / max |b|` (0 for two empty or all-zero arrays).

@@ -35,6 +35,14 @@
 //! sums are float atomics (compare-and-swap loops) whose order depends on scheduling, so the
 //! backward is not bit-reproducible from run to run either.
 //!
+//! Device failures: a lost device (the driver's callback, or a poll that fails), an
+//! out-of-memory error and an error the driver reports outside a call are errors of the call
+//! ([`SplatError::Gpu`]), never panics. After a loss the device is out of use: every later
+//! call fails at once with the loss's reason ([`GpuContext::failure`]). With
+//! [`crate::DeviceFailure::Cpu`] ([`WgpuRasterizer::on_failure`]) a failed call is redone on
+//! the CPU rasterizer instead and the device is given up for the rest of the run. [`FAULT_ENV`]
+//! injects such a failure, for tests of that path.
+//!
 //! Through [`crate::Rasterizer`] the field is uploaded at every forward and the gradients come
 //! back to the host, where the optimiser (Adam) runs, as with the CPU backend. A training loop
 //! that wants neither uses [`DeviceTraining`] (via [`crate::Backend::resident_training`]): the
@@ -45,8 +53,6 @@
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-
-use wgpu::util::DeviceExt as _;
 
 use crate::camera::Camera;
 use crate::channels::{ChannelSet, FeatureLayout, RenderOutput};
@@ -62,6 +68,50 @@ pub use resident::DeviceTraining;
 /// name, e.g. `llvmpipe` for Mesa's software Vulkan); without it only hardware adapters are
 /// taken.
 pub const ADAPTER_ENV: &str = "GGBENCH_WGPU_ADAPTER";
+
+/// The environment variable that injects a device failure ([`Fault`]) into the backend a
+/// `bench` run opens: `lose-after:N` or `oom-after:N`. For tests of the failure path.
+pub const FAULT_ENV: &str = "GGBENCH_WGPU_FAULT";
+
+/// A device failure injected at the device's N-th queue submission (counted from 1 over the
+/// context's life), for tests of the failure path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    /// Destroys the device (`wgpu::Device::destroy`): a real loss, every later use fails.
+    LoseAfter(usize),
+    /// Fails that one submission as out of device memory; the device stays usable.
+    OomAfter(usize),
+}
+
+impl Fault {
+    /// Parses `lose-after:N` or `oom-after:N` (N >= 1).
+    pub fn parse(text: &str) -> Result<Self, SplatError> {
+        let bad = || {
+            gpu_error(format!(
+                "{FAULT_ENV}={text:?} is not a fault: expected lose-after:N or oom-after:N \
+                 with N >= 1"
+            ))
+        };
+        let (kind, count) = text.trim().split_once(':').ok_or_else(bad)?;
+        let count: usize = count.trim().parse().map_err(|_| bad())?;
+        if count == 0 {
+            return Err(bad());
+        }
+        match kind.trim() {
+            "lose-after" => Ok(Self::LoseAfter(count)),
+            "oom-after" => Ok(Self::OomAfter(count)),
+            _ => Err(bad()),
+        }
+    }
+
+    /// [`FAULT_ENV`] when set and non-empty.
+    pub fn from_env() -> Result<Option<Self>, SplatError> {
+        match std::env::var(FAULT_ENV) {
+            Ok(text) if !text.trim().is_empty() => Self::parse(&text).map(Some),
+            _ => Ok(None),
+        }
+    }
+}
 
 const COMMON: &str = include_str!("common.wgsl");
 /// The backward's float adds with native f32 atomics, and with compare-and-swap loops.
@@ -167,6 +217,25 @@ pub struct GpuContext {
     kernels: Mutex<HashMap<usize, Arc<Kernels>>>,
     /// The `adam` kernel of device-resident training, compiled on first use.
     adam: Mutex<Option<wgpu::ComputePipeline>>,
+    /// Why the device is out of use (lost, or given up under [`crate::DeviceFailure::Cpu`]);
+    /// shared with the device-lost and uncaptured-error callbacks.
+    failure: Arc<Mutex<Option<String>>>,
+    /// Calls redone on the CPU because the device had failed (forwards, backwards).
+    failover_forwards: AtomicUsize,
+    failover_backwards: AtomicUsize,
+    /// Queue submissions so far, and the injected fault.
+    submissions: AtomicUsize,
+    fault: Option<Fault>,
+}
+
+/// Records `reason` as why the device is out of use, unless one is recorded already.
+fn record_failure(slot: &Mutex<Option<String>>, reason: String) {
+    let mut slot = slot
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if slot.is_none() {
+        *slot = Some(reason);
+    }
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -191,6 +260,14 @@ impl GpuContext {
     /// Opens the adapter `request` names. Fails with the list of adapters tried when none
     /// fits.
     pub fn open(request: &AdapterRequest) -> Result<Self, SplatError> {
+        Self::open_with_fault(request, None)
+    }
+
+    /// [`Self::open`] with `fault` injected (tests of the failure path).
+    pub fn open_with_fault(
+        request: &AdapterRequest,
+        fault: Option<Fault>,
+    ) -> Result<Self, SplatError> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
         let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY));
         let tried: Vec<String> = adapters.iter().map(|a| describe(&a.get_info())).collect();
@@ -247,6 +324,30 @@ impl GpuContext {
             ..Default::default()
         }))
         .map_err(|e| gpu_error(format!("opening {}: {e}", describe(&info))))?;
+        let failure = Arc::new(Mutex::new(None));
+        let lost = failure.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            let mut text = format!("device lost ({reason:?})");
+            if !message.trim().is_empty() {
+                text += &format!(": {}", message.trim());
+            }
+            if let (wgpu::DeviceLostReason::Destroyed, Some(Fault::LoseAfter(n))) = (reason, fault)
+            {
+                text += &format!(", destroyed by {FAULT_ENV}=lose-after:{n}");
+            }
+            record_failure(&lost, text);
+        });
+        // wgpu's default handler panics; an error outside our scopes puts the device out of use.
+        let uncaptured = failure.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            record_failure(
+                &uncaptured,
+                format!(
+                    "device error outside a call: {}",
+                    e.to_string().replace('\n', " ")
+                ),
+            );
+        }));
         Ok(Self {
             device,
             queue,
@@ -256,7 +357,70 @@ impl GpuContext {
             cpu_backwards: AtomicUsize::new(0),
             kernels: Mutex::new(HashMap::new()),
             adam: Mutex::new(None),
+            failure,
+            failover_forwards: AtomicUsize::new(0),
+            failover_backwards: AtomicUsize::new(0),
+            submissions: AtomicUsize::new(0),
+            fault,
         })
+    }
+
+    /// Why the device is out of use: lost (its reason), or given up after an error under
+    /// [`crate::DeviceFailure::Cpu`]; `None` while it is usable.
+    pub fn failure(&self) -> Option<String> {
+        self.failure
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
+    }
+
+    /// Puts the device out of use for `reason` (kept if one is recorded already).
+    pub(crate) fn give_up(&self, reason: String) {
+        record_failure(&self.failure, reason);
+    }
+
+    /// How many forwards and backwards were redone on the CPU because the device had failed.
+    pub fn failovers(&self) -> (usize, usize) {
+        (
+            self.failover_forwards.load(Ordering::Relaxed),
+            self.failover_backwards.load(Ordering::Relaxed),
+        )
+    }
+
+    /// `Ok` while the device is usable, else the error every call then fails with.
+    fn usable(&self) -> Result<(), SplatError> {
+        match self.failure() {
+            None => Ok(()),
+            Some(reason) => Err(gpu_error(format!(
+                "the device {} is out of use: {reason}",
+                self.adapter_name()
+            ))),
+        }
+    }
+
+    /// Submits `commands` to the queue, once the device is known usable; the injected
+    /// [`Fault`] strikes here.
+    fn submit(&self, commands: wgpu::CommandBuffer) -> Result<(), SplatError> {
+        self.usable()?;
+        let count = self.submissions.fetch_add(1, Ordering::Relaxed) + 1;
+        match self.fault {
+            // The loss comes while the work is in flight, as a real one would: wgpu's callback
+            // and the wait that follows report it.
+            Some(Fault::LoseAfter(n)) if n == count => {
+                self.queue.submit([commands]);
+                self.device.destroy();
+                return Ok(());
+            }
+            Some(Fault::OomAfter(n)) if n == count => {
+                return Err(gpu_error(format!(
+                    "out of device memory (injected by {FAULT_ENV}=oom-after:{n} at \
+                     submission {n})"
+                )));
+            }
+            _ => {}
+        }
+        self.queue.submit([commands]);
+        Ok(())
     }
 
     /// The adapter, as `name (backend, device type)`.
@@ -383,24 +547,32 @@ impl GpuContext {
     }
 
     fn storage(&self, label: &str, bytes: &[u8]) -> wgpu::Buffer {
-        // Bindings must not be empty: pad to one 16-byte block.
-        let padded;
-        let contents = if bytes.len() < 16 {
-            let mut v = bytes.to_vec();
-            v.resize(16, 0);
-            padded = v;
-            &padded[..]
+        self.buffer_with(
+            label,
+            bytes,
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        )
+    }
+
+    /// A buffer of `usage` holding `bytes` (zero-padded to at least 16 bytes, a multiple of
+    /// 4), written through the queue: wgpu panics on a buffer mapped at creation once the
+    /// device is lost, while a queued write reports an error.
+    fn buffer_with(&self, label: &str, bytes: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+        let size = bytes.len().max(16).next_multiple_of(4);
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: size as u64,
+            usage: usage | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        if bytes.len().is_multiple_of(4) {
+            self.queue.write_buffer(&buffer, 0, bytes);
         } else {
-            bytes
-        };
-        self.device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents,
-                usage: wgpu::BufferUsages::STORAGE
-                    | wgpu::BufferUsages::COPY_SRC
-                    | wgpu::BufferUsages::COPY_DST,
-            })
+            let mut padded = bytes.to_vec();
+            padded.resize(bytes.len().next_multiple_of(4), 0);
+            self.queue.write_buffer(&buffer, 0, &padded);
+        }
+        buffer
     }
 
     fn zeroed(&self, label: &str, bytes: usize) -> wgpu::Buffer {
@@ -487,13 +659,25 @@ impl GpuContext {
                 (dst, len)
             })
             .collect();
-        self.queue.submit([encoder.finish()]);
+        self.submit(encoder.finish())?;
+        let (sender, mapped) = std::sync::mpsc::channel();
         for (buffer, _) in &staging {
-            buffer.map_async(wgpu::MapMode::Read, .., |_| {});
+            let sender = sender.clone();
+            buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+                let _ = sender.send(r);
+            });
         }
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| gpu_error(format!("waiting for the device: {e}")))?;
+        drop(sender);
+        if let Err(e) = self.device.poll(wgpu::PollType::wait_indefinitely()) {
+            // A poll fails when the device is lost: out of use from now on.
+            self.give_up(format!("waiting for the device failed: {e}"));
+            return Err(gpu_error(format!("waiting for the device: {e}")));
+        }
+        // A loss during the wait (reported by the callback) fails the reads.
+        self.usable()?;
+        for r in mapped.try_iter() {
+            r.map_err(|e| gpu_error(format!("mapping a result for reading: {e}")))?;
+        }
         staging
             .iter()
             .map(|(buffer, len)| {
@@ -520,6 +704,11 @@ impl GpuContext {
         let result = work();
         let validation = pollster::block_on(validation.pop());
         let oom = pollster::block_on(oom.pop());
+        // A loss during the work explains whatever else went wrong.
+        self.usable().map_err(|e| match e {
+            SplatError::Gpu { problem } => gpu_error(format!("{what}: {problem}")),
+            e => e,
+        })?;
         if let Some(e) = oom {
             return Err(gpu_error(format!("{what}: out of device memory: {e}")));
         }
@@ -794,6 +983,8 @@ pub struct WgpuRasterizer {
     context: Arc<GpuContext>,
     /// Rasterizer settings.
     pub config: RasterConfig,
+    /// What a call does when the device fails (default [`crate::DeviceFailure::Fail`]).
+    pub on_failure: crate::DeviceFailure,
 }
 
 fn floats(bytes: &[u8]) -> Vec<f32> {
@@ -803,10 +994,41 @@ fn floats(bytes: &[u8]) -> Vec<f32> {
 impl WgpuRasterizer {
     /// A rasterizer on the adapter `request` names.
     pub fn open(request: &AdapterRequest, config: RasterConfig) -> Result<Self, SplatError> {
+        Self::open_with_fault(request, config, None)
+    }
+
+    /// [`Self::open`] with `fault` injected (tests of the failure path).
+    pub fn open_with_fault(
+        request: &AdapterRequest,
+        config: RasterConfig,
+        fault: Option<Fault>,
+    ) -> Result<Self, SplatError> {
         Ok(Self {
-            context: Arc::new(GpuContext::open(request)?),
+            context: Arc::new(GpuContext::open_with_fault(request, fault)?),
             config,
+            on_failure: crate::DeviceFailure::default(),
         })
+    }
+
+    /// Under [`crate::DeviceFailure::Cpu`], a device error ([`SplatError::Gpu`]) gives the
+    /// device up for the rest of the run; returns the error as it is.
+    pub(crate) fn note_error(&self, e: SplatError) -> SplatError {
+        if self.on_failure == crate::DeviceFailure::Cpu
+            && let SplatError::Gpu { problem } = &e
+        {
+            self.context
+                .give_up(format!("given up after an error: {problem}"));
+        }
+        e
+    }
+
+    /// `Ok` when the device call's error `e` is to be redone on the CPU (a device error under
+    /// [`crate::DeviceFailure::Cpu`], which gives the device up), else `Err(e)`.
+    fn fail_over(&self, e: SplatError) -> Result<(), SplatError> {
+        match self.note_error(e) {
+            SplatError::Gpu { .. } if self.on_failure == crate::DeviceFailure::Cpu => Ok(()),
+            e => Err(e),
+        }
     }
 
     /// The open device.
@@ -858,172 +1080,187 @@ impl WgpuRasterizer {
                 "{pixel_count} pixels exceed the dispatch limit"
             )));
         }
-        let kernels = ctx.kernels(dim)?;
-        let outcome = ctx.guarded("wgpu forward", || {
-            let params = Params::new(&cam, camera, shape, &layout, pixel_count);
-            let params_buf = ctx
-                .device
-                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("params"),
-                    contents: bytemuck::bytes_of(&params),
-                    usage: wgpu::BufferUsages::UNIFORM,
-                });
-            let field_buf = match &source {
-                FieldSource::Host(field) => {
-                    ctx.storage("field", bytemuck::cast_slice(&pack_field(field)))
-                }
-                FieldSource::Device(buffer, _) => (*buffer).clone(),
-            };
-            let needed_buf = ctx.storage("needed", bytemuck::cast_slice(&needed));
-            let pixels_buf = ctx.storage("pixels", bytemuck::cast_slice(&list));
-            let proj = ctx.zeroed("proj", n * PROJ * 4);
-            let rects = ctx.zeroed("rects", n * 16);
-            let feats = ctx.zeroed("feats", n * dim * 4);
-            let tile_counts = ctx.zeroed("tile counts", tiles * 4);
-            let tile_offsets = ctx.zeroed("tile offsets", (tiles + 1) * 4);
-            let cursors = ctx.zeroed("cursors", tiles * 4);
+        let device = ctx
+            .usable()
+            .and_then(|()| ctx.kernels(dim))
+            .and_then(|kernels| {
+                ctx.guarded("wgpu forward", || {
+                    let params = Params::new(&cam, camera, shape, &layout, pixel_count);
+                    let params_buf = ctx.buffer_with(
+                        "params",
+                        bytemuck::bytes_of(&params),
+                        wgpu::BufferUsages::UNIFORM,
+                    );
+                    let field_buf = match &source {
+                        FieldSource::Host(field) => {
+                            ctx.storage("field", bytemuck::cast_slice(&pack_field(field)))
+                        }
+                        FieldSource::Device(buffer, _) => (*buffer).clone(),
+                    };
+                    let needed_buf = ctx.storage("needed", bytemuck::cast_slice(&needed));
+                    let pixels_buf = ctx.storage("pixels", bytemuck::cast_slice(&list));
+                    let proj = ctx.zeroed("proj", n * PROJ * 4);
+                    let rects = ctx.zeroed("rects", n * 16);
+                    let feats = ctx.zeroed("feats", n * dim * 4);
+                    let tile_counts = ctx.zeroed("tile counts", tiles * 4);
+                    let tile_offsets = ctx.zeroed("tile offsets", (tiles + 1) * 4);
+                    let cursors = ctx.zeroed("cursors", tiles * 4);
 
-            let mut encoder = ctx
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("bin") });
-            let gaussian_groups = (n as u32).div_ceil(WORKGROUP);
-            ctx.dispatch(
-                &mut encoder,
-                &kernels,
-                "project",
-                &[
-                    &params_buf,
-                    &field_buf,
-                    &needed_buf,
-                    &proj,
-                    &rects,
-                    &feats,
-                    &tile_counts,
-                ],
-                gaussian_groups,
-            );
-            let scan = [&params_buf, &tile_counts, &tile_offsets];
-            ctx.dispatch(&mut encoder, &kernels, "scan", &scan, 1);
-            // The total sits at index `tiles`: copy it to the front of a small buffer.
-            let total = ctx.zeroed("total", 4);
-            encoder.copy_buffer_to_buffer(&tile_offsets, (tiles * 4) as u64, &total, 0, 4);
-            let read = ctx.submit_and_read(encoder, &[(&total, 4)])?;
-            let intersections = bytemuck::pod_read_unaligned::<u32>(&read[0][..4]) as usize;
+                    let mut encoder =
+                        ctx.device
+                            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                                label: Some("bin"),
+                            });
+                    let gaussian_groups = (n as u32).div_ceil(WORKGROUP);
+                    ctx.dispatch(
+                        &mut encoder,
+                        &kernels,
+                        "project",
+                        &[
+                            &params_buf,
+                            &field_buf,
+                            &needed_buf,
+                            &proj,
+                            &rects,
+                            &feats,
+                            &tile_counts,
+                        ],
+                        gaussian_groups,
+                    );
+                    let scan = [&params_buf, &tile_counts, &tile_offsets];
+                    ctx.dispatch(&mut encoder, &kernels, "scan", &scan, 1);
+                    // The total sits at index `tiles`: copy it to the front of a small buffer.
+                    let total = ctx.zeroed("total", 4);
+                    encoder.copy_buffer_to_buffer(&tile_offsets, (tiles * 4) as u64, &total, 0, 4);
+                    let read = ctx.submit_and_read(encoder, &[(&total, 4)])?;
+                    let intersections = bytemuck::pod_read_unaligned::<u32>(&read[0][..4]) as usize;
 
-            let entries = ctx.zeroed("entries", intersections * 8);
-            let out_feats = ctx.zeroed("out feats", pixel_count * dim * 4);
-            let pixel_state = ctx.zeroed("pixel state", pixel_count * 8);
-            let status = ctx.zeroed("status", 4);
-            let slice_params: Vec<((usize, usize), wgpu::Buffer)> = slices(dim)
-                .into_iter()
-                .map(|slice| {
-                    let buffer = ctx
-                        .device
-                        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                            label: Some("slice params"),
-                            contents: bytemuck::bytes_of(&params.for_slice(slice)),
-                            usage: wgpu::BufferUsages::UNIFORM,
-                        });
-                    (slice, buffer)
+                    let entries = ctx.zeroed("entries", intersections * 8);
+                    let out_feats = ctx.zeroed("out feats", pixel_count * dim * 4);
+                    let pixel_state = ctx.zeroed("pixel state", pixel_count * 8);
+                    let status = ctx.zeroed("status", 4);
+                    let slice_params: Vec<((usize, usize), wgpu::Buffer)> = slices(dim)
+                        .into_iter()
+                        .map(|slice| {
+                            let buffer = ctx.buffer_with(
+                                "slice params",
+                                bytemuck::bytes_of(&params.for_slice(slice)),
+                                wgpu::BufferUsages::UNIFORM,
+                            );
+                            (slice, buffer)
+                        })
+                        .collect();
+                    let mut encoder =
+                        ctx.device
+                            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                                label: Some("composite"),
+                            });
+                    ctx.dispatch(
+                        &mut encoder,
+                        &kernels,
+                        "emit",
+                        &[
+                            &params_buf,
+                            &proj,
+                            &rects,
+                            &needed_buf,
+                            &tile_offsets,
+                            &cursors,
+                            &entries,
+                        ],
+                        gaussian_groups,
+                    );
+                    let sort = [&params_buf, &tile_offsets, &entries];
+                    ctx.dispatch(&mut encoder, &kernels, "sort_tiles", &sort, tiles as u32);
+                    for (_, slice_buf) in &slice_params {
+                        // The sparse kernel binds the same buffers plus the pixel list.
+                        let mut composite = vec![
+                            slice_buf,
+                            &proj,
+                            &feats,
+                            &tile_offsets,
+                            &entries,
+                            &out_feats,
+                            &pixel_state,
+                        ];
+                        let entry = if sparse {
+                            composite.push(&pixels_buf);
+                            "forward"
+                        } else {
+                            "forward_tile"
+                        };
+                        composite.push(&status);
+                        ctx.dispatch(&mut encoder, &kernels, entry, &composite, groups);
+                    }
+                    let read = ctx.submit_and_read(
+                        encoder,
+                        &[
+                            (&out_feats, pixel_count * dim * 4),
+                            (&pixel_state, pixel_count * 8),
+                            (&status, 4),
+                        ],
+                    )?;
+                    if ctx.is_software() && bytemuck::pod_read_unaligned::<u32>(&read[2][..4]) != 0
+                    {
+                        return Ok(None);
+                    }
+                    let composited = floats(&read[0]);
+                    let states: Vec<u32> = bytemuck::pod_collect_to_vec(&read[1]);
+                    let mut output = RenderOutput::zeros(pixel_count, channels, shape.latent_dim);
+                    for o in 0..pixel_count {
+                        raster::scatter_pixel(
+                            &mut output,
+                            &layout,
+                            o,
+                            &composited[o * dim..(o + 1) * dim],
+                        );
+                        output.alpha[o] = 1.0 - f32::from_bits(states[2 * o]);
+                    }
+                    let state = DeviceState {
+                        layout,
+                        shape,
+                        pixel_count,
+                        sparse,
+                        groups,
+                        check: self.config.check,
+                        kernels: kernels.clone(),
+                        camera: *camera,
+                        channels,
+                        samples: match pixels {
+                            Pixels::Full => None,
+                            Pixels::Sparse(samples) => Some(samples.to_vec()),
+                        },
+                        params: params_buf,
+                        slices: slice_params,
+                        field: field_buf,
+                        proj,
+                        feats,
+                        tile_offsets,
+                        entries,
+                        pixels: pixels_buf,
+                        pixel_state,
+                        intersections,
+                    };
+                    Ok(Some((
+                        output,
+                        GpuState {
+                            inner: StateKind::Device(state),
+                        },
+                    )))
                 })
-                .collect();
-            let mut encoder = ctx
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("composite"),
-                });
-            ctx.dispatch(
-                &mut encoder,
-                &kernels,
-                "emit",
-                &[
-                    &params_buf,
-                    &proj,
-                    &rects,
-                    &needed_buf,
-                    &tile_offsets,
-                    &cursors,
-                    &entries,
-                ],
-                gaussian_groups,
-            );
-            let sort = [&params_buf, &tile_offsets, &entries];
-            ctx.dispatch(&mut encoder, &kernels, "sort_tiles", &sort, tiles as u32);
-            for (_, slice_buf) in &slice_params {
-                // The sparse kernel binds the same buffers plus the pixel list.
-                let mut composite = vec![
-                    slice_buf,
-                    &proj,
-                    &feats,
-                    &tile_offsets,
-                    &entries,
-                    &out_feats,
-                    &pixel_state,
-                ];
-                let entry = if sparse {
-                    composite.push(&pixels_buf);
-                    "forward"
-                } else {
-                    "forward_tile"
-                };
-                composite.push(&status);
-                ctx.dispatch(&mut encoder, &kernels, entry, &composite, groups);
+            });
+        match device {
+            Ok(Some(done)) => return Ok(done),
+            // A software adapter's loop bound would have cut the compositing short: the CPU.
+            Ok(None) => {
+                ctx.cpu_forwards.fetch_add(1, Ordering::Relaxed);
             }
-            let read = ctx.submit_and_read(
-                encoder,
-                &[
-                    (&out_feats, pixel_count * dim * 4),
-                    (&pixel_state, pixel_count * 8),
-                    (&status, 4),
-                ],
-            )?;
-            if ctx.is_software() && bytemuck::pod_read_unaligned::<u32>(&read[2][..4]) != 0 {
-                return Ok(None);
+            // The device failed, under the CPU policy: the CPU.
+            Err(e) => {
+                self.fail_over(e)?;
+                ctx.failover_forwards.fetch_add(1, Ordering::Relaxed);
             }
-            let composited = floats(&read[0]);
-            let states: Vec<u32> = bytemuck::pod_collect_to_vec(&read[1]);
-            let mut output = RenderOutput::zeros(pixel_count, channels, shape.latent_dim);
-            for o in 0..pixel_count {
-                raster::scatter_pixel(&mut output, &layout, o, &composited[o * dim..(o + 1) * dim]);
-                output.alpha[o] = 1.0 - f32::from_bits(states[2 * o]);
-            }
-            let state = DeviceState {
-                layout,
-                shape,
-                pixel_count,
-                sparse,
-                groups,
-                check: self.config.check,
-                kernels: kernels.clone(),
-                camera: *camera,
-                channels,
-                samples: match pixels {
-                    Pixels::Full => None,
-                    Pixels::Sparse(samples) => Some(samples.to_vec()),
-                },
-                params: params_buf,
-                slices: slice_params,
-                field: field_buf,
-                proj,
-                feats,
-                tile_offsets,
-                entries,
-                pixels: pixels_buf,
-                pixel_state,
-                intersections,
-            };
-            Ok(Some((
-                output,
-                GpuState {
-                    inner: StateKind::Device(state),
-                },
-            )))
-        })?;
-        if let Some(done) = outcome {
-            return Ok(done);
         }
-        // A software adapter's loop bound would have cut the compositing short: the CPU.
-        ctx.cpu_forwards.fetch_add(1, Ordering::Relaxed);
         let (field, origin) = match source {
             FieldSource::Host(field) => (std::borrow::Cow::Borrowed(field), None),
             FieldSource::Device(buffer, shape) => (
@@ -1062,24 +1299,33 @@ impl WgpuRasterizer {
         }
         let shape = state.shape;
         let grad_len = shape.grad_len();
-        let out = ctx.guarded("wgpu backward", || {
-            let grad_buf = ctx.zeroed("grad", grad_len * 4);
-            let status = self.submit_backward(state, grad, &grad_buf);
-            let encoder = ctx
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("backward readback"),
-                });
-            let read = ctx.submit_and_read(encoder, &[(&grad_buf, grad_len * 4), (&status, 4)])?;
-            if ctx.is_software() && bytemuck::pod_read_unaligned::<u32>(&read[1][..4]) != 0 {
-                return Ok(None);
-            }
-            Ok(Some(unpack_grad(&floats(&read[0]), shape)))
-        })?;
+        let out = ctx.usable().and_then(|()| {
+            ctx.guarded("wgpu backward", || {
+                let grad_buf = ctx.zeroed("grad", grad_len * 4);
+                let status = self.submit_backward(state, grad, &grad_buf)?;
+                let encoder = ctx
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("backward readback"),
+                    });
+                let read =
+                    ctx.submit_and_read(encoder, &[(&grad_buf, grad_len * 4), (&status, 4)])?;
+                if ctx.is_software() && bytemuck::pod_read_unaligned::<u32>(&read[1][..4]) != 0 {
+                    return Ok(None);
+                }
+                Ok(Some(unpack_grad(&floats(&read[0]), shape)))
+            })
+        });
         let out = match out {
-            Some(out) => out,
+            Ok(Some(out)) => out,
             // A software adapter's loop bound would have cut the walk short: the CPU.
-            None => self.backward_on_cpu(field, state, grad)?,
+            Ok(None) => self.backward_on_cpu(field, state, grad)?,
+            // The device failed, under the CPU policy: the CPU.
+            Err(e) => {
+                self.fail_over(e)?;
+                ctx.failover_backwards.fetch_add(1, Ordering::Relaxed);
+                self.cpu_backward(field, state, grad)?
+            }
         };
         if state.check == CheckMode::Finite {
             out.check_finite(field)?;
@@ -1096,6 +1342,16 @@ impl WgpuRasterizer {
         grad: &RenderOutput,
     ) -> Result<FieldGrad, SplatError> {
         self.context.cpu_backwards.fetch_add(1, Ordering::Relaxed);
+        self.cpu_backward(field, state, grad)
+    }
+
+    /// The backward of a device render on the CPU rasterizer, its forward state rebuilt.
+    fn cpu_backward(
+        &self,
+        field: &GaussianField,
+        state: &DeviceState,
+        grad: &RenderOutput,
+    ) -> Result<FieldGrad, SplatError> {
         let pixels = match &state.samples {
             Some(samples) => Pixels::Sparse(samples),
             None => Pixels::Full,
@@ -1115,7 +1371,7 @@ impl WgpuRasterizer {
         state: &DeviceState,
         grad: &RenderOutput,
         grad_buf: &wgpu::Buffer,
-    ) -> wgpu::Buffer {
+    ) -> Result<wgpu::Buffer, SplatError> {
         let ctx = &*self.context;
         let p = state.pixel_count;
         let dim = state.layout.dim;
@@ -1171,7 +1427,7 @@ impl WgpuRasterizer {
                         label: Some("backward"),
                     }),
             );
-            ctx.queue.submit([done.finish()]);
+            ctx.submit(done.finish())?;
         }
         ctx.dispatch(
             &mut encoder,
@@ -1180,8 +1436,8 @@ impl WgpuRasterizer {
             &[&state.params, &state.field, &state.proj, &rows, grad_buf],
             (n as u32).div_ceil(WORKGROUP),
         );
-        ctx.queue.submit([encoder.finish()]);
-        status
+        ctx.submit(encoder.finish())?;
+        Ok(status)
     }
 }
 

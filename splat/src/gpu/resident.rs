@@ -78,7 +78,8 @@ impl DeviceTraining {
         field.check_finite()?;
         let shape = FieldShape::of(field);
         let ctx = rasterizer.context();
-        let adam = ctx.adam_pipeline()?;
+        ctx.usable()?;
+        let adam = ctx.adam_pipeline().map_err(|e| rasterizer.note_error(e))?;
         ctx.guarded("uploading the field for device training", || {
             let bytes = shape.packed_len() * 4;
             // One uniform per group, rewritten before each step.
@@ -109,6 +110,7 @@ impl DeviceTraining {
                 gradient_pending: false,
             })
         })
+        .map_err(|e| rasterizer.note_error(e))
     }
 
     /// Number of Gaussians.
@@ -192,20 +194,23 @@ impl DeviceTraining {
             grad,
         )?;
         let ctx = self.rasterizer.context();
+        ctx.usable()?;
         let on_device = ctx.backward_on_device()
-            && ctx.guarded("wgpu resident backward", || {
-                let status = self.rasterizer.submit_backward(state, grad, &self.grad);
-                if !ctx.is_software() {
-                    return Ok(true);
-                }
-                let encoder = ctx
-                    .device
-                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                        label: Some("backward status"),
-                    });
-                let read = ctx.submit_and_read(encoder, &[(&status, 4)])?;
-                Ok(bytemuck::pod_read_unaligned::<u32>(&read[0][..4]) == 0)
-            })?;
+            && ctx
+                .guarded("wgpu resident backward", || {
+                    let status = self.rasterizer.submit_backward(state, grad, &self.grad)?;
+                    if !ctx.is_software() {
+                        return Ok(true);
+                    }
+                    let encoder =
+                        ctx.device
+                            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                                label: Some("backward status"),
+                            });
+                    let read = ctx.submit_and_read(encoder, &[(&status, 4)])?;
+                    Ok(bytemuck::pod_read_unaligned::<u32>(&read[0][..4]) == 0)
+                })
+                .map_err(|e| self.rasterizer.note_error(e))?;
         if !on_device {
             // A software adapter's loop bound would have cut the walk short: the CPU.
             let field = self.field()?;
@@ -221,11 +226,13 @@ impl DeviceTraining {
     fn upload_grad(&mut self, grad: &crate::field::FieldGrad) -> Result<(), SplatError> {
         let ctx = self.rasterizer.context();
         let packed = pack_grad(grad, self.shape);
+        ctx.usable()?;
         ctx.guarded("uploading a host gradient", || {
             ctx.queue
                 .write_buffer(&self.grad, 0, bytemuck::cast_slice(&packed));
             Ok(())
-        })?;
+        })
+        .map_err(|e| self.rasterizer.note_error(e))?;
         self.gradient_pending = true;
         Ok(())
     }
@@ -241,6 +248,7 @@ impl DeviceTraining {
         }
         let (b1, b2, eps) = (self.config.beta1, self.config.beta2, self.config.eps);
         let ctx = self.rasterizer.context();
+        ctx.usable()?;
         ctx.guarded("wgpu Adam step", || {
             let mut encoder = ctx
                 .device
@@ -291,9 +299,9 @@ impl DeviceTraining {
                     (range.len() as u32).div_ceil(WORKGROUP),
                 );
             }
-            ctx.queue.submit([encoder.finish()]);
-            Ok(())
-        })?;
+            ctx.submit(encoder.finish())
+        })
+        .map_err(|e| self.rasterizer.note_error(e))?;
         self.gradient_pending = false;
         Ok(())
     }
@@ -303,7 +311,8 @@ impl DeviceTraining {
         let field = self
             .rasterizer
             .context()
-            .read_field(&self.field, self.shape)?;
+            .read_field(&self.field, self.shape)
+            .map_err(|e| self.rasterizer.note_error(e))?;
         field.check_finite()?;
         Ok(field)
     }

@@ -127,3 +127,31 @@ pub fn weights(seed: u64, count: usize) -> Vec<f32> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..count).map(|_| rng.random_range(-1.0..1.0)).collect()
 }
+
+/// The adapter `GGBENCH_WGPU_ADAPTER` names, else a hardware one, else Mesa's software Vulkan
+/// (`llvmpipe`), with `fault` injected; `None` (and a message) when there is none.
+#[cfg(feature = "wgpu")]
+pub fn open_gpu(fault: Option<splat::gpu::Fault>) -> Option<splat::gpu::WgpuRasterizer> {
+    use splat::gpu::{AdapterRequest, WgpuRasterizer};
+    let mut tries = vec![AdapterRequest::from_env()];
+    if tries[0] == AdapterRequest::Hardware {
+        tries.push(AdapterRequest::Named("llvmpipe".into()));
+    }
+    let mut last = String::new();
+    for request in tries {
+        match WgpuRasterizer::open_with_fault(&request, splat::RasterConfig::default(), fault) {
+            Ok(r) => {
+                println!(
+                    "wgpu adapter: {} (f32 atomics: {}; backward on the device: {})",
+                    r.context().adapter_name(),
+                    r.context().has_float_atomics(),
+                    r.context().backward_on_device()
+                );
+                return Some(r);
+            }
+            Err(e) => last = e.to_string(),
+        }
+    }
+    println!("skipped: no wgpu adapter ({last})");
+    None
+}
