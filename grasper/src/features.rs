@@ -943,8 +943,21 @@ enum LatentState {
     Contributions(Contributions),
 }
 
-/// Trains the features of `variant` on a copy of `geometry` (its latents are replaced).
+/// Trains the features of `variant` on a copy of `geometry` (its latents are replaced). When
+/// the backend's device fails during the training and its policy is
+/// [`splat::DeviceFailure::Cpu`], the training starts again on the CPU
+/// ([`Backend::retry_on_cpu`]).
 pub fn train_features(
+    geometry: &GaussianField,
+    views: &[ViewSupervision<'_>],
+    variant: FeatureVariant,
+    config: &FeatureConfig,
+    backend: &Backend,
+) -> Result<(FeatureField, FeatureStats)> {
+    backend.retry_on_cpu(|| train_features_once(geometry, views, variant, config, backend))
+}
+
+fn train_features_once(
     geometry: &GaussianField,
     views: &[ViewSupervision<'_>],
     variant: FeatureVariant,

@@ -626,8 +626,18 @@ fn init_from_views(views: &[TrainView], config: &GeometryConfig) -> Result<Gauss
     Ok(field)
 }
 
-/// Trains the geometry from the scan frames with the run's rasterizer `backend`.
+/// Trains the geometry from the scan frames with the run's rasterizer `backend`. When the
+/// backend's device fails during the training and its policy is [`splat::DeviceFailure::Cpu`],
+/// the training starts again on the CPU ([`Backend::retry_on_cpu`]).
 pub fn train_geometry(
+    scans: &[&Frame],
+    config: &GeometryConfig,
+    backend: &Backend,
+) -> Result<Geometry> {
+    backend.retry_on_cpu(|| train_geometry_once(scans, config, backend))
+}
+
+fn train_geometry_once(
     scans: &[&Frame],
     config: &GeometryConfig,
     backend: &Backend,

@@ -463,8 +463,34 @@ pub fn region_mask(camera: &Camera, regions_world: &[&[Vec3]], margin_px: f32) -
 /// schedule of `config`. With [`LossRegion::Affected`], the loss gradient is kept only on the
 /// pixels of [`region_mask`] of `regions_world` (the object's points at the start and target
 /// poses); with no region given, the whole image. Returns the stats with `seconds` =
-/// fine-tuning seconds and `moved` 0.
+/// fine-tuning seconds and `moved` 0. When the backend's device fails during the fine-tune and
+/// its policy is [`splat::DeviceFailure::Cpu`], the fine-tune starts again on the CPU from the
+/// field as it was given ([`Backend::retry_on_cpu`]).
 pub fn fine_tune(
+    field: &mut GaussianField,
+    frames: &[&Frame],
+    regions_world: &[&[Vec3]],
+    config: &UpdateConfig,
+    geometry: &GeometryConfig,
+    backend: &Backend,
+) -> Result<UpdateStats> {
+    let retries = backend.device_failure_policy() == splat::DeviceFailure::Cpu
+        && backend.device_failure().is_none();
+    if !retries {
+        return fine_tune_once(field, frames, regions_world, config, geometry, backend);
+    }
+    let start = field.clone();
+    let mut attempts = 0;
+    backend.retry_on_cpu(|| {
+        attempts += 1;
+        if attempts > 1 {
+            *field = start.clone();
+        }
+        fine_tune_once(field, frames, regions_world, config, geometry, backend)
+    })
+}
+
+fn fine_tune_once(
     field: &mut GaussianField,
     frames: &[&Frame],
     regions_world: &[&[Vec3]],

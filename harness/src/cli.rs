@@ -277,6 +277,11 @@ pub struct RunArgs {
     /// CPU), cpu or wgpu [default: auto].
     #[arg(long, value_parser = ["auto", "cpu", "wgpu"])]
     pub backend: Option<String>,
+    /// When the wgpu device is lost or out of memory: fail (the field or stage that hit it
+    /// fails on that scene, with the reason recorded, and the run goes on) or cpu (redo the
+    /// call on the CPU rasterizer and render the rest of the run there) [default: fail].
+    #[arg(long, value_parser = ["fail", "cpu"])]
+    pub device_failure: Option<String>,
     /// Physics engine of the grasp trials: rapier, mujoco, or both (every Table II trial in
     /// both engines from the identical plan, with an agreement table) [default: rapier].
     /// mujoco and both need a build with `--features mujoco` (see the README).
@@ -377,6 +382,9 @@ impl RunArgs {
         }
         if let Some(v) = &self.backend {
             c.backend = BackendChoice::from_name(v)?;
+        }
+        if let Some(v) = &self.device_failure {
+            c.device_failure = splat::DeviceFailure::from_name(v)?;
         }
         if let Some(v) = &self.physics {
             c.physics = crate::config::PhysicsChoice::from_name(v)?;

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use grasper::eval::Table1Config;
 use grasper::features::{FeatureVariant, Supervision};
 use grasper::method::{Method, MethodContext, MethodRegistry};
-use splat::BackendChoice;
+use splat::{BackendChoice, DeviceFailure};
 
 use crate::capture::Resolution;
 use crate::registry::{self, Ablation, ComponentState, TableId};
@@ -72,6 +72,13 @@ pub struct BenchConfig {
     /// part of the hash: backends agree to float tolerance).
     #[serde(default, skip_serializing_if = "is_default_backend")]
     pub backend: BackendChoice,
+    /// What the wgpu backend does when its device is lost or out of memory during a run
+    /// (default: `fail`, the field or stage that hit it fails on that scene with the reason
+    /// and the run goes on; `cpu`: the call is redone on the CPU rasterizer, a training that
+    /// lost its device state restarts there, and the rest of the run renders on the CPU).
+    /// Recorded only when not the default, never part of the hash (as `backend`).
+    #[serde(default, skip_serializing_if = "is_default_device_failure")]
+    pub device_failure: DeviceFailure,
     /// The physics engine(s) of the grasp trials (default: `rapier`; recorded only when not
     /// the default, so it changes the hash only then).
     #[serde(default, skip_serializing_if = "PhysicsChoice::is_default")]
@@ -117,6 +124,10 @@ fn is_zero(x: &f32) -> bool {
 
 fn is_default_backend(b: &BackendChoice) -> bool {
     *b == BackendChoice::default()
+}
+
+fn is_default_device_failure(p: &DeviceFailure) -> bool {
+    *p == DeviceFailure::default()
 }
 
 /// Which physics engine simulates the grasp trials of Tables II and III (`--physics`).
@@ -229,6 +240,7 @@ impl Default for BenchConfig {
             trial_variation: TrialVariation::default(),
             update: grasper::update::UpdateConfig::default(),
             backend: BackendChoice::default(),
+            device_failure: DeviceFailure::default(),
             physics: PhysicsChoice::default(),
             sensor_noise_scale: 1.0,
             model_error_scale: 1.0,
@@ -446,6 +458,7 @@ impl BenchConfig {
         // identity, and whether a folder may be resumed, does not depend on it.
         let mut hashed = self.clone();
         hashed.backend = BackendChoice::default();
+        hashed.device_failure = DeviceFailure::default();
         let text = serde_json::to_string(&(&hashed, stages)).context("serialising the config")?;
         Ok(format!("{:016x}", metrics::stats::stable_hash(&text)))
     }
@@ -545,6 +558,8 @@ pub struct ConfigFile {
     pub update: Option<grasper::update::UpdateConfig>,
     /// Rasterizer backend (`auto`, `cpu` or `wgpu`).
     pub backend: Option<BackendChoice>,
+    /// What the wgpu backend does when its device fails (`fail` or `cpu`).
+    pub device_failure: Option<DeviceFailure>,
     /// Physics engine(s) of the grasp trials (`rapier`, `mujoco` or `both`).
     pub physics: Option<PhysicsChoice>,
     /// Scale of every sensor error term (0 = none, 1 = as configured).
@@ -744,6 +759,9 @@ impl ConfigFile {
         }
         if let Some(v) = self.backend {
             c.backend = v;
+        }
+        if let Some(v) = self.device_failure {
+            c.device_failure = v;
         }
         if let Some(v) = self.physics {
             c.physics = v;

@@ -171,10 +171,22 @@ fn perception_markdown(config: &RunConfig, r: &RunResults) -> String {
 }
 
 fn failures_markdown(r: &RunResults) -> String {
-    if r.failures.is_empty() {
-        return "No stage failed.\n".into();
+    let mut notes = String::new();
+    for n in &r.backend_notes {
+        let _ = writeln!(
+            notes,
+            "\nRasterizer device, {} ({}): {}",
+            n.scene, n.stage, n.note
+        );
     }
-    let mut s = String::from("| scene | stage | method | reason |\n|---|---|---|---|\n");
+    if r.failures.is_empty() {
+        return format!("No stage failed.\n{notes}");
+    }
+    let mut s = notes;
+    if !s.is_empty() {
+        s += "\n";
+    }
+    s += "| scene | stage | method | reason |\n|---|---|---|---|\n";
     for f in &r.failures {
         let _ = writeln!(
             s,

@@ -242,6 +242,9 @@ pub struct RunResults {
     /// Why a scene lacks a figure it would show, scene by scene.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub figure_notes: Vec<FigureNote>,
+    /// Where the wgpu device failed, scene by scene (absent when it never did).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub backend_notes: Vec<BackendNote>,
     /// The trained fields written as PLY (`--save-fields`), scene by scene.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub fields: Vec<SavedField>,
@@ -330,6 +333,18 @@ pub struct FigureNote {
     pub kind: FigureKind,
     /// Why there is none (e.g. "no `ours` field: the ours method failed in Table I").
     pub reason: String,
+}
+
+/// What happened to the rasterizer's device on a scene: where the wgpu device was lost or
+/// given up (issue 22), and what the run did about it (`device_failure`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BackendNote {
+    /// Scene name.
+    pub scene: String,
+    /// The stage during which it happened.
+    pub stage: String,
+    /// What happened and what the run did then.
+    pub note: String,
 }
 
 /// A trained field written by `bench run --save-fields`.

@@ -254,7 +254,9 @@ pub fn run_benchmark(
     let config = &opts.config;
     let hash = run_hash(config, stages)?;
     // First, so that a backend that cannot open fails before any folder is touched.
-    let backend = Backend::select(config.backend).context("rasterizer backend")?;
+    let backend = Backend::select(config.backend)
+        .context("rasterizer backend")?
+        .with_device_failure(config.device_failure);
     crate::memory::check_run(config, &opts.registry)?;
     crate::capture::refuse_dangling_link(&opts.out)?;
     let _lock = crate::lock::RunLock::acquire(&opts.out)?;
@@ -466,6 +468,27 @@ pub fn run_benchmark(
             backend.device_name()
         );
         // A hidden bar (stderr not a terminal) prints nothing of its own.
+        if multi.is_hidden() {
+            eprintln!("{message}");
+        } else {
+            multi.println(message).ok();
+        }
+    }
+    if let Some(reason) = backend.device_failure() {
+        let (renders, backwards) = backend.device_failovers().unwrap_or_default();
+        let message = match backend.device_failure_policy() {
+            splat::DeviceFailure::Fail => format!(
+                "bench: the rasterizer device {} failed: {reason}; the fields and stages that \
+                 needed it failed (see the failures in results.json; --device-failure cpu \
+                 redoes them on the CPU)",
+                backend.device_name()
+            ),
+            splat::DeviceFailure::Cpu => format!(
+                "bench: the rasterizer device {} failed: {reason}; {renders} renders and \
+                 {backwards} backwards were redone on the CPU rasterizer (device_failure = cpu)",
+                backend.device_name()
+            ),
+        };
         if multi.is_hidden() {
             eprintln!("{message}");
         } else {
@@ -729,6 +752,7 @@ fn run_scene(
     let figures_dir = ctx.out.join(FIGURES_DIR).join(&ctx.scene.name);
     let mut products = SceneProducts::default();
     let mut fields_saved = false;
+    let mut device_failed = ctx.backend.device_failure().is_some();
     for (i, (stage, bar)) in stages.iter().zip(bars).enumerate() {
         let t = Instant::now();
         bar.set_message(ctx.scene.name.clone());
@@ -759,6 +783,7 @@ fn run_scene(
             };
             stage.run(&input, out)
         })?;
+        note_device_failure(ctx.backend, stage.name(), &mut device_failed, &mut result);
         stage_done(stage.name(), t.elapsed().as_secs_f64());
         bar.inc(1);
         // `--save-fields`: every field, as soon as Table I built them (before they are freed).
@@ -782,6 +807,37 @@ fn run_scene(
     }
     result.seconds = started.elapsed().as_secs_f64();
     Ok(result)
+}
+
+/// Records on `result` that the backend's device failed during `stage` (the first stage after
+/// which [`Backend::device_failure`] is set; `failed` tracks that), with what the run did.
+fn note_device_failure(
+    backend: &Backend,
+    stage: &str,
+    failed: &mut bool,
+    result: &mut SceneResult,
+) {
+    if *failed {
+        return;
+    }
+    let Some(reason) = backend.device_failure() else {
+        return;
+    };
+    *failed = true;
+    let then = match backend.device_failure_policy() {
+        splat::DeviceFailure::Fail => {
+            "the call that hit it failed (see failures); every later call of the run fails at once"
+        }
+        splat::DeviceFailure::Cpu => {
+            "device_failure = cpu: the call was redone on the CPU rasterizer (a training from its \
+             start) and the rest of the run renders there"
+        }
+    };
+    result.backend_notes.push(BackendNote {
+        scene: result.scene.clone(),
+        stage: stage.to_owned(),
+        note: format!("{} failed: {reason}; {then}", backend.device_name()),
+    });
 }
 
 /// The run's remaining time, from the stage times this invocation measured: for the scene in
@@ -882,6 +938,7 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
     let mut failures = Vec::new();
     let mut figures = Vec::new();
     let mut figure_notes = Vec::new();
+    let mut backend_notes = Vec::new();
     let mut saved_fields = Vec::new();
     let mut timings = Timings::default();
     let mut per_scene = Vec::new();
@@ -898,6 +955,7 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
         failures.extend(r.failures.iter().cloned());
         figures.extend(r.figures.iter().cloned());
         figure_notes.extend(r.figure_notes.iter().cloned());
+        backend_notes.extend(r.backend_notes.iter().cloned());
         saved_fields.extend(r.fields.iter().cloned());
         timings.total_seconds += r.seconds;
         timings.per_scene.insert(r.scene.clone(), r.seconds);
@@ -964,6 +1022,7 @@ pub fn aggregate(out: &Path) -> anyhow::Result<RunResults> {
         failures,
         figures,
         figure_notes,
+        backend_notes,
         fields: saved_fields,
         detail,
         timings,

@@ -72,6 +72,9 @@ pub struct SceneResult {
     /// The trained fields written as PLY (`--save-fields`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub fields: Vec<crate::results::SavedField>,
+    /// Where the wgpu device failed during this scene, and what the run did then.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub backend_notes: Vec<crate::results::BackendNote>,
     /// Stages that completed, in order.
     pub stages_completed: Vec<String>,
     /// Wall time per stage (s), `capture` included.

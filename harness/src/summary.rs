@@ -135,6 +135,9 @@ pub fn run_summary(r: &RunResults, out: &Path, computed: usize, resumed: usize) 
             }
         }
     }
+    for n in &r.backend_notes {
+        let _ = writeln!(s, "Rasterizer device: {} {}: {}", n.scene, n.stage, n.note);
+    }
     if r.failures.is_empty() {
         s += "Failures: none.\n";
     } else {

@@ -911,6 +911,7 @@ mod tests {
             failures: Vec::new(),
             figures: Vec::new(),
             figure_notes: Vec::new(),
+            backend_notes: Vec::new(),
             fields: Vec::new(),
             detail: Detail {
                 query_records: records,

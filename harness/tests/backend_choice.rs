@@ -217,6 +217,148 @@ fn fields_train_on_the_device_and_follow_the_cpu() {
 /// in minutes (the full smoke preset takes about half an hour on llvmpipe): every method's
 /// mIoU and localisation accuracy on wgpu lie inside the CPU's 95 % bootstrap CI, widened by
 /// one record's weight (the backends agree to float rounding, which can flip one record).
+/// `bench run --preset smoke --tables 1 --resolution 160x120` on `backend` into a fresh
+/// folder under `tmp`, with `env` set; returns `results.json`.
+#[cfg(feature = "wgpu")]
+fn smoke_table1(
+    tmp: &std::path::Path,
+    name: &str,
+    backend: &[&str],
+    env: &[(&str, &str)],
+) -> serde_json::Value {
+    let out = tmp.join(name);
+    let o = bench()
+        .args([
+            "run",
+            "--preset",
+            "smoke",
+            "--tables",
+            "1",
+            "--resolution",
+            "160x120",
+            "--backend",
+        ])
+        .args(backend)
+        .arg("--out")
+        .arg(&out)
+        .envs(env.iter().copied())
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+/// The CPU run of [`smoke_table1`], made once for the tests of this file that compare with it.
+#[cfg(feature = "wgpu")]
+fn cpu_smoke_table1() -> &'static serde_json::Value {
+    static RUN: std::sync::OnceLock<serde_json::Value> = std::sync::OnceLock::new();
+    RUN.get_or_init(|| {
+        let tmp = tempfile::tempdir().unwrap();
+        smoke_table1(tmp.path(), "cpu", &["cpu"], &[])
+    })
+}
+
+/// A Table I row without its timings (which differ from run to run).
+#[cfg(feature = "wgpu")]
+fn untimed(row: &serde_json::Value) -> serde_json::Value {
+    let mut row = row.clone();
+    if let Some(o) = row.as_object_mut() {
+        o.retain(|k, _| !k.ends_with("_s") && !k.ends_with("_seconds"));
+    }
+    row
+}
+
+/// A device lost during the geometry training (injected: `GGBENCH_WGPU_FAULT=lose-after:40`
+/// destroys the device at its 40th queue submission). With the default `--device-failure
+/// fail` the run goes on: every field method fails on the scene with the loss as its reason,
+/// the per-view methods keep the CPU run's rows, and the scene records where the device
+/// failed. With `--device-failure cpu` the training restarts on the CPU and Table I is the CPU
+/// run's, timings aside.
+#[cfg(feature = "wgpu")]
+#[test]
+fn a_lost_device_fails_its_fields_or_falls_back_to_the_cpu() {
+    if let Err(e) = splat::Backend::select(splat::BackendChoice::Wgpu) {
+        println!("skipped: no wgpu adapter ({e})");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let fault = [("GGBENCH_WGPU_FAULT", "lose-after:40")];
+    let cpu = cpu_smoke_table1();
+    let rows = |r: &serde_json::Value| -> Vec<serde_json::Value> {
+        r["table1"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(untimed)
+            .collect()
+    };
+    let notes = |r: &serde_json::Value| r["backend_notes"].as_array().cloned().unwrap_or_default();
+
+    let failed = smoke_table1(tmp.path(), "fail", &["wgpu"], &fault);
+    let failures = failed["failures"].as_array().unwrap();
+    println!("fail policy: {} failures", failures.len());
+    assert!(!failures.is_empty(), "the field methods fail");
+    for f in failures {
+        let reason = f["reason"].as_str().unwrap();
+        assert!(
+            f["stage"] == "table1" && f["method"].is_string() && reason.contains("device lost"),
+            "{f}"
+        );
+    }
+    let failed_methods: Vec<&str> = failures
+        .iter()
+        .map(|f| f["method"].as_str().unwrap())
+        .collect();
+    assert!(failed_methods.contains(&"ours"), "{failed_methods:?}");
+    // The rows that remain are the per-view methods', as on the CPU.
+    let kept = rows(&failed);
+    assert!(!kept.is_empty(), "the per-view methods still have rows");
+    for row in &kept {
+        let method = row["method"].as_str().unwrap();
+        assert!(!failed_methods.contains(&method), "{method}");
+        let on_cpu = rows(cpu)
+            .into_iter()
+            .find(|c| c["method"] == row["method"])
+            .unwrap_or_else(|| panic!("{method} has no CPU row"));
+        assert_eq!(row, &on_cpu, "{method}");
+    }
+    let fail_notes = notes(&failed);
+    assert_eq!(fail_notes.len(), 1, "{fail_notes:?}");
+    assert!(
+        fail_notes[0]["note"]
+            .as_str()
+            .unwrap()
+            .contains("device lost")
+    );
+
+    let fell_back = smoke_table1(
+        tmp.path(),
+        "fallback",
+        &["wgpu", "--device-failure", "cpu"],
+        &fault,
+    );
+    assert_eq!(
+        fell_back["failures"].as_array().map(Vec::len),
+        Some(0),
+        "{}",
+        fell_back["failures"]
+    );
+    assert_eq!(rows(&fell_back), rows(cpu), "Table I is the CPU run's");
+    let cpu_notes = notes(&fell_back);
+    assert_eq!(cpu_notes.len(), 1, "{cpu_notes:?}");
+    let note = cpu_notes[0]["note"].as_str().unwrap();
+    println!("cpu policy: {note}");
+    assert!(
+        note.contains("device lost") && note.contains("redone on the CPU"),
+        "{note}"
+    );
+}
+
 #[cfg(feature = "wgpu")]
 #[test]
 fn smoke_table1_on_wgpu_lies_inside_the_cpu_intervals() {
@@ -225,34 +367,10 @@ fn smoke_table1_on_wgpu_lies_inside_the_cpu_intervals() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
-    let run = |backend: &str| -> serde_json::Value {
-        let out = tmp.path().join(backend);
-        let o = bench()
-            .args([
-                "run",
-                "--preset",
-                "smoke",
-                "--tables",
-                "1",
-                "--resolution",
-                "160x120",
-            ])
-            .args(["--backend", backend, "--out"])
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "{backend}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        let text = std::fs::read_to_string(out.join("results.json")).unwrap();
-        serde_json::from_str(&text).unwrap()
-    };
-    let cpu = run("cpu");
-    let gpu = run("wgpu");
+    let cpu = cpu_smoke_table1();
+    let gpu = smoke_table1(tmp.path(), "wgpu", &["wgpu"], &[]);
     let rows = |r: &serde_json::Value| r["table1"].as_array().unwrap().clone();
-    let (cpu_rows, gpu_rows) = (rows(&cpu), rows(&gpu));
+    let (cpu_rows, gpu_rows) = (rows(cpu), rows(&gpu));
     assert_eq!(cpu_rows.len(), gpu_rows.len(), "the same methods");
     assert!(!cpu_rows.is_empty());
     for (c, g) in cpu_rows.iter().zip(&gpu_rows) {
