@@ -417,6 +417,28 @@ pub fn run_benchmark(
             }
             continue;
         }
+        // Under `device_failure = fail`, a scene after the device was lost is not run but left
+        // unfinished, so that a rerun on a working device computes it (the scene where the
+        // device failed keeps its failures and the note).
+        if backend.device_failure_policy() == splat::DeviceFailure::Fail
+            && let Some(reason) = backend.device_failure()
+        {
+            unfinished.push(Unfinished {
+                scene: scene.name.clone(),
+                stage: "start".into(),
+                reason: format!(
+                    "not run: the rasterizer device {} is out of use ({reason})",
+                    backend.device_name()
+                ),
+            });
+            for b in [&scenes_bar, &capture_bar, &perception_bar]
+                .into_iter()
+                .chain(&bars)
+            {
+                b.inc(1);
+            }
+            continue;
+        }
         scenes_bar.set_message(format!("{}  {}", scene.name, eta.message()));
         let ctx = SceneCtx {
             index: *index,
@@ -478,9 +500,10 @@ pub fn run_benchmark(
         let (renders, backwards) = backend.device_failovers().unwrap_or_default();
         let message = match backend.device_failure_policy() {
             splat::DeviceFailure::Fail => format!(
-                "bench: the rasterizer device {} failed: {reason}; the fields and stages that \
-                 needed it failed (see the failures in results.json; --device-failure cpu \
-                 redoes them on the CPU)",
+                "bench: the rasterizer device {} failed: {reason}; on that scene the fields and \
+                 stages that needed it failed (its failures say why), later scenes are left \
+                 unfinished for a rerun (--device-failure cpu redoes such calls on the CPU \
+                 instead)",
                 backend.device_name()
             ),
             splat::DeviceFailure::Cpu => format!(

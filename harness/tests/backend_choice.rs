@@ -212,11 +212,6 @@ fn fields_train_on_the_device_and_follow_the_cpu() {
     }
 }
 
-/// Table I of the smoke scene with `--backend wgpu` against `--backend cpu` (the table-level
-/// parity check), at a 160 x 120 capture (80 x 60 training), so that a software adapter runs it
-/// in minutes (the full smoke preset takes about half an hour on llvmpipe): every method's
-/// mIoU and localisation accuracy on wgpu lie inside the CPU's 95 % bootstrap CI, widened by
-/// one record's weight (the backends agree to float rounding, which can flip one record).
 /// `bench run --preset smoke --tables 1 --resolution 160x120` on `backend` into a fresh
 /// folder under `tmp`, with `env` set; returns `results.json`.
 #[cfg(feature = "wgpu")]
@@ -278,7 +273,8 @@ fn untimed(row: &serde_json::Value) -> serde_json::Value {
 /// fail` the run goes on: every field method fails on the scene with the loss as its reason,
 /// the per-view methods keep the CPU run's rows, and the scene records where the device
 /// failed. With `--device-failure cpu` the training restarts on the CPU and Table I is the CPU
-/// run's, timings aside.
+/// run's, timings aside. With two scenes and the default policy, the second is not run but left
+/// unfinished (non-zero exit) for a rerun.
 #[cfg(feature = "wgpu")]
 #[test]
 fn a_lost_device_fails_its_fields_or_falls_back_to_the_cpu() {
@@ -357,8 +353,41 @@ fn a_lost_device_fails_its_fields_or_falls_back_to_the_cpu() {
         note.contains("device lost") && note.contains("redone on the CPU"),
         "{note}"
     );
+
+    // Two scenes, the device lost in the first: the second is not run but left unfinished
+    // for a rerun, and the run says so and exits non-zero.
+    let out = tmp.path().join("two");
+    let o = bench()
+        .args([
+            "run",
+            "--preset",
+            "quick",
+            "--scenes",
+            "quick-00,quick-01",
+            "--tables",
+            "1",
+        ])
+        .args(["--resolution", "160x120", "--backend", "wgpu", "--out"])
+        .arg(&out)
+        .envs(fault)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("1 of 2 scenes not finished")
+            && stderr.contains("quick-01 (start: not run: the rasterizer device"),
+        "{stderr}"
+    );
+    assert!(out.join("per_scene/quick-00.json").exists());
+    assert!(!out.join("per_scene/quick-01.json").exists());
 }
 
+/// Table I of the smoke scene with `--backend wgpu` against `--backend cpu` (the table-level
+/// parity check), at a 160 x 120 capture (80 x 60 training), so that a software adapter runs it
+/// in minutes (the full smoke preset takes about half an hour on llvmpipe): every method's
+/// mIoU and localisation accuracy on wgpu lie inside the CPU's 95 % bootstrap CI, widened by
+/// one record's weight (the backends agree to float rounding, which can flip one record).
 #[cfg(feature = "wgpu")]
 #[test]
 fn smoke_table1_on_wgpu_lies_inside_the_cpu_intervals() {

@@ -257,6 +257,11 @@ impl Backend {
     /// built without the `wgpu` feature. `auto` is `wgpu` where that succeeds and `cpu`
     /// otherwise.
     pub fn select(choice: BackendChoice) -> Result<Self, SplatError> {
+        #[cfg(feature = "wgpu")]
+        if choice != BackendChoice::Cpu {
+            // A malformed fault is refused, not taken for a missing adapter under `auto`.
+            crate::gpu::Fault::from_env()?;
+        }
         match choice {
             BackendChoice::Cpu => Ok(Self::CPU),
             BackendChoice::Auto => Ok(Self::open_wgpu().unwrap_or(Self::CPU)),
@@ -361,13 +366,17 @@ impl Backend {
     /// during it and the policy is [`DeviceFailure::Cpu`], runs it once more: the backend now
     /// renders on the CPU and [`Backend::resident_training`] gives `None`, so the second run
     /// is a whole training on the CPU. Otherwise returns `work`'s result as it is.
-    pub fn retry_on_cpu<T, E>(&self, mut work: impl FnMut() -> Result<T, E>) -> Result<T, E> {
+    pub fn retry_on_cpu<T, E>(&self, mut work: impl FnMut() -> Result<T, E>) -> Result<T, E>
+    where
+        E: std::error::Error + 'static,
+    {
         let usable_before = self.device_failure().is_none();
         let first = work();
-        if first.is_err()
+        if let Err(e) = &first
             && usable_before
             && self.device_failure_policy() == DeviceFailure::Cpu
             && self.device_failure().is_some()
+            && is_device_error(e)
         {
             return work();
         }
@@ -384,6 +393,18 @@ impl Backend {
             Self::Wgpu(r) => Some(&r.config),
         }
     }
+}
+
+/// Whether `e`, or an error it wraps, is a device error ([`SplatError::Gpu`]).
+fn is_device_error(e: &(dyn std::error::Error + 'static)) -> bool {
+    let mut next = Some(e);
+    while let Some(e) = next {
+        if let Some(SplatError::Gpu { .. }) = e.downcast_ref::<SplatError>() {
+            return true;
+        }
+        next = e.source();
+    }
+    false
 }
 
 /// A field trained where the backend keeps it: its values, gradient and Adam state stay on the

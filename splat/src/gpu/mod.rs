@@ -463,7 +463,6 @@ impl GpuContext {
         if let Some(k) = cache.get(&dim) {
             return Ok(k.clone());
         }
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let slice = dim.min(SLICE_FEATURES);
         let common = COMMON
             .replace("FEATURE_DIMu", &format!("{dim}u"))
@@ -478,36 +477,37 @@ impl GpuContext {
         let (global_adds, shared_adds) = atomics
             .split_once(SHARED_MARK)
             .ok_or_else(|| gpu_error("the atomics kernel source lacks its @shared part"))?;
-        let mut pipelines = HashMap::new();
-        for (entry, geometry, source) in KERNELS {
-            let geometry = if geometry { GEOMETRY } else { "" };
-            let source = source
-                .replace("ATOMIC_SCALAR", scalar)
-                .replace("ADD_GLOBAL", global_adds)
-                .replace("ADD_SHARED", shared_adds);
-            let module = self
-                .device
-                .create_shader_module(wgpu::ShaderModuleDescriptor {
-                    label: Some(entry),
-                    source: wgpu::ShaderSource::Wgsl(
-                        format!("{common}\n{geometry}\n{source}").into(),
-                    ),
-                });
-            let pipeline = self
-                .device
-                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(entry),
-                    layout: None,
-                    module: &module,
-                    entry_point: Some(entry),
-                    compilation_options: Default::default(),
-                    cache: None,
-                });
-            pipelines.insert(entry, pipeline);
-        }
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(gpu_error(format!("compiling the kernels: {e}")));
-        }
+        let pipelines = self.guarded("compiling the kernels", || {
+            let mut pipelines = HashMap::new();
+            for (entry, geometry, source) in KERNELS {
+                let geometry = if geometry { GEOMETRY } else { "" };
+                let source = source
+                    .replace("ATOMIC_SCALAR", scalar)
+                    .replace("ADD_GLOBAL", global_adds)
+                    .replace("ADD_SHARED", shared_adds);
+                let module = self
+                    .device
+                    .create_shader_module(wgpu::ShaderModuleDescriptor {
+                        label: Some(entry),
+                        source: wgpu::ShaderSource::Wgsl(
+                            format!("{common}\n{geometry}\n{source}").into(),
+                        ),
+                    });
+                let pipeline =
+                    self.device
+                        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                            label: Some(entry),
+                            layout: None,
+                            module: &module,
+                            entry_point: Some(entry),
+                            compilation_options: Default::default(),
+                            cache: None,
+                        });
+                pipelines.insert(entry, pipeline);
+            }
+            Ok(pipelines)
+        })?;
+        // Cached only once compiled without an error.
         let kernels = Arc::new(Kernels { pipelines });
         cache.insert(dim, kernels.clone());
         Ok(kernels)
@@ -522,26 +522,25 @@ impl GpuContext {
         if let Some(p) = &*slot {
             return Ok(p.clone());
         }
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("adam"),
-                source: wgpu::ShaderSource::Wgsl(ADAM.into()),
-            });
-        let pipeline = self
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("adam"),
-                layout: None,
-                module: &module,
-                entry_point: Some("adam"),
-                compilation_options: Default::default(),
-                cache: None,
-            });
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(gpu_error(format!("compiling the adam kernel: {e}")));
-        }
+        let pipeline = self.guarded("compiling the adam kernel", || {
+            let module = self
+                .device
+                .create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some("adam"),
+                    source: wgpu::ShaderSource::Wgsl(ADAM.into()),
+                });
+            let pipeline = self
+                .device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some("adam"),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some("adam"),
+                    compilation_options: Default::default(),
+                    cache: None,
+                });
+            Ok(pipeline)
+        })?;
         *slot = Some(pipeline.clone());
         Ok(pipeline)
     }
@@ -692,17 +691,19 @@ impl GpuContext {
             .collect()
     }
 
-    /// Runs `work` inside validation and out-of-memory error scopes, so that a failure is an
-    /// error (naming `what`) instead of a panic.
+    /// Runs `work` inside validation, internal and out-of-memory error scopes, so that a
+    /// failure is an error of the call (naming `what`), not a panic nor a mark on the device.
     fn guarded<T>(
         &self,
         what: &str,
         work: impl FnOnce() -> Result<T, SplatError>,
     ) -> Result<T, SplatError> {
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let internal = self.device.push_error_scope(wgpu::ErrorFilter::Internal);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let result = work();
         let validation = pollster::block_on(validation.pop());
+        let internal = pollster::block_on(internal.pop());
         let oom = pollster::block_on(oom.pop());
         // A loss during the work explains whatever else went wrong.
         self.usable().map_err(|e| match e {
@@ -712,7 +713,7 @@ impl GpuContext {
         if let Some(e) = oom {
             return Err(gpu_error(format!("{what}: out of device memory: {e}")));
         }
-        if let Some(e) = validation {
+        if let Some(e) = validation.or(internal) {
             return Err(gpu_error(format!("{what}: {e}")));
         }
         result
@@ -1255,6 +1256,9 @@ impl WgpuRasterizer {
             Ok(None) => {
                 ctx.cpu_forwards.fetch_add(1, Ordering::Relaxed);
             }
+            // A device-resident field is lost with the device: the training's caller restarts
+            // it ([`crate::Backend::retry_on_cpu`]).
+            Err(e) if matches!(source, FieldSource::Device(..)) => return Err(self.note_error(e)),
             // The device failed, under the CPU policy: the CPU.
             Err(e) => {
                 self.fail_over(e)?;
