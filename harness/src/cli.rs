@@ -278,8 +278,9 @@ pub struct RunArgs {
     #[arg(long, value_parser = ["auto", "cpu", "wgpu"])]
     pub backend: Option<String>,
     /// When the wgpu device is lost or out of memory: fail (the field or stage that hit it
-    /// fails on that scene, with the reason recorded, and the run goes on) or cpu (redo the
-    /// call on the CPU rasterizer and render the rest of the run there) [default: fail].
+    /// fails on that scene, with the reason recorded, and the scene goes on; after a loss the
+    /// later scenes are left unfinished, for a rerun) or cpu (redo the call on the CPU
+    /// rasterizer and render the rest of the run there) [default: fail].
     #[arg(long, value_parser = ["fail", "cpu"])]
     pub device_failure: Option<String>,
     /// Physics engine of the grasp trials: rapier, mujoco, or both (every Table II trial in

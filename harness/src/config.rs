@@ -74,7 +74,8 @@ pub struct BenchConfig {
     pub backend: BackendChoice,
     /// What the wgpu backend does when its device is lost or out of memory during a run
     /// (default: `fail`, the field or stage that hit it fails on that scene with the reason
-    /// and the run goes on; `cpu`: the call is redone on the CPU rasterizer, a training that
+    /// and the scene goes on; after a loss the later scenes are left unfinished for a rerun;
+    /// `cpu`: the call is redone on the CPU rasterizer, a training that
     /// lost its device state restarts there, and the rest of the run renders on the CPU).
     /// Recorded only when not the default, never part of the hash (as `backend`).
     #[serde(default, skip_serializing_if = "is_default_device_failure")]

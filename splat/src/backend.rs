@@ -183,8 +183,9 @@ impl BackendChoice {
 #[serde(rename_all = "kebab-case")]
 pub enum DeviceFailure {
     /// The call fails with the reason (default): the field or stage that rendered fails on
-    /// that scene, the run records why and goes on. After a loss every later call fails at
-    /// once with the loss's reason; after an out-of-memory error the next call tries again.
+    /// that scene, and the run records why. After a loss every later call fails at once with
+    /// the loss's reason (`bench run` leaves the later scenes unfinished, for a rerun); after
+    /// an out-of-memory error the next call tries again.
     #[default]
     Fail,
     /// The call is redone on the CPU rasterizer and the device is not used again in the run;
