@@ -474,9 +474,7 @@ pub fn fine_tune(
     geometry: &GeometryConfig,
     backend: &Backend,
 ) -> Result<UpdateStats> {
-    let retries = backend.device_failure_policy() == splat::DeviceFailure::Cpu
-        && backend.device_failure().is_none();
-    if !retries {
+    if !backend.may_retry_on_cpu() {
         return fine_tune_once(field, frames, regions_world, config, geometry, backend);
     }
     let start = field.clone();

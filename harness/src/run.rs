@@ -405,16 +405,20 @@ pub fn run_benchmark(
     let arm = crate::capture::Arm::ur5(&config.execution)?;
     let (mut computed, mut skipped) = (Vec::new(), Vec::new());
     let mut unfinished = Vec::new();
+    // A scene not run here (resumed, or left for a rerun) moves every bar on.
+    let skip_bars = || {
+        for b in [&scenes_bar, &capture_bar, &perception_bar]
+            .into_iter()
+            .chain(&bars)
+        {
+            b.inc(1);
+        }
+    };
     for (index, scene) in &mine {
         let file = per_scene_dir.join(format!("{}.json", scene.name));
         if resume && file.exists() {
             skipped.push(scene.name.clone());
-            for b in [&scenes_bar, &capture_bar, &perception_bar]
-                .into_iter()
-                .chain(&bars)
-            {
-                b.inc(1);
-            }
+            skip_bars();
             continue;
         }
         // Under `device_failure = fail`, a scene after the device was lost is not run but left
@@ -431,12 +435,7 @@ pub fn run_benchmark(
                     backend.device_name()
                 ),
             });
-            for b in [&scenes_bar, &capture_bar, &perception_bar]
-                .into_iter()
-                .chain(&bars)
-            {
-                b.inc(1);
-            }
+            skip_bars();
             continue;
         }
         scenes_bar.set_message(format!("{}  {}", scene.name, eta.message()));

@@ -371,17 +371,23 @@ impl Backend {
     where
         E: std::error::Error + 'static,
     {
-        let usable_before = self.device_failure().is_none();
+        let may_retry = self.may_retry_on_cpu();
         let first = work();
         if let Err(e) = &first
-            && usable_before
-            && self.device_failure_policy() == DeviceFailure::Cpu
+            && may_retry
             && self.device_failure().is_some()
             && is_device_error(e)
         {
             return work();
         }
         first
+    }
+
+    /// Whether a training started now could be run again by [`Self::retry_on_cpu`]: the
+    /// policy is [`DeviceFailure::Cpu`] and the device is still in use (so a caller that must
+    /// keep its input for a second run knows whether to).
+    pub fn may_retry_on_cpu(&self) -> bool {
+        self.device_failure_policy() == DeviceFailure::Cpu && self.device_failure().is_none()
     }
 
     /// The rasterizer settings (culling, low-pass, checks). Every backend has them; the
